@@ -1,0 +1,123 @@
+"""Desired displacement x_d(t) of the PD controller: a 7th-order rest-to-rest move (eqs. (12)-(14)).
+
+Bond-graph view: x_d and its rate v_d are the set points that drive the controller elements
+``C: K39`` and ``R: R40`` (see ``controller.pd``). The move goes from ``start`` to
+``start + travel`` in ``duration`` seconds, beginning at ``t_start``, with zero velocity,
+acceleration and jerk at both ends.
+
+With ``tau = (t - t_start) / duration`` the move is ``x_d = start + travel * s(tau)``, where
+``s(tau) = sum_k c_k tau^k`` (k = 0..7). The eight coefficients c_k are obtained by solving the
+linear 8x8 end-condition system with ``numpy.linalg.solve``: rows are ``s^(j)(0)`` and
+``s^(j)(1)`` for j = 0..3, right-hand side ``(0, 0, 0, 0, 1, 0, 0, 0)``. Solving on the unit
+interval keeps the system well conditioned for any duration; the physical coefficients of
+eq. (13) follow as ``a_k = travel * c_k / duration^k`` (plus ``start`` in a_0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.polynomial import polynomial as P
+
+_ORDER = 7  # polynomial degree; 8 coefficients for 8 end conditions
+_N_DERIV = 4  # s, s', s'', s''' prescribed at each end
+
+
+@lru_cache(maxsize=1)
+def _unit_coefficients() -> tuple[float, ...]:
+    """Coefficients c_0..c_7 of s(tau) on [0, 1], from the 8x8 end-condition system."""
+    n = _ORDER + 1
+    rows, rhs = [], []
+    for tau, value in ((0.0, 0.0), (1.0, 1.0)):
+        for j in range(_N_DERIV):
+            # d^j/dtau^j tau^k = k!/(k-j)! tau^(k-j)
+            rows.append(
+                [math.perm(k, j) * tau ** (k - j) if k >= j else 0.0 for k in range(n)]
+            )
+            rhs.append(value if j == 0 else 0.0)
+    return tuple(np.linalg.solve(np.array(rows), np.array(rhs)))
+
+
+def _finite(name: str, value: float, unit: str, *, positive: bool = False) -> float:
+    """Return ``value`` as float; raise ValueError unless finite (and > 0 if ``positive``)."""
+    bound = " > 0" if positive else ""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}") from None
+    if not math.isfinite(number) or (positive and number <= 0.0):
+        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class RestToRestTrajectory:
+    """7th-order rest-to-rest desired displacement, eqs. (12)-(14).
+
+    Parameters
+    ----------
+    start : float
+        Position before the move, x_d(t <= t_start) [m]; finite.
+    travel : float
+        Signed distance moved, X_T [m]; finite (zero or negative allowed).
+    duration : float
+        Duration of the move, T [s]; must be finite and > 0.
+    t_start : float
+        Time at which the move begins [s]; finite.
+    """
+
+    start: float = 0.075
+    travel: float = 0.1
+    duration: float = 1.0
+    t_start: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _finite("start", self.start, "m"))
+        object.__setattr__(self, "travel", _finite("travel", self.travel, "m"))
+        object.__setattr__(
+            self, "duration", _finite("duration", self.duration, "s", positive=True)
+        )
+        object.__setattr__(self, "t_start", _finite("t_start", self.t_start, "s"))
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """a_0..a_7 of eq. (13) [m/s^k], in local time: ``x_d = sum_k a_k (t - t_start)^k``.
+
+        For ``t_start = 0`` this is eq. (13) in t itself. A fresh array on each access.
+        """
+        k = np.arange(_ORDER + 1)
+        a = self.travel * np.array(_unit_coefficients()) / self.duration**k
+        a[0] += self.start
+        return a
+
+    def _evaluate(self, t: object, order: int) -> float | np.ndarray:
+        """d^order x_d / dt^order at t [s], piecewise per eqs. (12)-(14)."""
+        t_arr = np.asarray(t, dtype=float)
+        tau = (t_arr - self.t_start) / self.duration
+        c = P.polyder(np.array(_unit_coefficients()), order)
+        inside = self.travel * P.polyval(tau, c) / self.duration**order
+        before, after = (self.start, self.start + self.travel) if order == 0 else (0.0, 0.0)
+        if order == 0:
+            inside = inside + self.start
+        # NaN t falls through to the polynomial branch and stays NaN.
+        value = np.where(tau <= 0.0, before, np.where(tau >= 1.0, after, inside))
+        return float(value) if value.ndim == 0 else value
+
+    def position(self, t: object) -> float | np.ndarray:
+        """Desired position x_d(t) [m]; t [s] scalar or array (float for a scalar)."""
+        return self._evaluate(t, 0)
+
+    def velocity(self, t: object) -> float | np.ndarray:
+        """Desired velocity v_d(t) [m/s]; t [s] scalar or array (float for a scalar)."""
+        return self._evaluate(t, 1)
+
+    def acceleration(self, t: object) -> float | np.ndarray:
+        """Desired acceleration [m/s2]; t [s] scalar or array (float for a scalar)."""
+        return self._evaluate(t, 2)
+
+    def jerk(self, t: object) -> float | np.ndarray:
+        """Desired jerk [m/s3]; t [s] scalar or array (float for a scalar)."""
+        return self._evaluate(t, 3)

@@ -1,0 +1,141 @@
+"""Case 1 statics: the disc resting on the layer at a given x under a weight W.
+
+The weight is applied in load increments, as when a disc is set down gently, because the tangential
+springs remember the path: each increment solves the disc height and the layer displacement by
+Newton's method on the condensed interface (the layer is linear, K u = f_contact). The disc is held at
+its x and at theta = 0; the horizontal force and the moment that this needs are reported.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contact import ContactResult, ContactState
+from .interface import ConvergenceError, DiscUnknowns, candidate_nodes, solve_interface
+from .model import LayerModel
+from .parameters import ContactParameters, check_range
+
+__all__ = ["StaticSolution", "solve_static", "contact_width"]
+
+
+@dataclass
+class StaticSolution:
+    """Static equilibrium of the disc on the layer.
+
+    pose : (x [m], y [m], theta [rad]) of the disc centre; u : free displacement vector [m];
+    state : ContactState of all top nodes; normal, tangential : (n_top,) F_N, F_t [N];
+    wrench : (3,) force and moment of the layer on the disc [N, N, N m]; residual : relative force residual.
+    """
+
+    weight: float
+    pose: np.ndarray
+    u: np.ndarray
+    state: ContactState
+    normal: np.ndarray
+    tangential: np.ndarray
+    wrench: np.ndarray
+    residual: float
+    max_deformation: float      # largest downward top-node displacement [m]
+    sinkage: float              # (H + R) - y, the disc's descent from first touch [m]
+    contact_nodes: int
+    contact_width: float        # span between the outermost contact nodes [m]
+    spring_energy: float        # penalty springs [J]
+
+
+def contact_width(x_positions: np.ndarray, active: np.ndarray) -> float:
+    """Span [m] between the outermost nodes in contact (0 with fewer than two)."""
+    xs = x_positions[active]
+    return float(xs.max() - xs.min()) if xs.size > 1 else 0.0
+
+
+def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x: float, weight: float,
+                 load_steps: int = 8, margin: float = 5e-4) -> StaticSolution:
+    """Equilibrium of a disc of radius [m] at horizontal position x [m] under weight [N] (>= 0)."""
+    p = model.params
+    check_range("radius", radius, "m", gt=0)
+    check_range("weight", weight, "N", ge=0)
+    check_range("x", x, "m", ge=0, le=p.length)
+    if load_steps < 1:
+        raise ValueError(f"load_steps must be >= 1, got {load_steps}")
+    op = model.static_operator
+    top0 = model.top_positions
+    n_top = model.n_top
+    state = ContactState.empty(n_top)
+    f_top = np.zeros((n_top, 2))
+    y = p.thickness + radius
+    pose_prev = np.array([x, y, 0.0])
+    X_prev = top0.copy()
+    pose0 = np.array([x, 0.0, 0.0])
+    twist0 = np.zeros(3)
+    P = np.array([[0.0], [1.0], [0.0]])
+
+    def vertical_balance(target):
+        def residual(z, wrench, dW_du, dW_dz):
+            return np.array([wrench[1] - target]), dW_du[1:2], dW_dz[1:2]
+        return residual
+
+    sink_guess = _winkler_sinkage(model, radius, weight / load_steps)
+    for step_no, load in enumerate(weight * np.arange(1, load_steps + 1) / load_steps, start=1):
+        if load == 0.0:
+            break
+        if step_no > 1:   # thin-layer scaling: sinkage ~ load^(2/3)
+            sink_guess = (p.thickness + radius - y) * ((step_no / (step_no - 1)) ** (2.0 / 3.0) - 1.0)
+        y -= sink_guess
+        u_top = (op.compliance @ f_top.ravel()).reshape(n_top, 2)
+        cand = candidate_nodes(top0 + u_top, (x, y), radius, margin)
+        for _ in range(n_top):
+            cols = op.columns(cand)
+            u_free = u_top[cand] - (op.compliance[np.ix_(cols, cols)] @ f_top[cand].ravel()).reshape(-1, 2)
+            others = np.setdiff1d(np.arange(n_top), cand)
+            u_free_all = u_top - (op.compliance[:, cols] @ f_top[cand].ravel()).reshape(n_top, 2)
+            disc = DiscUnknowns(pose0, twist0, P, np.zeros((3, 1)), vertical_balance(load), np.array([y]))
+            sol = solve_interface(contact, radius, op.compliance[np.ix_(cols, cols)], u_free, top0[cand],
+                                  X_prev[cand], 0.0, 0.0, state.take(cand), pose_prev, disc, u_top[cand])
+            y_new = sol.z[0]
+            u_all = u_free_all + (op.compliance[:, cols] @ sol.contact.force.ravel()).reshape(n_top, 2)
+            pos = top0 + u_all
+            outside = others[np.hypot(*(pos[others] - (x, y_new)).T) < radius]
+            if outside.size == 0:
+                break
+            cand = np.union1d(cand, outside)
+        y = y_new
+        f_top = np.zeros((n_top, 2))
+        f_top[cand] = sol.contact.force
+        new_state = ContactState.empty(n_top)
+        new_state.put(cand, sol.contact.state)
+        state = new_state
+        u_top = u_all
+        X_prev = top0 + u_all
+        pose_prev = np.array([x, y, 0.0])
+
+    u = op.solve(_top_load(model, f_top))
+    residual = np.linalg.norm(model.stiffness @ u - _top_load(model, f_top)) / max(np.linalg.norm(f_top), 1e-300)
+    normal = np.zeros(n_top)
+    tangential = np.zeros(n_top)
+    wrench = np.zeros(3)
+    spring_energy = 0.0
+    if weight > 0:
+        normal[cand], tangential[cand] = sol.contact.normal, sol.contact.tangential
+        wrench, spring_energy = sol.contact.wrench, sol.contact.spring_energy
+        if abs(wrench[1] - weight) > 1e-8 * weight + 1e-12:
+            raise ConvergenceError(f"static solve missed vertical equilibrium: {wrench[1]:.6g} N vs {weight:.6g} N")
+    uy = u[model.top_dofs[:, 1]]
+    return StaticSolution(weight, np.array([x, y, 0.0]), u, state, normal, tangential, wrench, float(residual),
+                          float(max(-uy.min(), 0.0)), p.thickness + radius - y, int(state.active.sum()),
+                          contact_width(top0[:, 0] + u[model.top_dofs[:, 0]], state.active), spring_energy)
+
+
+def _winkler_sinkage(model: LayerModel, radius: float, load: float) -> float:
+    """Sinkage [m] of a cylinder on a thin Winkler layer of modulus E / ((1 - nu^2) H), a first guess:
+    load = (4 sqrt(2) / 3) k b sqrt(R) delta^(3/2)."""
+    p = model.params
+    k = p.youngs_modulus / ((1.0 - p.poisson_ratio**2) * p.thickness)
+    return (load / (4.0 * np.sqrt(2.0) / 3.0 * k * p.width * np.sqrt(radius))) ** (2.0 / 3.0)
+
+
+def _top_load(model: LayerModel, f_top: np.ndarray) -> np.ndarray:
+    """Free-DOF load vector [N] from forces on the top nodes."""
+    load = np.zeros(model.n_free)
+    load[model.top_dofs.ravel()] = f_top.ravel()
+    return load
