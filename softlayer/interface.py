@@ -69,37 +69,46 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     u = (u_free if u_guess is None else u_guess).copy()
     z = np.array(disc.z0, float)
     eye = np.eye(2 * m)
+    force_scale = 1.0 / max(float(np.mean(np.diag(compliance))), 1e-300)   # [N/m]: R_u -> a force
+    merit_prev, step, alpha = np.inf, None, 1.0
     for iteration in range(1, max_iter + 1):
         pose = disc.pose0 + disc.P @ z
         twist = disc.twist0 + disc.T @ z
         res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev, pose, twist,
                                pose_prev, state)
-        d_u = res.dfdX + velocity_gain * res.dfdV                       # (m, 2, 2), block diagonal
-        du_full = np.zeros((m, 2, m, 2))
-        du_full[np.arange(m), :, np.arange(m), :] = d_u
-        d_z = (res.dfdpose @ disc.P + res.dfdtwist @ disc.T).reshape(2 * m, k)
-        g_du = compliance @ du_full.reshape(2 * m, 2 * m)
         r_u = u.ravel() - u_free.ravel() - compliance @ res.force.ravel()
-        jac = np.zeros((2 * m + k, 2 * m + k))
-        jac[:2 * m, :2 * m] = eye - g_du
-        rhs = np.empty(2 * m + k)
-        rhs[:2 * m] = r_u
         if k:
             dW_du = (res.dWdX + velocity_gain * res.dWdV).transpose(1, 0, 2).reshape(3, 2 * m)
             dW_dz = res.dWdpose @ disc.P + res.dWdtwist @ disc.T
             r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
+        else:
+            r_z = np.zeros(0)
+        merit = float(np.sum((force_scale * r_u) ** 2) + np.sum(r_z**2))
+        # backtracking: the active set makes the residual only piecewise smooth, so a full step can cycle
+        if merit > merit_prev and alpha > 1.0 / 64 and step is not None:
+            alpha *= 0.5
+            u = u - alpha * step[:2 * m].reshape(m, 2)
+            z = z - alpha * step[2 * m:]
+            continue
+        if step is not None and np.max(np.abs(alpha * step), initial=0.0) < tol:
+            return InterfaceSolution(u, z, res, iteration)
+        merit_prev, alpha = merit, 1.0
+        d_u = res.dfdX + velocity_gain * res.dfdV                       # (m, 2, 2), block diagonal
+        du_full = np.zeros((m, 2, m, 2))
+        du_full[np.arange(m), :, np.arange(m), :] = d_u
+        jac = np.zeros((2 * m + k, 2 * m + k))
+        jac[:2 * m, :2 * m] = eye - compliance @ du_full.reshape(2 * m, 2 * m)
+        if k:
+            d_z = (res.dfdpose @ disc.P + res.dfdtwist @ disc.T).reshape(2 * m, k)
             jac[:2 * m, 2 * m:] = -compliance @ d_z
             jac[2 * m:, :2 * m] = j_zu
             jac[2 * m:, 2 * m:] = j_zz
-            rhs[2 * m:] = r_z
-        step = np.linalg.solve(jac, -rhs)
+        try:
+            step = np.linalg.solve(jac, -np.concatenate([r_u, r_z]))
+        except np.linalg.LinAlgError:
+            raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
+                                   f"({int(res.state.active.sum())} of {m} candidate nodes in contact)") from None
         u = u + step[:2 * m].reshape(m, 2)
         z = z + step[2 * m:]
-        if np.max(np.abs(step), initial=0.0) < tol:
-            pose = disc.pose0 + disc.P @ z
-            twist = disc.twist0 + disc.T @ z
-            res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev, pose,
-                                   twist, pose_prev, state)
-            return InterfaceSolution(u, z, res, iteration)
     raise ConvergenceError(f"contact interface did not converge in {max_iter} Newton iterations "
-                           f"(last correction {np.max(np.abs(step)):.3e}, {m} candidate nodes)")
+                           f"(last correction {np.max(np.abs(alpha * step)):.3e}, {m} candidate nodes)")

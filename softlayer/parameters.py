@@ -14,7 +14,7 @@ __all__ = ["LayerParameters", "ContactParameters", "describe", "check_range"]
 # Out-of-plane width b fitted to Table I for R = 0.05 m by `softroll calibrate --radius 0.05`
 # (least squares on the ten non-zero rows, default mesh and penalty, see softlayer/calibration.py).
 # Only b*sqrt(R) matters for a thin layer (Winkler scaling), so another radius needs another b.
-DEFAULT_WIDTH_M = 0.0352
+DEFAULT_WIDTH_M = 0.03552
 
 
 def _param(default, unit: str, description: str, source: str):

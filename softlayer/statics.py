@@ -63,7 +63,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
     n_top = model.n_top
     state = ContactState.empty(n_top)
     f_top = np.zeros((n_top, 2))
-    y = p.thickness + radius
+    y = _first_touch_height(top0, x, radius)
     pose_prev = np.array([x, y, 0.0])
     X_prev = top0.copy()
     pose0 = np.array([x, 0.0, 0.0])
@@ -124,6 +124,13 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
     return StaticSolution(weight, np.array([x, y, 0.0]), u, state, normal, tangential, wrench, float(residual),
                           float(max(-uy.min(), 0.0)), p.thickness + radius - y, int(state.active.sum()),
                           contact_width(top0[:, 0] + u[model.top_dofs[:, 0]], state.active), spring_energy)
+
+
+def _first_touch_height(positions: np.ndarray, x: float, radius: float) -> float:
+    """Height [m] of the disc centre at which the disc first touches a node when lowered at x."""
+    dx = positions[:, 0] - x
+    near = np.abs(dx) < radius
+    return float(np.max(positions[near, 1] + np.sqrt(radius**2 - dx[near] ** 2)))
 
 
 def _winkler_sinkage(model: LayerModel, radius: float, load: float) -> float:

@@ -1,0 +1,130 @@
+"""The penalty interface: detection (eq. 4), compression-only normal law, friction stick/slip/stick,
+the disc wrench of eqs. (10)-(11), and its derivatives against finite differences."""
+import numpy as np
+import pytest
+
+from softlayer import ContactParameters, ContactState, evaluate_contact
+
+R = 0.05
+P = ContactParameters(k_normal=1e6, r_normal=2.0, k_tangential=5e5, r_tangential=1.5, mu_static=0.8,
+                      mu_kinetic=0.6)
+
+
+def _eval(X, V=None, pose=(0.0, R, 0.0), twist=(0, 0, 0), X_prev=None, pose_prev=None, state=None, params=P):
+    X = np.atleast_2d(np.asarray(X, float))
+    V = np.zeros_like(X) if V is None else np.atleast_2d(V)
+    return evaluate_contact(params, R, X, V, X if X_prev is None else X_prev, pose, twist,
+                            pose if pose_prev is None else pose_prev,
+                            ContactState.empty(len(X)) if state is None else state)
+
+
+def test_detection_at_the_edge_of_the_disc():
+    # nodes on a circle of radius R (1 +- 1e-9) about the centre, all around the lower rim
+    angles = np.linspace(-np.pi * 0.9, -np.pi * 0.1, 9)
+    rim = np.column_stack([np.cos(angles), np.sin(angles)])
+    inside = _eval(rim * R * (1 - 1e-9) + [0.0, R])
+    outside = _eval(rim * R * (1 + 1e-9) + [0.0, R])
+    assert inside.state.active.all() and not outside.state.active.any()
+    assert np.all(outside.force == 0) and np.all(outside.wrench == 0)
+    # force on each node is along its outward normal n = (X - c) / |X - c| with magnitude k delta
+    np.testing.assert_allclose(inside.force, P.k_normal * R * 1e-9 * rim, rtol=1e-5)
+
+
+def test_normal_force_is_compression_only_and_damped():
+    X = [[0.0, 1e-4]]                               # 0.1 mm penetration straight below the centre
+    still = _eval(X)
+    assert still.normal[0] == pytest.approx(P.k_normal * 1e-4)
+    assert still.wrench[1] == pytest.approx(P.k_normal * 1e-4)           # the disc is pushed up
+    closing = _eval(X, V=[[0.0, 0.01]])                                   # node moving up into the disc
+    assert closing.normal[0] == pytest.approx(P.k_normal * 1e-4 + P.r_normal * 0.01)
+    opening = _eval(X, V=[[0.0, -1000.0]])                                # fast separation: no adhesion
+    assert opening.normal[0] == 0.0 and opening.state.active[0]
+
+
+def _slide(slip_per_step, steps, start_state=None):
+    """A node under the disc, pressed by 100 N, while the disc moves tangentially by slip_per_step."""
+    X = np.array([[0.0, 1e-4]])
+    state = ContactState.empty(1) if start_state is None else start_state
+    forces, sliding = [], []
+    pose = np.array([0.0, R, 0.0])
+    for _ in range(steps):
+        new_pose = pose + [slip_per_step, 0.0, 0.0]
+        X_now = X + [new_pose[0], 0.0]
+        # the node stays under the centre, but over the step it moved by nothing while the disc moved
+        res = _eval(X_now, pose=new_pose, X_prev=X_now, pose_prev=pose, state=state)
+        state, pose = res.state, new_pose
+        forces.append(res.tangential[0])
+        sliding.append(bool(res.state.sliding[0]))
+    return np.array(forces), sliding, state
+
+
+def test_friction_stick_then_slip_then_stick_again():
+    f_n = P.k_normal * 1e-4                          # 100 N
+    # stick: the spring loads linearly with the relative tangential displacement
+    forces, sliding, state = _slide(1e-5, 30)
+    k = np.flatnonzero(np.array(sliding))[0]         # first slipping step
+    np.testing.assert_allclose(forces[:k], P.k_tangential * 1e-5 * np.arange(1, k + 1))
+    assert forces[k - 1] <= P.mu_static * f_n < P.k_tangential * 1e-5 * (k + 1)
+    # slip: kinetic friction along the relative motion; the spring is held at the slip limit
+    np.testing.assert_allclose(forces[k:], P.mu_kinetic * f_n)
+    assert state.elongation[0] == pytest.approx(P.mu_kinetic * f_n / P.k_tangential)
+    # back to stick when the relative motion reverses: no jump, the spring unloads from the limit
+    back, sliding_back, _ = _slide(-1e-6, 3, state)
+    assert not any(sliding_back)
+    np.testing.assert_allclose(back, P.mu_kinetic * f_n - P.k_tangential * 1e-6 * np.arange(1, 4))
+
+
+def test_new_contact_starts_with_a_relaxed_tangential_spring():
+    state = ContactState(np.array([False]), np.array([False]), np.array([3e-4]))
+    res = _eval([[0.0, 1e-4]], state=state)
+    assert res.tangential[0] == 0.0
+
+
+def test_wrench_rolling_sign_and_moment_arm():
+    # disc moving +x without turning drags the node under it forward; the reaction turns the disc clockwise
+    X = np.array([[0.0, 1e-4]])
+    res = _eval(X, twist=(0.1, 0.0, 0.0))
+    assert res.tangential[0] > 0 and res.wrench[0] < 0 and res.wrench[2] < 0
+    assert res.wrench[2] == pytest.approx(-res.tangential[0] * (R - 1e-4), rel=1e-12)
+
+
+@pytest.mark.parametrize("elongation", [1e-6, 2e-3])          # sticking and slipping nodes
+def test_derivatives_match_finite_differences(elongation):
+    rng = np.random.default_rng(1)
+    m = 7
+    X = np.column_stack([np.linspace(-4e-3, 4e-3, m), rng.normal(2e-4, 1e-5, m)])
+    V = rng.normal(0.0, 1e-2, (m, 2))
+    pose = np.array([1e-4, R, 0.2])
+    twist = np.array([0.1, -0.02, -2.0])
+    X_prev = X - rng.normal(0.0, 1e-7, (m, 2))
+    pose_prev = pose - [1e-6, -1e-6, 2e-5]
+    state = ContactState(np.ones(m, bool), np.zeros(m, bool), rng.normal(0.0, elongation, m))
+    res = _eval(X, V, pose, twist, X_prev, pose_prev, state)
+    assert res.state.sliding.any() == (elongation > 1e-4)
+
+    def flat(**kw):
+        args = dict(X=X, V=V, pose=pose, twist=twist)
+        args.update(kw)
+        r = _eval(args["X"], args["V"], args["pose"], args["twist"], X_prev, pose_prev, state)
+        return np.concatenate([r.force.ravel(), r.wrench])
+
+    def check(name, base, k, h, analytic):
+        up, down = base.copy(), base.copy()
+        up[..., k] += h
+        down[..., k] -= h
+        numeric = (flat(**{name: up}) - flat(**{name: down})) / (2 * h)
+        assert np.abs(numeric - analytic).max() <= 1e-5 * np.abs(analytic).max()
+
+    for k in range(2):   # a common shift of all nodes: per-node Jacobians summed for the wrench
+        check("X", X, k, 1e-9, np.concatenate([res.dfdX[:, :, k].ravel(), res.dWdX[:, :, k].sum(0)]))
+        check("V", V, k, 1e-7, np.concatenate([res.dfdV[:, :, k].ravel(), res.dWdV[:, :, k].sum(0)]))
+    for k in range(3):
+        check("pose", pose, k, 1e-9, np.concatenate([res.dfdpose[:, :, k].ravel(), res.dWdpose[:, k]]))
+        check("twist", twist, k, 1e-7, np.concatenate([res.dfdtwist[:, :, k].ravel(), res.dWdtwist[:, k]]))
+
+
+def test_parameter_errors_name_the_parameter():
+    with pytest.raises(ValueError, match="mu_kinetic must be >= 0 and <= 0.8"):
+        ContactParameters(mu_kinetic=0.9)
+    with pytest.raises(ValueError, match="k_normal must be > 0 N/m"):
+        ContactParameters(k_normal=0.0)
