@@ -26,6 +26,12 @@ _ORDER = 7  # polynomial degree; 8 coefficients for 8 end conditions
 _N_DERIV = 4  # s, s', s'', s''' prescribed at each end
 
 
+@lru_cache(maxsize=None)
+def _unit_derivative(order: int) -> np.ndarray:
+    """Coefficients of d^order s / dtau^order (cached: the controller evaluates them every step)."""
+    return P.polyder(np.array(_unit_coefficients()), order)
+
+
 @lru_cache(maxsize=1)
 def _unit_coefficients() -> tuple[float, ...]:
     """Coefficients c_0..c_7 of s(tau) on [0, 1], from the 8x8 end-condition system."""
@@ -97,7 +103,7 @@ class RestToRestTrajectory:
         """d^order x_d / dt^order at t [s], piecewise per eqs. (12)-(14)."""
         t_arr = np.asarray(t, dtype=float)
         tau = (t_arr - self.t_start) / self.duration
-        c = P.polyder(np.array(_unit_coefficients()), order)
+        c = _unit_derivative(order)
         inside = self.travel * P.polyval(tau, c) / self.duration**order
         before, after = (self.start, self.start + self.travel) if order == 0 else (0.0, 0.0)
         if order == 0:

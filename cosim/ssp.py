@@ -171,7 +171,7 @@ def read_ssp(path: str | Path, extract_dir: str | Path | None = None) -> System:
         if not start[0] or not end[0]:
             raise SystemDefinitionError(f"connection {start} -> {end}: connections to system connectors "
                                         f"are not supported")
-        if kinds.get(start) == "input" and kinds.get(end) == "output":
+        if kinds.get(start) == "input" or kinds.get(end) == "output":
             start, end = end, start
         system.connect(start, end)
 

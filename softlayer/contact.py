@@ -4,7 +4,7 @@ For each top node S_i at deformed position X_i, with r_i = X_i - c from the disc
   n_i = r_i / |r_i| (outward from the disc), t_i = z x n_i, penetration delta_i = R - |r_i|  (eq. 4).
 The disc point P_i coinciding with S_i moves at v_P = v_c + omega z x r_i (eq. 1); w_i = v_P - V_i is the
 relative velocity of eq. (3) and Delta w_i its increment over the step.
-  Normal (K28, R29):     F_N = max(0, k_n delta + r_n delta_dot), delta_dot = n . w, only while delta > 0 (eq. 5).
+  Normal (K28, R29):     F_N = k_n delta + r_n delta_dot, delta_dot = n . w, while delta > 0 and F_N > 0 (eq. 5).
   Tangential (K23, R24): trial F_t = k_t (s_prev + t . Delta w) + r_t (t . w), s = spring elongation, zero when
                          the node comes into contact (eq. 6).
   Friction:              stick while |F_t| <= mu F_N, with mu = mu_s from stick and mu_k from slip; otherwise slip
@@ -26,9 +26,6 @@ import numpy as np
 from .parameters import ContactParameters
 
 __all__ = ["ContactState", "ContactResult", "evaluate_contact"]
-
-_J = np.array([[0.0, -1.0], [1.0, 0.0]])   # z x (.) in the plane
-
 
 @dataclass
 class ContactState:
@@ -78,14 +75,13 @@ class ContactResult:
     dWdV: np.ndarray
     dWdpose: np.ndarray
     dWdtwist: np.ndarray
-
-
-def _outer(a, b):
-    return a[:, :, None] * b[:, None, :]
+    natural: tuple        # (touching, sticking, slip sign) by the laws themselves, whatever was frozen
 
 
 def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V: np.ndarray, X_prev: np.ndarray,
-                     pose, twist, pose_prev, previous: ContactState) -> ContactResult:
+                     pose, twist, pose_prev, previous: ContactState,
+                     frozen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                     derivatives: bool = True) -> ContactResult:
     """Evaluate the interface at the end of a step.
 
     Parameters
@@ -97,72 +93,97 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     pose, pose_prev : (x [m], y [m], theta [rad]) of the disc at the step end and start
     twist : (v_x [m/s], v_y [m/s], omega [rad/s]) of the disc at the step end
     previous : ContactState of these nodes at the step start
+    frozen : optional (touching, sticking, slip sign) that override detection and the friction test; Newton's
+        method freezes them when the active set cycles, so that each node keeps one smooth branch
+    derivatives : compute the Jacobians (else they are None)
     """
     p = params
-    pose, twist, pose_prev = (np.asarray(a, float) for a in (pose, twist, pose_prev))
-    c, theta = pose[:2], pose[2]
-    v_c, omega = twist[:2], twist[2]
-    r = X - c
-    dist = np.hypot(r[:, 0], r[:, 1])
-    n = r / dist[:, None]
-    t = n @ _J.T
-    Jr = r @ _J.T
-    penetration = radius - dist
-    w = v_c + omega * Jr - V
-    dw_inc = (c - pose_prev[:2]) + (theta - pose_prev[2]) * Jr - (X - X_prev)
-    rate = np.einsum("ij,ij->i", n, w)          # delta_dot [m/s]
-    v_t = np.einsum("ij,ij->i", t, w)
-    slip_inc = np.einsum("ij,ij->i", t, dw_inc)
-
-    touching = penetration > 0.0
-    f_n = np.where(touching, np.maximum(p.k_normal * penetration + p.r_normal * rate, 0.0), 0.0)
-    pushing = f_n > 0.0
-    s0 = np.where(previous.active, previous.elongation, 0.0)
-    f_trial = p.k_tangential * (s0 + slip_inc) + p.r_tangential * v_t
-    limit = np.where(previous.sliding & previous.active, p.mu_kinetic, p.mu_static) * f_n
-    stick = np.abs(f_trial) <= limit
-    sign = np.sign(f_trial)
-    f_t = np.where(touching, np.where(stick, f_trial, p.mu_kinetic * f_n * sign), 0.0)
-    elongation = np.where(touching, np.where(stick, s0 + slip_inc, f_t / p.k_tangential), 0.0)
-    state = ContactState(touching.copy(), touching & ~stick, elongation)
-    force = f_n[:, None] * n + f_t[:, None] * t
-
-    # partial derivatives per node: wrt r (w, Delta w held), w and Delta w
+    cx, cy, theta = pose
+    vcx, vcy, omega = twist
+    rx, ry = X[:, 0] - cx, X[:, 1] - cy
+    dist = np.sqrt(rx * rx + ry * ry)
     inv_d = 1.0 / dist
-    gn_r = (-p.k_normal * n + (p.r_normal * v_t * inv_d)[:, None] * t) * pushing[:, None]
-    gn_w = p.r_normal * n * pushing[:, None]
-    gt_r_stick = (-(p.k_tangential * np.einsum("ij,ij->i", n, dw_inc) + p.r_tangential * rate) * inv_d)[:, None] * t
-    slip_gain = (p.mu_kinetic * sign)[:, None]
-    st = (stick & touching)[:, None]
-    sl = (~stick & touching)[:, None]
-    gt_r = np.where(st, gt_r_stick, 0.0) + np.where(sl, slip_gain * gn_r, 0.0)
-    gt_w = np.where(st, p.r_tangential * t, 0.0) + np.where(sl, slip_gain * gn_w, 0.0)
-    gt_dw = np.where(st, p.k_tangential * t, 0.0)
-    df_dr = (_outer(n, gn_r) + _outer(t, gt_r)
-             + (f_n * inv_d)[:, None, None] * _outer(t, t) - (f_t * inv_d)[:, None, None] * _outer(n, t))
-    df_dw = _outer(n, gn_w) + _outer(t, gt_w)
-    df_ddw = _outer(t, gt_dw)
-
+    nx, ny = rx * inv_d, ry * inv_d                 # n; t = z x n = (-ny, nx); z x r = (-ry, rx)
+    penetration = radius - dist
+    wx = vcx - omega * ry - V[:, 0]                 # w = v_c + omega z x r - V
+    wy = vcy + omega * rx - V[:, 1]
     d_theta = theta - pose_prev[2]
-    dfdX = df_dr + omega * df_dw @ _J + df_ddw @ (d_theta * _J - np.eye(2))
-    dfdV = -df_dw
-    dfdpose = np.concatenate([-dfdX, np.einsum("mij,mj->mi", df_ddw, Jr)[:, :, None]], axis=2)
-    dfdtwist = np.concatenate([df_dw, np.einsum("mij,mj->mi", df_dw, Jr)[:, :, None]], axis=2)
+    dwx = (cx - pose_prev[0]) - d_theta * ry - (X[:, 0] - X_prev[:, 0])
+    dwy = (cy - pose_prev[1]) + d_theta * rx - (X[:, 1] - X_prev[:, 1])
+    rate = nx * wx + ny * wy                        # delta_dot [m/s]
+    v_t = nx * wy - ny * wx
+    slip_inc = nx * dwy - ny * dwx
 
-    # the disc receives -f_i at r_i: wrench_i = -(f_x, f_y, r x f)
-    moment = Jr[:, 0] * force[:, 0] + Jr[:, 1] * force[:, 1]          # r x f
-    wrench = -np.array([force[:, 0].sum(), force[:, 1].sum(), moment.sum()])
-    arm_grad = np.column_stack([force[:, 1], -force[:, 0]])            # d(r x f)/dr at fixed f
-    dmdX = arm_grad + np.einsum("mi,mij->mj", Jr, dfdX)
-    dWdX = -np.concatenate([dfdX, dmdX[:, None, :]], axis=1)
-    dWdV = -np.concatenate([dfdV, np.einsum("mi,mij->mj", Jr, dfdV)[:, None, :]], axis=1)
-    dmdpose = np.einsum("mi,mij->mj", Jr, dfdpose)
-    dmdpose[:, :2] -= arm_grad
-    dWdpose = -np.concatenate([dfdpose.sum(axis=0), dmdpose.sum(axis=0)[None, :]], axis=0)
-    dWdtwist = -np.concatenate([dfdtwist.sum(axis=0),
-                                np.einsum("mi,mij->j", Jr, dfdtwist)[None, :]], axis=0)
+    f_lin = p.k_normal * penetration + p.r_normal * rate
+    s0 = previous.elongation * previous.active
+    f_trial = p.k_tangential * (s0 + slip_inc) + p.r_tangential * v_t
+    was_sliding = previous.sliding & previous.active
+    # in contact: inside the disc and the normal spring-damper in compression (eq. 5)
+    nat_touch = (penetration > 0.0) & (f_lin > 0.0)
+    mu = p.mu_static + (p.mu_kinetic - p.mu_static) * was_sliding
+    nat_stick = nat_touch & (np.abs(f_trial) <= mu * f_lin)
+    nat_sign = np.sign(f_trial) * (nat_touch & ~nat_stick)
+    touching, stick, sign = (nat_touch, nat_stick, nat_sign) if frozen is None else frozen
+    stick = stick & touching
+    slip = touching & ~stick
+    tf, sf, lf = touching.astype(float), stick.astype(float), slip.astype(float)
+    f_n = f_lin * tf
+    f_t = f_trial * sf + p.mu_kinetic * f_n * sign * lf
+    elongation = (s0 + slip_inc) * sf + f_t * (lf / p.k_tangential)
+    state = ContactState(touching.copy(), slip, elongation)
+    fx = f_n * nx - f_t * ny
+    fy = f_n * ny + f_t * nx
+    force = np.stack([fx, fy], axis=1)
+    moment = rx * fy - ry * fx                     # r x f; the disc receives -f_i at r_i
+    wrench = -np.array([fx.sum(), fy.sum(), moment.sum()])
+    pen_in = penetration * tf
+    energy = 0.5 * p.k_normal * float(pen_in @ pen_in) + 0.5 * p.k_tangential * float(elongation @ elongation)
+    natural = (nat_touch, nat_stick, nat_sign)
+    if not derivatives:
+        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, None, None, None, None, None, None,
+                             None, None, natural)
 
-    energy = 0.5 * p.k_normal * np.sum(np.where(touching, penetration, 0.0) ** 2) \
-        + 0.5 * p.k_tangential * np.sum(elongation**2)
-    return ContactResult(force, f_n, f_t, np.where(touching, penetration, 0.0), state, wrench, float(energy),
-                         dfdX, dfdV, dfdpose, dfdtwist, dWdX, dWdV, dWdpose, dWdtwist)
+    # gradients of F_N and F_t wrt r (w, Delta w held), w and Delta w
+    kr = p.r_normal * v_t * inv_d
+    gnr_x, gnr_y = (-p.k_normal * nx - kr * ny) * tf, (-p.k_normal * ny + kr * nx) * tf
+    gnw_x, gnw_y = p.r_normal * nx * tf, p.r_normal * ny * tf
+    c_stick = -(p.k_tangential * (nx * dwx + ny * dwy) + p.r_tangential * rate) * inv_d * sf
+    mu_s = p.mu_kinetic * sign * lf
+    gtr_x, gtr_y = -c_stick * ny + mu_s * gnr_x, c_stick * nx + mu_s * gnr_y
+    rt, kt = p.r_tangential * sf, p.k_tangential * sf
+    gtw_x, gtw_y = -rt * ny + mu_s * gnw_x, rt * nx + mu_s * gnw_y
+    gtd_x, gtd_y = -kt * ny, kt * nx
+    a, b = f_n * inv_d, f_t * inv_d                 # geometric stiffness of the turning n and t
+    # df/dr = n gn_r + t gt_r + a t t^T - b n t^T; df/dw = n gn_w + t gt_w; df/dDw = t gt_dw
+    r00 = nx * gnr_x - ny * gtr_x + a * ny * ny + b * nx * ny
+    r01 = nx * gnr_y - ny * gtr_y - (a * ny + b * nx) * nx
+    r10 = ny * gnr_x + nx * gtr_x - (a * nx - b * ny) * ny
+    r11 = ny * gnr_y + nx * gtr_y + a * nx * nx - b * ny * nx
+    w00, w01 = nx * gnw_x - ny * gtw_x, nx * gnw_y - ny * gtw_y
+    w10, w11 = ny * gnw_x + nx * gtw_x, ny * gnw_y + nx * gtw_y
+    d00, d01, d10, d11 = -ny * gtd_x, -ny * gtd_y, nx * gtd_x, nx * gtd_y
+    # chain rule: r = X - c, w = v_c + omega J r - V, Delta w = Delta c + Delta theta J r - Delta X;
+    # (A J) = [A_01, -A_00; A_11, -A_10]
+    x00 = r00 + omega * w01 + d_theta * d01 - d00
+    x01 = r01 - omega * w00 - d_theta * d00 - d01
+    x10 = r10 + omega * w11 + d_theta * d11 - d10
+    x11 = r11 - omega * w10 - d_theta * d10 - d11
+    jrx, jry = -ry, rx                              # J r
+    p0, p1 = d00 * jrx + d01 * jry, d10 * jrx + d11 * jry          # d f / d theta
+    o0, o1 = w00 * jrx + w01 * jry, w10 * jrx + w11 * jry          # d f / d omega
+    m = len(X)
+    dfdX = np.stack([x00, x01, x10, x11], axis=1).reshape(m, 2, 2)
+    dfdV = -np.stack([w00, w01, w10, w11], axis=1).reshape(m, 2, 2)
+    dfdpose = np.stack([-x00, -x01, p0, -x10, -x11, p1], axis=1).reshape(m, 2, 3)
+    dfdtwist = np.stack([w00, w01, o0, w10, w11, o1], axis=1).reshape(m, 2, 3)
+    # moment M = r x f: dM/dX = (f_y, -f_x) + (J r)^T df/dX, and likewise for the other variables
+    mx0, mx1 = fy + jrx * x00 + jry * x10, -fx + jrx * x01 + jry * x11
+    mv0, mv1 = -(jrx * w00 + jry * w10), -(jrx * w01 + jry * w11)
+    dWdX = -np.stack([x00, x01, x10, x11, mx0, mx1], axis=1).reshape(m, 3, 2)
+    dWdV = np.stack([w00, w01, w10, w11, -mv0, -mv1], axis=1).reshape(m, 3, 2)
+    mp = np.array([-mx0.sum(), -mx1.sum(), (jrx * p0 + jry * p1).sum()])
+    mt = np.array([(jrx * w00 + jry * w10).sum(), (jrx * w01 + jry * w11).sum(), (jrx * o0 + jry * o1).sum()])
+    dWdpose = -np.vstack([dfdpose.sum(axis=0), mp])
+    dWdtwist = -np.vstack([dfdtwist.sum(axis=0), mt])
+    return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, dfdpose, dfdtwist,
+                         dWdX, dWdV, dWdpose, dWdtwist, natural)

@@ -57,25 +57,75 @@ def candidate_nodes(positions: np.ndarray, centre, radius: float, margin: float)
 def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, u_free: np.ndarray,
                     X0: np.ndarray, X_prev: np.ndarray, velocity_gain: float, velocity_offset: np.ndarray,
                     state: ContactState, pose_prev, disc: DiscUnknowns, u_guess: Optional[np.ndarray] = None,
-                    tol: float = 1e-13, max_iter: int = 40) -> InterfaceSolution:
-    """Solve ``u = u_free + G f(u, z)`` and the disc equations for m candidate nodes by Newton's method.
+                    tol: float = 1e-12, max_iter: int = 40, max_rounds: int = 8) -> InterfaceSolution:
+    """Solve ``u = u_free + G f(u, z)`` and the disc equations for m candidate nodes.
 
     compliance : (2m, 2m) G [m/N]; u_free : (m, 2) [m]; X0 : (m, 2) undeformed positions [m];
     X_prev : (m, 2) positions at the step start [m]; node velocities are V = velocity_gain u + velocity_offset
     (velocity_gain [1/s], offset (m, 2) [m/s], both zero in statics); state : ContactState at the step start;
     pose_prev : disc pose at the step start; tol : step-size tolerance on u [m] and z.
+
+    An active-set method: Newton's method with each node's contact, stick/slip mode and slip direction
+    frozen (a smooth problem), starting from the modes at the initial guess; then the modes are updated
+    from the solution, at most ``max_rounds`` times, until they agree with the contact and friction laws.
+    A node that still toggles is left in contact as frozen and sticking (see the comment below).
     """
-    m, k = len(X0), len(disc.z0)
+    args = (contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev, disc)
     u = (u_free if u_guess is None else u_guess).copy()
     z = np.array(disc.z0, float)
+    iterations = 0
+    # start from the modes of the step start (they rarely change within a step), plus the nodes that
+    # penetrate at the initial guess, which start sticking
+    pose = disc.pose0 + disc.P @ z
+    touching = state.active | (np.hypot(*(X0 + u - pose[:2]).T) < radius)
+    frozen = (touching, touching & ~(state.active & state.sliding),
+              np.where(state.active & state.sliding, np.sign(state.elongation), 0.0))
+    toggled = np.zeros(len(X0), bool)
+    for _ in range(max_rounds):
+        u, z, res, converged, its = _newton(*args, u, z, frozen, tol, max_iter)
+        iterations += its
+        if not converged:
+            break
+        natural = tuple(a.copy() for a in res.natural)
+        changed = (natural[0] != frozen[0]) | (natural[1] != frozen[1]) | (natural[2] != frozen[2])
+        if not changed.any():
+            return InterfaceSolution(u, z, res, iterations)
+        if np.all(toggled[changed]):
+            # The laws jump there (the damper term at contact entry; mu_s > mu_k at breakaway), so this step
+            # has no exact solution. Keep contact as frozen and let the node stick: an elastic spring force
+            # a little above mu_s F_N for one step, never a slip against the relative motion, which would
+            # create energy. The next step starts from this state and slips if it must.
+            natural[0][changed] = frozen[0][changed]
+            natural[1][changed] = natural[0][changed]
+            u, z, res, converged, its = _newton(*args, u, z, natural, tol, max_iter)
+            iterations += its
+            if converged:
+                return InterfaceSolution(u, z, res, iterations)
+            break
+        toggled |= changed
+        frozen = natural
+    raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations, "
+                           f"{len(X0)} candidate nodes, {int(res.state.active.sum())} in contact)")
+
+
+def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev,
+            disc, u, z, frozen, tol, max_iter):
+    """Damped Newton iteration; returns (u, z, result, converged, iterations).
+
+    Convergence: a correction below ``tol``, or in the quadratic regime a correction whose square over the
+    previous one (the error it leaves) is below ``tol``; the final evaluation then skips the Jacobians.
+    """
+    m, k = len(X0), len(disc.z0)
     eye = np.eye(2 * m)
+    diag = np.arange(m)
     force_scale = 1.0 / max(float(np.mean(np.diag(compliance))), 1e-300)   # [N/m]: R_u -> a force
-    merit_prev, step, alpha = np.inf, None, 1.0
+    merit_prev, step, alpha, size_prev, final = np.inf, None, 1.0, None, False
     for iteration in range(1, max_iter + 1):
-        pose = disc.pose0 + disc.P @ z
-        twist = disc.twist0 + disc.T @ z
-        res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev, pose, twist,
-                               pose_prev, state)
+        res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev,
+                               disc.pose0 + disc.P @ z, disc.twist0 + disc.T @ z, pose_prev, state, frozen,
+                               derivatives=not final)
+        if final:
+            return u, z, res, True, iteration
         r_u = u.ravel() - u_free.ravel() - compliance @ res.force.ravel()
         if k:
             dW_du = (res.dWdX + velocity_gain * res.dWdV).transpose(1, 0, 2).reshape(3, 2 * m)
@@ -84,19 +134,16 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
         else:
             r_z = np.zeros(0)
         merit = float(np.sum((force_scale * r_u) ** 2) + np.sum(r_z**2))
-        # backtracking: the active set makes the residual only piecewise smooth, so a full step can cycle
-        if merit > merit_prev and alpha > 1.0 / 64 and step is not None:
+        # backtracking: the laws are only piecewise smooth, so a full step can overshoot a kink
+        if merit > merit_prev and alpha > 1.0 / 64:
             alpha *= 0.5
             u = u - alpha * step[:2 * m].reshape(m, 2)
             z = z - alpha * step[2 * m:]
             continue
-        if step is not None and np.max(np.abs(alpha * step), initial=0.0) < tol:
-            return InterfaceSolution(u, z, res, iteration)
         merit_prev, alpha = merit, 1.0
-        d_u = res.dfdX + velocity_gain * res.dfdV                       # (m, 2, 2), block diagonal
         du_full = np.zeros((m, 2, m, 2))
-        du_full[np.arange(m), :, np.arange(m), :] = d_u
-        jac = np.zeros((2 * m + k, 2 * m + k))
+        du_full[diag, :, diag, :] = res.dfdX + velocity_gain * res.dfdV   # block diagonal
+        jac = np.empty((2 * m + k, 2 * m + k))
         jac[:2 * m, :2 * m] = eye - compliance @ du_full.reshape(2 * m, 2 * m)
         if k:
             d_z = (res.dfdpose @ disc.P + res.dfdtwist @ disc.T).reshape(2 * m, k)
@@ -110,5 +157,7 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
                                    f"({int(res.state.active.sum())} of {m} candidate nodes in contact)") from None
         u = u + step[:2 * m].reshape(m, 2)
         z = z + step[2 * m:]
-    raise ConvergenceError(f"contact interface did not converge in {max_iter} Newton iterations "
-                           f"(last correction {np.max(np.abs(alpha * step)):.3e}, {m} candidate nodes)")
+        size = float(np.max(np.abs(step), initial=0.0))
+        final = size < tol or (size_prev is not None and size < 1e-6 and size * size / size_prev < tol)
+        size_prev = size
+    return u, z, res, False, max_iter

@@ -91,7 +91,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
             u_free_all = u_top - (op.compliance[:, cols] @ f_top[cand].ravel()).reshape(n_top, 2)
             disc = DiscUnknowns(pose0, twist0, P, np.zeros((3, 1)), vertical_balance(load), np.array([y]))
             sol = solve_interface(contact, radius, op.compliance[np.ix_(cols, cols)], u_free, top0[cand],
-                                  X_prev[cand], 0.0, 0.0, state.take(cand), pose_prev, disc, u_top[cand])
+                                  X_prev[cand], 0.0, 0.0, state.take(cand), pose_prev, disc, u_top[cand], tol=1e-15)
             y_new = sol.z[0]
             u_all = u_free_all + (op.compliance[:, cols] @ sol.contact.force.ravel()).reshape(n_top, 2)
             pos = top0 + u_all
@@ -119,7 +119,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         normal[cand], tangential[cand] = sol.contact.normal, sol.contact.tangential
         wrench, spring_energy = sol.contact.wrench, sol.contact.spring_energy
         if abs(wrench[1] - weight) > 1e-8 * weight + 1e-12:
-            raise ConvergenceError(f"static solve missed vertical equilibrium: {wrench[1]:.6g} N vs {weight:.6g} N")
+            raise ConvergenceError(f"static solve missed vertical equilibrium: {wrench[1]:.12g} N vs {weight:.12g} N")
     uy = u[model.top_dofs[:, 1]]
     return StaticSolution(weight, np.array([x, y, 0.0]), u, state, normal, tangential, wrench, float(residual),
                           float(max(-uy.min(), 0.0)), p.thickness + radius - y, int(state.active.sum()),

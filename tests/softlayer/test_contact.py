@@ -38,7 +38,7 @@ def test_normal_force_is_compression_only_and_damped():
     closing = _eval(X, V=[[0.0, 0.01]])                                   # node moving up into the disc
     assert closing.normal[0] == pytest.approx(P.k_normal * 1e-4 + P.r_normal * 0.01)
     opening = _eval(X, V=[[0.0, -1000.0]])                                # fast separation: no adhesion
-    assert opening.normal[0] == 0.0 and opening.state.active[0]
+    assert opening.normal[0] == 0.0 and not opening.state.active[0]
 
 
 def _slide(slip_per_step, steps, start_state=None):

@@ -1,0 +1,35 @@
+"""Master algorithms: configs (dataclasses), algorithm classes and the name registry."""
+from .base import Algorithm, FixedStepAlgorithm, RejectedStep, StepLog
+from .coupling import NS_PER_S, Coupling, to_ns, to_seconds
+from .energy import EnergyConfig, EnergyConserving
+from .gauss_seidel import GaussSeidel, GaussSeidelConfig
+from .iterative import Iterative, IterativeConfig
+from .jacobi import Jacobi, JacobiConfig
+
+#: algorithm name -> (config class, algorithm class)
+ALGORITHMS: dict[str, tuple[type, type[Algorithm]]] = {
+    JacobiConfig.name: (JacobiConfig, Jacobi),
+    GaussSeidelConfig.name: (GaussSeidelConfig, GaussSeidel),
+    EnergyConfig.name: (EnergyConfig, EnergyConserving),
+    IterativeConfig.name: (IterativeConfig, Iterative),
+}
+
+__all__ = [
+    "ALGORITHMS",
+    "NS_PER_S",
+    "Algorithm",
+    "Coupling",
+    "EnergyConfig",
+    "EnergyConserving",
+    "FixedStepAlgorithm",
+    "GaussSeidel",
+    "GaussSeidelConfig",
+    "Iterative",
+    "IterativeConfig",
+    "Jacobi",
+    "JacobiConfig",
+    "RejectedStep",
+    "StepLog",
+    "to_ns",
+    "to_seconds",
+]

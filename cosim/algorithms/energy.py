@@ -1,0 +1,142 @@
+"""Energy-conservation-based adaptive master: libcosim's ECCO step control plus step rejection.
+
+Sadjina et al. 2017, "Energy conservation and power bonds in co-simulations: non-iterative adaptive step
+size control and error estimation", and Sadjina & Pedersen 2020. Over a macro step t_k -> t_k+1 with
+inputs u held at their t_k values, the two sides of a power bond see the powers
+
+    P_effort = y_effort(t_k+1) * u_effort(t_k),    P_flow = y_flow(t_k+1) * u_flow(t_k)   [W]
+
+(the effort side outputs the effort and receives the flow, the flow side the reverse). The bond's energy
+residual is dE = h |P_effort - P_flow| [J], its energy level E = h max(|P_effort|, |P_flow|) [J], and the
+step error is the RMS over bonds of dE / (abs_tolerance + rel_tolerance E).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .base import Algorithm, check_positive
+from .coupling import NS_PER_S, to_ns
+
+__all__ = ["EnergyConfig", "EnergyConserving"]
+
+
+@dataclass(frozen=True)
+class EnergyConfig:
+    """Parameters of the energy-residual step control (defaults as in libcosim's ECCO tests).
+
+    step_size : float — initial macro step [s]
+    min_step_size, max_step_size : float — step bounds [s]
+    abs_tolerance : float — absolute energy-residual tolerance per bond and step [J]
+    rel_tolerance : float — relative tolerance on the bond's energy level [-]
+    safety_factor : float — in (0, 1] [-]
+    min_change_rate, max_change_rate : float — bounds of the step-size ratio per accepted step [-]
+    p_gain, i_gain : float — PI-controller exponents [-]
+    reject : bool — redo a step whose error exceeds 1 from the saved FMU states (needs canGetAndSetFMUstate)
+    """
+
+    step_size: float = 1e-3
+    min_step_size: float = 1e-6
+    max_step_size: float = 1e-1
+    abs_tolerance: float = 1e-4
+    rel_tolerance: float = 1e-4
+    safety_factor: float = 0.8
+    min_change_rate: float = 0.2
+    max_change_rate: float = 1.5
+    p_gain: float = 0.2
+    i_gain: float = 0.15
+    reject: bool = True
+    name: ClassVar[str] = "energy"
+
+    def __post_init__(self):
+        check_positive("min_step_size", self.min_step_size)
+        if not self.min_step_size <= self.step_size <= self.max_step_size:
+            raise ValueError(f"step_size must be in [min_step_size, max_step_size] = "
+                             f"[{self.min_step_size}, {self.max_step_size}] s, got {self.step_size}")
+        if self.abs_tolerance < 0 or self.rel_tolerance < 0 or self.abs_tolerance + self.rel_tolerance <= 0:
+            raise ValueError(f"abs_tolerance [J] and rel_tolerance must be >= 0 and not both 0, got "
+                             f"{self.abs_tolerance}, {self.rel_tolerance}")
+        if not 0 < self.safety_factor <= 1:
+            raise ValueError(f"safety_factor must be in (0, 1], got {self.safety_factor}")
+        if not 0 < self.min_change_rate <= 1 <= self.max_change_rate:
+            raise ValueError(f"min_change_rate must be in (0, 1] and max_change_rate >= 1, got "
+                             f"{self.min_change_rate}, {self.max_change_rate}")
+        if self.p_gain < 0 or self.i_gain < 0:
+            raise ValueError(f"p_gain and i_gain must be >= 0, got {self.p_gain}, {self.i_gain}")
+
+
+class EnergyConserving(Algorithm):
+    """Jacobi steps with the step size chosen from the power-bond energy residual.
+
+    After each step the error eps (module docstring) is computed. Accepted steps update the step size as
+    libcosim's ECCO: ``h <- clamp(h * clamp(safety eps^-(i+p) eps_prev^p, min_rate, max_rate), h_min, h_max)``,
+    unchanged while eps or eps_prev is 0. Unlike ECCO, a step with eps > 1 (and h > h_min) is rejected: all
+    FMU states and outputs are restored to t_k and the step is redone with ``h * clamp(safety / eps,
+    min_change_rate, safety)``; a step at min_step_size is accepted whatever its error. A step cut short
+    to land on an output time does not update the controller.
+    Differences from ECCO: one normalised residual per bond combined as RMS (ECCO sums the powers of all
+    bonds), and |P| instead of signed P in the energy level.
+    """
+
+    config_type = EnergyConfig
+
+    def start(self, start_ns: int) -> None:
+        super().start(start_ns)
+        cfg = self.config
+        self.h = to_ns(cfg.step_size)
+        self.h_min, self.h_max = max(1, to_ns(cfg.min_step_size)), to_ns(cfg.max_step_size)
+        self.prev = 0.0
+        if cfg.reject:
+            self.c.require_states(cfg.name)
+
+    def error(self, p_effort: np.ndarray, p_flow: np.ndarray, h_ns: int) -> float:
+        """Normalised energy-residual error of a step of ``h_ns`` with bond powers ``p_effort, p_flow``."""
+        if not len(p_effort):
+            return 0.0
+        h = h_ns / NS_PER_S
+        residual = h * np.abs(p_effort - p_flow)
+        level = h * np.maximum(np.abs(p_effort), np.abs(p_flow))
+        tolerance = np.maximum(self.config.abs_tolerance + self.config.rel_tolerance * level, 1e-300)
+        eps = residual / tolerance
+        return float(np.sqrt(np.mean(eps**2)))
+
+    def _next_step(self, h_ns: int, eps: float) -> int:
+        cfg = self.config
+        if self.prev == 0.0 or eps == 0.0:
+            self.prev = eps
+            return h_ns
+        gain = cfg.safety_factor * eps ** -(cfg.i_gain + cfg.p_gain) * self.prev**cfg.p_gain
+        self.prev = eps
+        gain = min(max(gain, cfg.min_change_rate), cfg.max_change_rate)
+        return min(max(int(gain * h_ns), self.h_min), self.h_max)
+
+    def step(self, t_ns: int, limit_ns: int) -> int:
+        c, cfg = self.c, self.config
+        while True:
+            h_ns = min(self.h, limit_ns)
+            y0 = c.y.copy()
+            if cfg.reject:
+                states = c.save()
+            u = c.gather()
+            for i in range(len(c.instances)):
+                c.set_inputs(i)
+                c.do_step(i, t_ns, h_ns)
+                c.get_outputs(i)
+            p_effort, p_flow = c.bond_powers(u, c.y)
+            eps = self.error(p_effort, p_flow, h_ns)
+            if cfg.reject:
+                if eps > 1.0 and h_ns > self.h_min:
+                    c.restore(states, t_ns)
+                    c.free(states)
+                    c.y[:] = y0
+                    self.log.reject(t_ns, h_ns, eps)
+                    factor = min(max(cfg.safety_factor / eps, cfg.min_change_rate), cfg.safety_factor)
+                    self.h = max(self.h_min, int(h_ns * factor))
+                    continue
+                c.free(states)
+            self.log.accept(t_ns, h_ns, u, y0, c.y)
+            if h_ns == self.h:
+                self.h = self._next_step(h_ns, eps)
+            return h_ns

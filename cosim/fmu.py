@@ -1,0 +1,350 @@
+"""The choke point for FMI calls: one FMI 2.0 co-simulation instance driven through fmpy.
+
+Every FMI call of the master goes through :class:`FmuInstance`. Each call is logged at debug level on the
+``cosim.fmu`` logger, an error status raises :class:`FmuCallError` naming the instance, the call and the
+simulation time, and the FMU's own log messages are forwarded to Python logging (logger
+``cosim.fmu.<instance>``). Real values are exchanged through precomputed value-reference arrays
+(:class:`RealRefs`), so a get or set costs one ctypes call and no Python-level conversion.
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+import shutil
+import tempfile
+import weakref
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import fmpy
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2FMUstate,
+    fmi2Real,
+    fmi2ValueReference,
+)
+from fmpy.model_description import ModelDescription, ModelVariable
+
+__all__ = ["FmuCallError", "FmuInstance", "RealRefs", "variable_unit"]
+
+_log = logging.getLogger("cosim.fmu")
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+_LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal")
+_LEVEL = (logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL, logging.INFO)
+
+
+# fmpy's native logger proxy keeps one Python callback for the whole process, so a single callback
+# dispatches the FMUs' messages by instance name.
+_BY_NAME: "weakref.WeakValueDictionary[str, FmuInstance]" = weakref.WeakValueDictionary()
+_CALLBACKS: list[fmi2CallbackFunctions] = []
+
+
+def _fmu_logger(env, instance, status, category, message) -> None:
+    name = instance.decode("utf-8", "replace") if instance else "?"
+    text = message.decode("utf-8", "replace") if message else ""
+    level = _LEVEL[status] if 0 <= status < len(_LEVEL) else logging.ERROR
+    target = _BY_NAME.get(name)
+    if target is not None and status > 0:
+        target._messages.append(text)
+    logging.getLogger(f"cosim.fmu.{name}").log(level, "%s", text)
+
+
+def _callbacks() -> fmi2CallbackFunctions:
+    """The process-wide FMI callback structure (logger forwarding to Python logging, calloc/free)."""
+    if not _CALLBACKS:
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(_fmu_logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        try:  # native proxy that formats printf-style arguments before calling back into Python
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(callbacks))
+        except Exception:  # pragma: no cover - proxy library missing on this platform
+            pass
+        _CALLBACKS.append(callbacks)
+    return _CALLBACKS[0]
+
+
+class FmuCallError(RuntimeError):
+    """An FMI call returned an error status (or the FMU could not be loaded).
+
+    Attributes
+    ----------
+    instance : str — FMU instance name
+    call : str — FMI function, e.g. ``"fmi2DoStep"``
+    time : float — simulation time of the call [s]
+    status : int | None — FMI status code (3 = error, 4 = fatal), None where no status applies
+    """
+
+    def __init__(self, instance: str, call: str, time: float, status: int | None, detail: str = ""):
+        label = _STATUS[status] if status is not None and 0 <= status < len(_STATUS) else "failed"
+        message = f"FMU instance '{instance}': {call} returned {label} at t = {time:.9g} s"
+        super().__init__(message + (f": {detail}" if detail else ""))
+        self.instance, self.call, self.time, self.status = instance, call, time, status
+
+
+@dataclass(frozen=True, eq=False)
+class RealRefs:
+    """Precomputed value references of some Real variables of one instance, with a reusable value buffer.
+
+    Attributes
+    ----------
+    names : tuple[str, ...] — variable names, in buffer order
+    vr : ctypes array — value references
+    buffer : ctypes array — value buffer the FMU writes to / reads from
+    values : numpy.ndarray — float64 view of ``buffer`` (overwritten by the next get)
+    """
+
+    names: tuple[str, ...]
+    vr: Any
+    buffer: Any
+    values: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+def variable_unit(variable: ModelVariable) -> str | None:
+    """Unit of a model variable: its own ``unit`` or the unit of its declared type (None if neither)."""
+    if variable.unit:
+        return variable.unit
+    declared = variable.declaredType
+    return declared.unit if declared is not None and declared.unit else None
+
+
+class FmuInstance:
+    """One instantiated FMI 2.0 co-simulation FMU; every FMI call of the master goes through here.
+
+    Parameters
+    ----------
+    path : str | Path — the .fmu file
+    name : str — instance name (used in log records and errors)
+    model_description : ModelDescription | None — already-read description (read from ``path`` if None)
+
+    The FMU is extracted to a private temporary directory (removed by :meth:`close`) and instantiated.
+    Whether FMI calls are logged is decided at construction: enable debug logging on ``cosim.fmu``
+    before creating the instance to see them. FMU log messages are routed by instance name, so instance
+    names should be unique within the process.
+    """
+
+    def __init__(self, path: str | Path, name: str, model_description: ModelDescription | None = None):
+        self.name = name
+        self.path = Path(path)
+        self.time = 0.0  # time of the latest call [s], for error messages
+        self.model_description = model_description or fmpy.read_model_description(str(self.path))
+        md = self.model_description
+        if md.coSimulation is None:
+            raise FmuCallError(name, "load", 0.0, None, f"{self.path} is not a co-simulation FMU")
+        self.variables: dict[str, ModelVariable] = {v.name: v for v in md.modelVariables}
+        self.units: dict[str, str | None] = {n: variable_unit(v) for n, v in self.variables.items()}
+        self._messages: deque[str] = deque(maxlen=8)  # latest warning/error messages from the FMU
+        self._fmu_log = logging.getLogger(f"cosim.fmu.{name}")
+        self._debug = _log.isEnabledFor(logging.DEBUG)
+        self._unzip = tempfile.mkdtemp(prefix=f"cosim_{name}_")
+        _BY_NAME[name] = self
+        self._slave: FMU2Slave | None = None
+        try:
+            fmpy.extract(str(self.path), unzipdir=self._unzip)
+            self._slave = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=self._unzip,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=name,
+                fmiCallLogger=(lambda msg: _log.debug("[%s] %s", name, msg)) if self._debug else None,
+            )
+            self._call("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=_callbacks()))
+            self._enable_logging()
+        except Exception as exc:
+            if self._slave is not None:
+                try:
+                    self._slave.freeLibrary()
+                except Exception:  # pragma: no cover
+                    pass
+                self._slave = None
+            self._cleanup()
+            if isinstance(exc, FmuCallError):
+                raise
+            raise FmuCallError(name, "load", 0.0, None, f"{self.path}: {exc}") from exc
+        self._component = self._slave.component
+        # hot path: the raw ctypes functions (status checked here), skipping fmpy's per-call wrapper
+        functions = self._slave._functions
+        self._get_real = functions["fmi2GetReal"]
+        self._set_real = functions["fmi2SetReal"]
+        self._do_step = functions["fmi2DoStep"]
+
+    # -- logging and errors -------------------------------------------------------------------------------
+    def _enable_logging(self) -> None:
+        """All FMU log categories when ``cosim.fmu.<instance>`` logs debug, else only the standard
+        warning/error categories (pythonfmu, like many FMUs, forwards nothing until this is called)."""
+        declared = [c.name for c in getattr(self.model_description, "logCategories", []) or []]
+        if self._fmu_log.isEnabledFor(logging.DEBUG):
+            wanted = []
+        else:
+            wanted = [c for c in declared if c in _LOG_CATEGORIES]
+            if not wanted:
+                return
+        categories = (ctypes.c_char_p * len(wanted))(*(c.encode() for c in wanted))
+        self._call("fmi2SetDebugLogging", self._slave.fmi2SetDebugLogging, self._slave.component, 1,
+                   len(wanted), categories if wanted else None)
+
+    def _error(self, call: str, status: int) -> FmuCallError:
+        detail = "; ".join(self._messages)
+        self._messages.clear()
+        return FmuCallError(self.name, call, self.time, status, detail)
+
+    def _call(self, call: str, fn, *args):
+        """Slow-path call through fmpy (which raises FMICallException on status > warning)."""
+        if self._debug:
+            _log.debug("%s.%s%s at t = %.9g s", self.name, call, args if args else "()", self.time)
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise self._error(call, exc.status) from None
+
+    # -- variables ----------------------------------------------------------------------------------------
+    def variable(self, name: str) -> ModelVariable:
+        """Model variable ``name``; KeyError naming the instance if it does not exist."""
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"FMU instance '{self.name}' has no variable '{name}'") from None
+
+    def real_refs(self, names: Sequence[str]) -> RealRefs:
+        """Precompute value references and a buffer for the Real variables ``names``."""
+        for n in names:
+            if self.variable(n).type != "Real":
+                raise TypeError(f"variable '{self.name}.{n}' is {self.variables[n].type}, not Real")
+        n = len(names)
+        buffer = (fmi2Real * n)()
+        values = np.ctypeslib.as_array(buffer) if n else np.zeros(0)
+        vr = (fmi2ValueReference * n)(*(self.variables[k].valueReference for k in names))
+        return RealRefs(tuple(names), vr, buffer, values)
+
+    def get_real(self, refs: RealRefs) -> np.ndarray:
+        """Read the variables of ``refs``; returns ``refs.values`` (a view, overwritten by the next get)."""
+        n = len(refs.names)
+        if n:
+            if self._debug:
+                _log.debug("%s.fmi2GetReal(%s) at t = %.9g s", self.name, refs.names, self.time)
+            status = self._get_real(self._component, refs.vr, n, refs.buffer)
+            if status > 1:
+                raise self._error("fmi2GetReal", status)
+        return refs.values
+
+    def set_real(self, refs: RealRefs, values: np.ndarray | Sequence[float]) -> None:
+        """Write ``values`` (one per variable of ``refs``, in order) to the FMU."""
+        n = len(refs.names)
+        if n:
+            refs.values[:] = values
+            if self._debug:
+                _log.debug("%s.fmi2SetReal(%s, %s) at t = %.9g s", self.name, refs.names, refs.values, self.time)
+            status = self._set_real(self._component, refs.vr, n, refs.buffer)
+            if status > 1:
+                raise self._error("fmi2SetReal", status)
+
+    def set_values(self, values: dict[str, Any]) -> None:
+        """Set variables of any type by name (parameters, start values); slow path, not for stepping."""
+        groups: dict[str, tuple[list[int], list[Any]]] = {}
+        for name, value in values.items():
+            v = self.variable(name)
+            kind = {"Enumeration": "Integer"}.get(v.type, v.type)
+            refs, vals = groups.setdefault(kind, ([], []))
+            refs.append(v.valueReference)
+            vals.append(value)
+        setters = {"Real": self._slave.setReal, "Integer": self._slave.setInteger,
+                   "Boolean": self._slave.setBoolean, "String": self._slave.setString}
+        for kind, (refs, vals) in groups.items():
+            self._call(f"fmi2Set{kind}", setters[kind], refs, vals)
+
+    def get_values(self, names: Iterable[str]) -> dict[str, Any]:
+        """Read variables of any type by name; slow path, not for stepping."""
+        getters = {"Real": self._slave.getReal, "Integer": self._slave.getInteger,
+                   "Boolean": self._slave.getBoolean, "String": self._slave.getString,
+                   "Enumeration": self._slave.getInteger}
+        out = {}
+        for name in names:
+            v = self.variable(name)
+            out[name] = self._call(f"fmi2Get{v.type}", getters[v.type], [v.valueReference])[0]
+        return out
+
+    # -- life cycle ---------------------------------------------------------------------------------------
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        """fmi2SetupExperiment with start time [s], optional stop time [s] and relative tolerance [-]."""
+        self.time = start_time
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, tolerance, start_time, stop_time)
+
+    def enter_initialization_mode(self) -> None:
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+
+    def exit_initialization_mode(self) -> None:
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def do_step(self, time: float, step_size: float) -> None:
+        """fmi2DoStep from communication point ``time`` [s] over ``step_size`` [s]."""
+        self.time = time
+        if self._debug:
+            _log.debug("%s.fmi2DoStep(%.17g, %.17g)", self.name, time, step_size)
+        status = self._do_step(self._component, time, step_size, 1)
+        if status > 1:
+            raise self._error("fmi2DoStep", status)
+        self.time = time + step_size
+
+    @property
+    def can_handle_state(self) -> bool:
+        """Whether the FMU supports fmi2GetFMUstate / fmi2SetFMUstate."""
+        return bool(self.model_description.coSimulation.canGetAndSetFMUstate)
+
+    def get_state(self) -> fmi2FMUstate:
+        """Snapshot of the FMU state (free it with :meth:`free_state`)."""
+        state = fmi2FMUstate()
+        self._call("fmi2GetFMUstate", self._slave.fmi2GetFMUstate, self._component, ctypes.byref(state))
+        return state
+
+    def set_state(self, state: fmi2FMUstate, time: float | None = None) -> None:
+        """Restore a snapshot taken with :meth:`get_state`; ``time`` [s] is the snapshot's time."""
+        if time is not None:
+            self.time = time
+        self._call("fmi2SetFMUstate", self._slave.fmi2SetFMUstate, self._component, state)
+
+    def free_state(self, state: fmi2FMUstate) -> None:
+        self._call("fmi2FreeFMUstate", self._slave.fmi2FreeFMUstate, self._component, ctypes.byref(state))
+
+    def reset(self) -> None:
+        """fmi2Reset: back to the instantiated state (parameters must be set again)."""
+        self.time = 0.0
+        self._call("fmi2Reset", self._slave.reset)
+
+    def terminate(self) -> None:
+        self._call("fmi2Terminate", self._slave.terminate)
+
+    def close(self) -> None:
+        """Free the instance and the library and delete the extracted files (idempotent, never raises)."""
+        if self._slave is not None:
+            try:
+                self._slave.freeInstance()
+            except Exception as exc:  # pragma: no cover - a broken FMU must not block cleanup
+                _log.warning("freeing FMU instance '%s' failed: %s", self.name, exc)
+            self._slave = None
+        self._cleanup()
+
+    def _cleanup(self) -> None:
+        shutil.rmtree(self._unzip, ignore_errors=True)
+
+    def __enter__(self) -> "FmuInstance":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"FmuInstance({self.name!r}, {self.path.name!r})"

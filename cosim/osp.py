@@ -1,0 +1,204 @@
+"""Read a :class:`~cosim.system.System` from an OSP-IS ``OspSystemStructure.xml`` (libcosim's format).
+
+Read like libcosim does: ``<Simulator name source>`` with ``<InitialValues>``, ``<VariableConnection>``
+(two variables, oriented output -> input by their causality) and ``<VariableGroupConnection>`` (two variable
+groups of the simulators' ``<modelName>_OspModelDescription.xml``, looked up next to the FMU, then next to the
+configuration file; nested groups are paired in order, then their variables in order, each pair oriented
+by causality). A group connection between two *ports* — groups holding one effort group (Force, Torque,
+Voltage, Pressure) and one flow group (LinearVelocity, AngularVelocity, Current, VolumeFlowRate) — also
+declares power bonds, one per vector component, named by the connection's ``powerBond`` attribute, else
+by the group name when both ends share it, else ``simA.groupA-simB.groupB`` (``[i]`` appended for vector
+ports). Two ``<VariableConnection>`` with the same ``powerBond`` attribute also form a bond (effort and flow
+told apart by their units).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .ssp import _child, _children, _local, _parse, _resolve, _value
+from .system import Connection, DefaultExperiment, System, SystemDefinitionError, VariableRef, bond_role
+
+__all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "VariableGroup", "read_osp", "read_osp_model_description"]
+
+_log = logging.getLogger("cosim.osp")
+EFFORT_GROUPS = frozenset({"Force", "Torque", "Voltage", "Pressure"})
+FLOW_GROUPS = frozenset({"LinearVelocity", "AngularVelocity", "Current", "VolumeFlowRate"})
+
+
+@dataclass
+class VariableGroup:
+    """An OSP-IS variable group: ``type`` (element tag), ``name``, its variables and nested groups."""
+
+    type: str
+    name: str
+    variables: list[str] = field(default_factory=list)
+    groups: list["VariableGroup"] = field(default_factory=list)
+
+    def find(self, name: str) -> "VariableGroup | None":
+        """This group or a nested one named ``name``."""
+        if self.name == name:
+            return self
+        for g in self.groups:
+            found = g.find(name)
+            if found is not None:
+                return found
+        return None
+
+
+def _group(element) -> VariableGroup:
+    group = VariableGroup(_local(element.tag), element.get("name", ""))
+    for child in element:
+        if _local(child.tag) == "Variable":
+            group.variables.append(child.get("ref") or child.get("name"))
+        elif isinstance(child.tag, str):
+            group.groups.append(_group(child))
+    return group
+
+
+def read_osp_model_description(path: str | Path) -> list[VariableGroup]:
+    """Top-level variable groups of an ``OspModelDescription.xml``."""
+    groups = _child(_parse(Path(path)), "VariableGroups")
+    return [] if groups is None else [_group(g) for g in groups if isinstance(g.tag, str)]
+
+
+def _find_group(groups: list[VariableGroup], name: str, simulator: str) -> VariableGroup:
+    for g in groups:
+        found = g.find(name)
+        if found is not None:
+            return found
+    raise SystemDefinitionError(f"simulator '{simulator}' has no variable group '{name}'")
+
+
+def _oriented(system: System, a: VariableRef, b: VariableRef) -> Connection:
+    causality = system.variable(a).causality
+    if causality in ("output", "calculatedParameter"):
+        return system.connect(a, b)
+    return system.connect(b, a)
+
+
+def _connect_groups(system: System, sim_a: str, ga: VariableGroup, sim_b: str, gb: VariableGroup,
+                    pairs: list) -> None:
+    """Connect two groups as libcosim does; append (type, [connections]) per leaf group pair to ``pairs``."""
+    where = f"variable group connection {sim_a}.{ga.name} - {sim_b}.{gb.name}"
+    if ga.type != gb.type:
+        raise SystemDefinitionError(f"{where}: different group types {ga.type} and {gb.type}")
+    if len(ga.groups) != len(gb.groups) or len(ga.variables) != len(gb.variables):
+        raise SystemDefinitionError(f"{where}: the groups have different sizes")
+    for sub_a, sub_b in zip(ga.groups, gb.groups):
+        _connect_groups(system, sim_a, sub_a, sim_b, sub_b, pairs)
+    connections = [_oriented(system, VariableRef(sim_a, va), VariableRef(sim_b, vb))
+                   for va, vb in zip(ga.variables, gb.variables)]
+    pairs.append((ga.type, connections))
+
+
+def _declare_bonds(system: System, base_name: str, pairs: list) -> None:
+    efforts = [c for t, c in pairs if t in EFFORT_GROUPS]
+    flows = [c for t, c in pairs if t in FLOW_GROUPS]
+    if len(efforts) != 1 or len(flows) != 1 or len(efforts[0]) != len(flows[0]):
+        return  # not a port (e.g. a quasi-port or a generic group): plain connections only
+    n = len(efforts[0])
+    for i, (e, f) in enumerate(zip(efforts[0], flows[0])):
+        name = base_name if n == 1 else f"{base_name}[{i}]"
+        system.add_bond(name, (e.source, e.target), (f.source, f.target))
+
+
+def _bond_from_pair(system: System, name: str, pair: list[Connection]) -> None:
+    """Two VariableConnections with the same ``powerBond`` attribute: tell effort from flow by unit."""
+    if len(pair) != 2:
+        raise SystemDefinitionError(f"power bond '{name}': needs exactly two VariableConnections, got {len(pair)}")
+    roles = [bond_role(system.model_description(c.source.instance), system.variable(c.source))[0] for c in pair]
+    if roles.count("effort") == 1:
+        effort = pair[roles.index("effort")]
+    elif roles.count("flow") == 1:
+        effort = pair[1 - roles.index("flow")]
+    else:
+        raise SystemDefinitionError(f"power bond '{name}': cannot tell effort from flow by the units of "
+                                    f"{pair[0].source} and {pair[1].source}")
+    flow = pair[1] if effort is pair[0] else pair[0]
+    system.add_bond(name, (effort.source, effort.target), (flow.source, flow.target))
+
+
+def _osp_description(system: System, simulator: str, config_dir: Path) -> list[VariableGroup]:
+    fmu = system.components[simulator].fmu
+    file_name = f"{system.model_description(simulator).modelName}_OspModelDescription.xml"
+    for folder in (fmu.parent, config_dir):
+        if (folder / file_name).is_file():
+            return read_osp_model_description(folder / file_name)
+    raise SystemDefinitionError(f"simulator '{simulator}': {file_name} found neither in {fmu.parent} "
+                                f"nor in {config_dir}")
+
+
+def read_osp(path: str | Path) -> System:
+    """Read ``OspSystemStructure.xml`` (or a directory holding it) into a System (not yet validated).
+
+    The model descriptions of the FMUs are read to orient connections by causality.
+    ``StartTime``, ``EndTime`` and ``BaseStepSize`` [s] go to ``System.experiment``.
+    """
+    path = Path(path)
+    config = path / "OspSystemStructure.xml" if path.is_dir() else path
+    root = _parse(config)
+    if _local(root.tag) != "OspSystemStructure":
+        raise SystemDefinitionError(f"{config} is not an OspSystemStructure file (root <{_local(root.tag)}>)")
+    base = config.parent
+    system = System(config.parent.name or "osp")
+
+    def number(tag: str) -> float | None:
+        element = _child(root, tag)
+        return float(element.text) if element is not None and element.text else None
+
+    system.experiment = DefaultExperiment(number("StartTime") or 0.0, number("EndTime"), number("BaseStepSize"))
+    algorithm = _child(root, "Algorithm")
+    if algorithm is not None:
+        _log.info("%s requests algorithm %r; the master's configuration decides", config, algorithm.text)
+
+    for sim in _children(_child(root, "Simulators"), "Simulator"):
+        name = sim.get("name")
+        values = {}
+        for iv in _children(_child(sim, "InitialValues"), "InitialValue"):
+            typed = [c for c in iv if isinstance(c.tag, str)]
+            if not typed:
+                raise SystemDefinitionError(f"simulator '{name}': initial value '{iv.get('variable')}' is empty")
+            values[iv.get("variable")] = _value(typed[0])
+        if sim.get("stepSize") and system.experiment.step_size is not None \
+                and float(sim.get("stepSize")) != system.experiment.step_size:
+            _log.warning("simulator '%s': own stepSize (decimation) is ignored; all use the master's step", name)
+        system.add_component(name, _resolve(base, sim.get("source")), values)
+
+    connections = _child(root, "Connections")
+    bonded: dict[str, list[Connection]] = {}
+    for c in _children(connections, "VariableConnection"):
+        a, b = (_children(c, "Variable") + [None, None])[:2]
+        if a is None or b is None:
+            raise SystemDefinitionError("VariableConnection needs two <Variable> elements")
+        connection = _oriented(system, VariableRef(a.get("simulator"), a.get("name")),
+                               VariableRef(b.get("simulator"), b.get("name")))
+        if c.get("powerBond"):
+            bonded.setdefault(c.get("powerBond"), []).append(connection)
+    for name, pair in bonded.items():
+        _bond_from_pair(system, name, pair)
+    descriptions: dict[str, list[VariableGroup]] = {}
+    for c in _children(connections, "VariableGroupConnection"):
+        a, b = (_children(c, "VariableGroup") + [None, None])[:2]
+        if a is None or b is None:
+            raise SystemDefinitionError("VariableGroupConnection needs two <VariableGroup> elements")
+        groups = []
+        for end in (a, b):
+            sim = end.get("simulator")
+            if sim not in descriptions:
+                descriptions[sim] = _osp_description(system, sim, base)
+            groups.append(_find_group(descriptions[sim], end.get("name"), sim))
+        pairs: list = []
+        _connect_groups(system, a.get("simulator"), groups[0], b.get("simulator"), groups[1], pairs)
+        name = c.get("powerBond") or (a.get("name") if a.get("name") == b.get("name") else
+                                      f"{a.get('simulator')}.{a.get('name')}-{b.get('simulator')}.{b.get('name')}")
+        _declare_bonds(system, name, pairs)
+    for unsupported in ("SignalConnection", "SignalGroupConnection"):
+        if _children(connections, unsupported):
+            raise SystemDefinitionError(f"{unsupported} (OSP functions) is not supported")
+    functions = _child(root, "Functions")
+    if functions is not None and len(functions):
+        raise SystemDefinitionError("OSP functions are not supported")
+    _log.debug("read %s: %s", config, system)
+    return system

@@ -1,0 +1,144 @@
+"""The monolithic reference: layer, disc, controller and contact in one implicit BDF2 scheme.
+
+The layer's free DOFs, the disc pose (x, y, theta) and the contact interface are advanced together: the
+disc equations m q'' = wrench + weight + F_c join the contact Newton solve of ``softlayer`` as three more
+unknowns, with the same BDF2 coefficients as the layer. The physics code is the same as in the FMUs
+(``softlayer``, ``disc``, ``controller``); only the coupling differs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller import PDGains, RestToRestTrajectory, TrajectoryController
+from disc import DiscParameters, kinetic_energy, momenta
+from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+from softlayer.dynamics import LayerIntegrator
+from softlayer.interface import DiscUnknowns
+from softlayer.parameters import check_range
+
+__all__ = ["MonolithicReference", "SERIES_COLUMNS"]
+
+# columns recorded at every step (units in cosim/scenarios.py)
+SERIES_COLUMNS = ("t", "x", "y", "theta", "vx", "vy", "omega", "p_x", "p_y", "L_z", "F_c", "x_d", "contact_nodes",
+                  "contact_width", "max_deformation", "F_x", "F_y", "tau")
+
+
+class MonolithicReference:
+    """The whole system of the paper in one state vector.
+
+    Parameters
+    ----------
+    layer, contact : layer and interface parameters; disc : DiscParameters (mass [kg], radius [m]);
+    controller : TrajectoryController or None (None: no actuator force, as in Case 1)
+    """
+
+    def __init__(self, layer: LayerParameters = LayerParameters(), contact: ContactParameters = ContactParameters(),
+                 disc: DiscParameters = DiscParameters(), controller: TrajectoryController | None = None):
+        self.disc = disc
+        self.controller = controller
+        self.model = LayerModel(layer)
+        self.layer = LayerIntegrator(self.model, contact, disc.radius)
+        self.mass_matrix = np.diag([disc.mass, disc.mass, disc.inertia])
+        self.t = 0.0
+        self.q = np.zeros(3)
+        self.qd = np.zeros(3)
+        self.q_prev, self.qd_prev = self.q.copy(), self.qd.copy()
+        self.work = {"controller": 0.0, "gravity": 0.0}
+        self.wrench = np.zeros(3)
+        self.actuator_force = 0.0
+
+    # -- initial states ------------------------------------------------------------------------------
+    def start_at_equilibrium(self, x: float) -> None:
+        """Disc in static equilibrium at x [m] (Case 2): layer, contact springs and disc consistent."""
+        sol = solve_static(self.model, self.layer.contact, self.disc.radius, x, self.disc.weight)
+        self.layer.reset(sol.u, sol.state)
+        self.layer.normal, self.layer.tangential = sol.normal.copy(), sol.tangential.copy()
+        self.layer.spring_energy = sol.spring_energy
+        self._start(sol.pose, sol.wrench)
+
+    def start_touching(self, x: float) -> None:
+        """Disc at rest just touching the undeformed layer at x [m] (Case 1 release)."""
+        check_range("x", x, "m", ge=0, le=self.model.params.length)
+        self.layer.reset()
+        self._start(np.array([x, self.model.params.thickness + self.disc.radius, 0.0]), np.zeros(3))
+
+    def _start(self, pose, wrench) -> None:
+        self.t = 0.0
+        self.q, self.qd = np.array(pose, float), np.zeros(3)
+        self.q_prev, self.qd_prev = self.q.copy(), self.qd.copy()
+        self.y0 = self.q[1]
+        self.wrench = np.array(wrench, float)
+        self.work = {"controller": 0.0, "gravity": 0.0}
+        self.actuator_force = self._control(self.t, self.q[0], 0.0)[0]
+
+    def _control(self, t, x, v):
+        if self.controller is None:
+            return 0.0, np.nan, 0.0, 0.0
+        out = self.controller(t, x, v)
+        kp, kd = -np.array(self.controller.force_derivatives())
+        return out.force, out.x_d, kp, kd
+
+    def _reference_motion(self, t):
+        """(x_d [m], v_d [m/s], K39 [N/m], R40 [N s/m]) at time t [s]; zero gains without a controller."""
+        if self.controller is None:
+            return 0.0, 0.0, 0.0, 0.0
+        traj, gains = self.controller.trajectory, self.controller.gains
+        return float(traj.position(t)), float(traj.velocity(t)), gains.kp, gains.kd
+
+    # -- one step ------------------------------------------------------------------------------------
+    def step(self, h: float) -> None:
+        """Advance the whole system by h [s]."""
+        co = self.layer.coefficients(h)
+        bq = co.offset(self.q, self.q_prev)
+        bqd = co.offset(self.qd, self.qd_prev)
+        t_new = self.t + h
+        g = np.array([0.0, -self.disc.weight, 0.0])
+        e_x = np.array([1.0, 0.0, 0.0])
+        mass = self.mass_matrix
+
+        x_d, v_d, kp, kd = self._reference_motion(t_new)
+
+        def residual(z, wrench, dW_du, dW_dz):
+            qd = co.gain * z + bq
+            qdd = co.gain * qd + bqd
+            force = kp * (x_d - z[0]) + kd * (v_d - qd[0])      # eq. (17), the same law as controller.pd
+            r = mass @ qdd - wrench - g - force * e_x
+            j_zz = co.gain**2 * mass - dW_dz
+            j_zz[0, 0] += kp + kd * co.gain
+            return r, -dW_du, j_zz
+
+        guess = self.q + h * self.qd
+        disc = DiscUnknowns(np.zeros(3), bq, np.eye(3), co.gain * np.eye(3), residual, guess)
+        sol = self.layer.advance(h, disc, self.q)
+        q_new = sol.z
+        qd_new = co.gain * q_new + bq
+        force = self._control(t_new, q_new[0], qd_new[0])[0]
+        # Simpson's rule for the controller's work, with the mid-step velocity and force
+        v_mid = (q_new[0] - self.q[0]) / h
+        x_dm, v_dm, kp, kd = self._reference_motion(self.t + 0.5 * h)
+        f_mid = kp * (x_dm - 0.5 * (q_new[0] + self.q[0])) + kd * (v_dm - v_mid)
+        self.work["controller"] += h / 6.0 * (self.actuator_force * self.qd[0] + 4.0 * f_mid * v_mid
+                                              + force * qd_new[0])
+        self.work["gravity"] = -self.disc.weight * (q_new[1] - self.y0)
+        self.q_prev, self.qd_prev, self.q, self.qd, self.t = self.q, self.qd, q_new, qd_new, t_new
+        self.wrench = sol.contact.wrench.copy()
+        self.actuator_force = force
+
+    # -- records -------------------------------------------------------------------------------------
+    def record(self) -> tuple:
+        """One row of SERIES_COLUMNS (SI units)."""
+        p = momenta(self.disc, self.qd)
+        x_d = self._control(self.t, self.q[0], self.qd[0])[1]
+        lay = self.layer
+        return (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
+                lay.max_deformation, *self.wrench)
+
+    def energy(self) -> dict:
+        """Energy account [J] since the start: input work = stored change + dissipated + residual."""
+        lay = self.layer
+        kinetic = kinetic_energy(self.disc, self.qd) + lay.kinetic_energy
+        return {"input_work_J": self.work["controller"] + self.work["gravity"], "kinetic_J": kinetic,
+                "elastic_J": lay.elastic_energy, "springs_J": lay.spring_energy,
+                "dissipated_J": lay.dissipated_energy, **{f"dissipated_{k}_J": v for k, v in lay.dissipated.items()}}

@@ -1,0 +1,68 @@
+"""Controller.fmu (instance "controller"): the PD controller of ``controller/`` as a co-simulation slave.
+
+Inputs the measured flow and displacement of the actuator bond, ``actuator.x`` [m] and ``actuator.v``
+[m/s]; outputs the effort ``actuator.F`` [N] = F_c = kp (x_d - x) + kd (v_d - v) and the set points
+``x_d``, ``v_d`` and the error ``x_d - x``. The law has no state: the outputs are evaluated at the
+instance's current time from the current inputs whenever they are read (direct feedthrough, declared in
+the model structure), so a master that sets the inputs at a communication point reads the matching force.
+Parameters: ``trajectory.{start, travel, duration, t_start}`` and the gains ``kp``, ``kd``.
+"""
+from __future__ import annotations
+
+import controller
+from controller import PDGains, RestToRestTrajectory, TrajectoryController
+from fmu_src.fmi_support import SoftrollSlave, Var
+
+TRAJECTORY_META = {
+    "start": ("m", "position before the move, x_d(t <= t_start)"),
+    "travel": ("m", "signed distance X_T of the move"),
+    "duration": ("s", "duration T of the move"),
+    "t_start": ("s", "time at which the move begins"),
+}
+GAINS_META = {
+    "kp": ("N/m", "proportional gain, stiffness of C: K39"),
+    "kd": ("N.s/m", "derivative gain, resistance of R: R40"),
+}
+INPUTS = (
+    Var("actuator.x", "m", "measured x of the disc centre"),
+    Var("actuator.v", "m/s", "measured velocity of the disc centre along x (flow in)"),
+)
+OUTPUTS = (
+    Var("actuator.F", "N", "actuator force F_c on the disc centre along +x (effort out)",
+        depends=("actuator.x", "actuator.v")),
+    Var("x_d", "m", "desired position of the disc centre"),
+    Var("v_d", "m/s", "desired velocity of the disc centre"),
+    Var("error", "m", "position error x_d - x", depends=("actuator.x",)),
+)
+
+
+class Controller(SoftrollSlave):
+    """PD law tracking the 7th-order rest-to-rest trajectory."""
+
+    description = "PD controller (C: K39, R: R40) tracking a 7th-order rest-to-rest trajectory, eqs. (12)-(17)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.check_bundled(controller)
+        trajectory = RestToRestTrajectory()
+        self.trajectory_group = self.add_parameters(trajectory, prefix="trajectory.", meta=TRAJECTORY_META)
+        self.gains_group = self.add_parameters(PDGains(), meta=GAINS_META)
+        self.measured = self.add_inputs(INPUTS, start=(trajectory.start, 0.0))
+        self.law = TrajectoryController(trajectory, PDGains())
+        self.out = self.add_outputs(OUTPUTS, refresh=self._evaluate)
+
+    def initialize(self) -> None:
+        self.law = TrajectoryController(self.trajectory_group.build(), self.gains_group.build())
+
+    def advance(self, t: float, dt: float) -> None:
+        """Nothing to integrate: the base class advances the time, the outputs follow on the next read."""
+
+    def _evaluate(self) -> None:
+        result = self.law(self.time, *self.measured)
+        self.out[:] = (result.force, result.x_d, result.v_d, result.error)
+
+    def get_model_state(self) -> TrajectoryController:
+        return self.law
+
+    def set_model_state(self, state: TrajectoryController) -> None:
+        self.law = state

@@ -1,0 +1,108 @@
+"""Disc.fmu (instance "disc"): the rigid planar disc of ``disc/`` as a co-simulation slave.
+
+Ports (bond-graph convention of softroll): efforts in ``contact.F_x``, ``contact.F_y`` [N], ``contact.tau``
+[N.m] (wrench of the layer on the disc, about its centre) and ``actuator.F`` [N]; flows and displacements
+out ``contact.{x, y, theta, v_x, v_y, omega}``, ``actuator.{x, v}``; momenta and kinetic energy out.
+Efforts are held constant over a step, for which ``disc.step`` is exact; no output depends directly on an
+input. Parameters: ``mass``, ``radius``, ``gravity`` and the initial pose and twist
+``x0, y0, theta0, v_x0, v_y0, omega0``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import disc
+from disc import DiscParameters, DiscState, kinetic_energy, momenta, step
+from fmu_src.fmi_support import SoftrollSlave, Var
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial pose and twist of the disc; the default rests it on an undeformed 5 mm layer at the
+    trajectory start, y0 = 0.005 m + 0.05 m."""
+
+    x0: float = 0.075
+    y0: float = 0.055
+    theta0: float = 0.0
+    v_x0: float = 0.0
+    v_y0: float = 0.0
+    omega0: float = 0.0
+
+
+DISC_META = {
+    "mass": ("kg", "disc mass m"),
+    "radius": ("m", "disc radius R"),
+    "gravity": ("m/s2", "gravitational acceleration g along -y"),
+}
+INITIAL_META = {
+    "x0": ("m", "initial x of the disc centre"),
+    "y0": ("m", "initial y of the disc centre"),
+    "theta0": ("rad", "initial rotation angle, counter-clockwise"),
+    "v_x0": ("m/s", "initial velocity of the centre along x"),
+    "v_y0": ("m/s", "initial velocity of the centre along y"),
+    "omega0": ("rad/s", "initial angular velocity, counter-clockwise"),
+}
+INPUTS = (
+    Var("contact.F_x", "N", "contact force on the disc along x (effort in)"),
+    Var("contact.F_y", "N", "contact force on the disc along y (effort in)"),
+    Var("contact.tau", "N.m", "contact moment on the disc about its centre, counter-clockwise (effort in)"),
+    Var("actuator.F", "N", "actuator force F_c on the disc centre along +x (effort in)"),
+)
+OUTPUTS = (
+    Var("contact.x", "m", "x of the disc centre"),
+    Var("contact.y", "m", "y of the disc centre"),
+    Var("contact.theta", "rad", "rotation angle of the disc, counter-clockwise"),
+    Var("contact.v_x", "m/s", "velocity of the disc centre along x (flow out)"),
+    Var("contact.v_y", "m/s", "velocity of the disc centre along y (flow out)"),
+    Var("contact.omega", "rad/s", "angular velocity of the disc, counter-clockwise (flow out)"),
+    Var("actuator.x", "m", "x of the disc centre, the actuator displacement"),
+    Var("actuator.v", "m/s", "velocity of the disc centre along x (actuator flow out)"),
+    Var("p_x", "kg.m/s", "linear momentum along x"),
+    Var("p_y", "kg.m/s", "linear momentum along y"),
+    Var("L_z", "kg.m2/s", "angular momentum about the centre, counter-clockwise"),
+    Var("kinetic_energy", "J", "kinetic energy of the disc"),
+)
+
+
+class Disc(SoftrollSlave):
+    """Rigid planar disc pushed by the actuator and carried by the layer's contact wrench."""
+
+    description = "Rigid planar disc (Narwal & Gupta): I-fields m and I_D = m R^2/2, weight and actuator efforts"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.check_bundled(disc)
+        self.disc_group = self.add_parameters(DiscParameters(), meta=DISC_META)
+        self.initial_group = self.add_parameters(InitialState(), meta=INITIAL_META)
+        self.efforts = self.add_inputs(INPUTS)
+        self.out = self.add_outputs(OUTPUTS)
+        self.params = DiscParameters()
+        self.state = self._initial_state(InitialState())
+        self._publish()   # the outputs' start values are the default initial state
+
+    @staticmethod
+    def _initial_state(init: InitialState) -> DiscState:
+        return DiscState(pose=np.array([init.x0, init.y0, init.theta0]),
+                         twist=np.array([init.v_x0, init.v_y0, init.omega0]))
+
+    def initialize(self) -> None:
+        self.params = self.disc_group.build()
+        self.state = self._initial_state(self.initial_group.build())
+        self._publish()
+
+    def advance(self, t: float, dt: float) -> None:
+        self.state = step(self.params, self.state, self.efforts[:3], self.efforts[3], dt)
+        self._publish()
+
+    def _publish(self) -> None:
+        pose, twist = self.state.pose, self.state.twist
+        self.out[:] = (*pose, *twist, pose[0], twist[0], *momenta(self.params, twist),
+                       kinetic_energy(self.params, twist))
+
+    def get_model_state(self) -> tuple[DiscParameters, DiscState]:
+        return self.params, self.state
+
+    def set_model_state(self, state: tuple[DiscParameters, DiscState]) -> None:
+        self.params, self.state = state

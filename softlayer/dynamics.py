@@ -1,0 +1,278 @@
+"""Layer dynamics: the C-, I- and R-fields plus the contact interface, integrated by BDF2.
+
+M a + C v + K u = f_contact(u, v, disc) on the free DOFs. BDF2 (variable step, L-stable, second order)
+turns each step into the linear operator A = c^2 M + c C + K, with c = (1 + 2 w) / ((1 + w) h) and
+w = h / h_prev, plus the contact forces at the top nodes. A is factorised once per distinct c and
+condensed onto the top surface, so a step costs one sparse back-substitution and a small Newton solve on
+the nodes near the disc (see ``softlayer.interface``); stiff penalty springs and contact are implicit.
+
+``LayerIntegrator`` is shared: the ``LayerStepper`` (inside the SoftLayer FMU) drives it with the disc's
+motion given, and the monolithic reference drives it with the disc pose among the Newton unknowns.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contact import ContactState
+from .interface import DiscUnknowns, InterfaceSolution, candidate_nodes, solve_interface
+from .model import CondensedOperator, LayerModel
+from .parameters import ContactParameters, LayerParameters, check_range
+from .statics import contact_width, solve_static
+
+__all__ = ["LayerIntegrator", "LayerStepper", "Bdf2Coefficients"]
+
+
+@dataclass(frozen=True)
+class Bdf2Coefficients:
+    """Variable-step BDF2: y'_{n+1} = gain y_{n+1} - (a y_n - b y_{n-1}), gain [1/s]."""
+
+    gain: float
+    a: float
+    b: float
+
+    @classmethod
+    def for_step(cls, h: float, h_prev: float) -> "Bdf2Coefficients":
+        w = h / h_prev
+        return cls((1 + 2 * w) / ((1 + w) * h), (1 + w) / h, w * w / ((1 + w) * h))
+
+    def offset(self, y, y_prev):
+        """The history part: y'_{n+1} = gain y_{n+1} + offset."""
+        return -(self.a * y - self.b * y_prev)
+
+
+class LayerIntegrator:
+    """BDF2 state of the layer and its contact interface.
+
+    State: displacement ``u`` and velocity ``v`` of the free DOFs [m, m/s] and their previous values, the
+    previous step ``h_prev`` [s], the ``ContactState`` of every top node, and the energy accounts [J].
+    """
+
+    margin = 2e-4          # candidate nodes: within R + margin [m] of the disc centre
+
+    def __init__(self, model: LayerModel, contact: ContactParameters, radius: float):
+        check_range("disc_radius", radius, "m", gt=0)
+        self.model, self.contact, self.radius = model, contact, radius
+        self._operators: dict[float, CondensedOperator] = {}
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------------------
+    def reset(self, u=None, contact_state: ContactState | None = None) -> None:
+        """Start at rest with displacement u [m] (default undeformed) and the given contact state."""
+        n = self.model.n_free
+        self.u = np.zeros(n) if u is None else np.array(u, float)
+        self.v = np.zeros(n)
+        self.u_prev, self.v_prev = self.u.copy(), self.v.copy()
+        self.h_prev = None
+        self.state = ContactState.empty(self.model.n_top) if contact_state is None else contact_state.copy()
+        self.normal = np.zeros(self.model.n_top)
+        self.tangential = np.zeros(self.model.n_top)
+        self.spring_energy = 0.0
+        self.dissipated = {"material": 0.0, "contact_dampers": 0.0, "friction": 0.0}
+        self.work_in = 0.0          # work done on the layer through the contact bond [J]
+        self._power = {"material": 0.0, "contact_dampers": 0.0, "work_in": 0.0}   # rates at the step start [W]
+
+    def get_state(self) -> dict:
+        return copy.deepcopy({k: getattr(self, k) for k in _STATE_KEYS})
+
+    def set_state(self, state: dict) -> None:
+        for key in _STATE_KEYS:
+            setattr(self, key, copy.deepcopy(state[key]))
+
+    # -- one step ------------------------------------------------------------------------------------
+    def coefficients(self, h: float) -> Bdf2Coefficients:
+        return Bdf2Coefficients.for_step(h, self.h_prev or h)
+
+    def operator(self, gain: float) -> CondensedOperator:
+        key = round(gain, 9)
+        op = self._operators.get(key)
+        if op is None:
+            if len(self._operators) >= 8:
+                self._operators.pop(next(iter(self._operators)))
+            m = self.model
+            op = CondensedOperator(gain**2 * m.mass + gain * m.damping + m.stiffness, m.top_dofs)
+            self._operators[key] = op
+        return op
+
+    def advance(self, h: float, disc: DiscUnknowns, pose_prev) -> InterfaceSolution:
+        """Advance by h [s] with the disc described by ``disc`` (given or unknown); commit the new state."""
+        m = self.model
+        co = self.coefficients(h)
+        op = self.operator(co.gain)
+        bv = co.offset(self.u, self.u_prev)                  # v = gain u + bv
+        ba = co.offset(self.v, self.v_prev)                  # a = gain v + ba
+        rhs = -(m.mass @ (co.gain * bv + ba)) - m.damping @ bv
+        u_free = op.solve(rhs)
+        top = m.top_dofs
+        X0 = m.top_positions
+        X_prev = X0 + self.u[top]
+        guess = disc.pose0 + disc.P @ disc.z0
+        cand = candidate_nodes(X0 + u_free[top], guess[:2], self.radius, self.margin)
+        cand = np.union1d(cand, np.flatnonzero(self.state.active))
+        u_top_free = u_free[top]
+        for _ in range(m.n_top):
+            cols = op.columns(cand)
+            sol = solve_interface(self.contact, self.radius, op.compliance[np.ix_(cols, cols)], u_top_free[cand],
+                                  X0[cand], X_prev[cand], co.gain, bv[top[cand]], self.state.take(cand),
+                                  pose_prev, disc, self.u[top[cand]])
+            u_new = u_free + op.phi[:, cols] @ sol.contact.force.ravel()
+            pose = disc.pose0 + disc.P @ sol.z
+            others = np.setdiff1d(np.arange(m.n_top), cand)
+            pos = X0[others] + u_new[top[others]]
+            inside = others[np.hypot(pos[:, 0] - pose[0], pos[:, 1] - pose[1]) < self.radius]
+            if inside.size == 0:
+                break
+            cand = np.union1d(cand, inside)
+        v_new = co.gain * u_new + bv
+        self._account(h, sol, cand, u_new, v_new, disc)
+        self.u_prev, self.v_prev, self.u, self.v, self.h_prev = self.u, self.v, u_new, v_new, h
+        state = ContactState.empty(m.n_top)
+        state.put(cand, sol.contact.state)
+        self.state = state
+        self.normal = np.zeros(m.n_top)
+        self.tangential = np.zeros(m.n_top)
+        self.normal[cand], self.tangential[cand] = sol.contact.normal, sol.contact.tangential
+        self.spring_energy = sol.contact.spring_energy
+        self.candidates = cand
+        return sol
+
+    def _account(self, h, sol, cand, u_new, v_new, disc) -> None:
+        """Energy flows over the step [J]: the dissipation rates and the power entering through the contact
+        bond by quadrature of their rates, friction from the slip increments."""
+        c, d = self.contact, self.dissipated
+        res = sol.contact
+        twist = disc.twist0 + disc.T @ sol.z
+        pose = disc.pose0 + disc.P @ sol.z
+        V = v_new[self.model.top_dofs[cand]]
+        r = self.model.top_positions[cand] + sol.u - pose[:2]
+        n = r / np.hypot(r[:, 0], r[:, 1])[:, None]
+        w = twist[:2] + twist[2] * np.column_stack([-r[:, 1], r[:, 0]]) - V
+        rate = n[:, 0] * w[:, 0] + n[:, 1] * w[:, 1]
+        v_t = n[:, 0] * w[:, 1] - n[:, 1] * w[:, 0]
+        stick = res.state.active & ~res.state.sliding
+        power = {"material": float(v_new @ (self.model.damping @ v_new)),
+                 "contact_dampers": float(c.r_normal * rate[res.state.active] @ rate[res.state.active]
+                                          + c.r_tangential * v_t[stick] @ v_t[stick]),
+                 "work_in": -float(res.wrench @ twist)}    # into the layer: -(wrench on the disc) . twist
+        # Simpson's rule for the material damping, with the mid-step velocity (u_new - u) / h
+        v_mid = (u_new - self.u) / h
+        d["material"] += h / 6.0 * (self._power["material"] + power["material"]) \
+            + 2.0 * h / 3.0 * float(v_mid @ (self.model.damping @ v_mid))
+        d["contact_dampers"] += 0.5 * h * (self._power["contact_dampers"] + power["contact_dampers"])
+        self.work_in += 0.5 * h * (self._power["work_in"] + power["work_in"])
+        self._power = power
+        s0 = np.where(self.state.active[cand], self.state.elongation[cand], 0.0)
+        slip = res.state.sliding
+        slide = h * v_t[slip] - (res.state.elongation[slip] - s0[slip])
+        d["friction"] += float(np.sum(np.abs(res.tangential[slip] * slide)))
+
+    # -- observables ---------------------------------------------------------------------------------
+    @property
+    def elastic_energy(self) -> float:
+        return self.model.elastic_energy(self.u)
+
+    @property
+    def kinetic_energy(self) -> float:
+        return self.model.kinetic_energy(self.v)
+
+    @property
+    def dissipated_energy(self) -> float:
+        return float(sum(self.dissipated.values()))
+
+    @property
+    def top_displacement(self) -> np.ndarray:
+        return self.u[self.model.top_dofs]
+
+    @property
+    def contact_node_count(self) -> int:
+        return int(np.count_nonzero(self.normal > 0))
+
+    @property
+    def contact_width(self) -> float:
+        x = self.model.top_positions[:, 0] + self.u[self.model.top_dofs[:, 0]]
+        return contact_width(x, self.normal > 0)
+
+    @property
+    def max_deformation(self) -> float:
+        return float(max(-self.u[self.model.top_dofs[:, 1]].min(), 0.0))
+
+
+_STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
+               "dissipated", "work_in", "_power")
+
+
+class LayerStepper:
+    """The layer driven by the disc's motion: what the SoftLayer FMU wraps.
+
+    Parameters
+    ----------
+    layer : LayerParameters; contact : ContactParameters; disc_radius : float — R [m]
+    max_substep : float — largest internal BDF2 step [s]; a step of dt is split into ceil(dt / max_substep)
+    """
+
+    def __init__(self, layer: LayerParameters = LayerParameters(), contact: ContactParameters = ContactParameters(),
+                 disc_radius: float = 0.05, max_substep: float = 5e-4):
+        check_range("max_substep", max_substep, "s", gt=0)
+        self.model = LayerModel(layer)
+        self.integrator = LayerIntegrator(self.model, contact, disc_radius)
+        self.max_substep = max_substep
+        self.wrench = np.zeros(3)
+
+    @property
+    def n_top(self) -> int:
+        return self.model.n_top
+
+    @property
+    def top_x(self) -> np.ndarray:
+        return self.model.top_positions[:, 0].copy()
+
+    def reset(self) -> None:
+        self.integrator.reset()
+        self.wrench = np.zeros(3)
+
+    def set_equilibrium(self, x: float, weight: float) -> np.ndarray:
+        """Put the layer in static equilibrium with the disc at x [m] under weight [N]; returns the pose."""
+        it = self.integrator
+        sol = solve_static(self.model, it.contact, it.radius, x, weight)
+        it.reset(sol.u, sol.state)
+        it.normal, it.tangential, it.spring_energy = sol.normal.copy(), sol.tangential.copy(), sol.spring_energy
+        self.wrench = sol.wrench.copy()
+        return sol.pose.copy()
+
+    def step(self, dt: float, pose, twist) -> np.ndarray:
+        """Advance by dt [s]; the disc moves from ``pose`` (x [m], y [m], theta [rad]) with constant ``twist``
+        (v_x [m/s], v_y [m/s], omega [rad/s]). Returns the wrench (F_x [N], F_y [N], tau [N m]) on the disc."""
+        check_range("dt", dt, "s", gt=0)
+        pose, twist = np.asarray(pose, float), np.asarray(twist, float)
+        for name, arr in (("pose", pose), ("twist", twist)):
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be 3 finite numbers, got {arr!r}")
+        n_sub = max(1, int(np.ceil(dt / self.max_substep - 1e-9)))
+        h = dt / n_sub
+        none = np.zeros((3, 0))
+        for k in range(n_sub):
+            start = pose + twist * (k * h)
+            end = pose + twist * ((k + 1) * h)
+            disc = DiscUnknowns(end, twist, none, none, None, np.zeros(0))
+            sol = self.integrator.advance(h, disc, start)
+        self.wrench = sol.contact.wrench.copy()
+        return self.wrench.copy()
+
+    # observables of the FMU
+    contact_node_count = property(lambda self: self.integrator.contact_node_count)
+    contact_width = property(lambda self: self.integrator.contact_width)
+    max_deformation = property(lambda self: self.integrator.max_deformation)
+    elastic_energy = property(lambda self: self.integrator.elastic_energy)
+    dissipated_energy = property(lambda self: self.integrator.dissipated_energy)
+    top_displacement_y = property(lambda self: self.integrator.top_displacement[:, 1].copy())
+    top_normal_force = property(lambda self: self.integrator.normal.copy())
+    top_tangential_force = property(lambda self: self.integrator.tangential.copy())
+
+    def get_state(self) -> dict:
+        return {"integrator": self.integrator.get_state(), "wrench": self.wrench.copy()}
+
+    def set_state(self, state: dict) -> None:
+        self.integrator.set_state(state["integrator"])
+        self.wrench = np.array(state["wrench"], float)

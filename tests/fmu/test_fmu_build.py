@@ -1,0 +1,112 @@
+"""The built FMUs: fmpy validation, units and descriptions, unique bundled names, incremental rebuilds."""
+from __future__ import annotations
+
+import re
+import shutil
+import zipfile
+from xml.etree import ElementTree as ET
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+import build_fmu
+from fmu_helpers import HAS_DYNAMICS
+
+MODELS = ["Disc", "Controller", "SoftLayer"]
+
+
+def _fmu(fmu_dir, model):
+    path = fmu_dir / f"{model}.fmu"
+    if not path.is_file():
+        pytest.skip(f"{model}.fmu was not built (softlayer.dynamics missing)")
+    return path
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validate_finds_no_problem(fmu_dir, model):
+    assert validate_fmu(str(_fmu(fmu_dir, model))) == []
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_variable_has_unit_and_description_ending_with_it(fmu_dir, model):
+    md = read_model_description(str(_fmu(fmu_dir, model)))
+    units = {u.name for u in md.unitDefinitions}
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert md.defaultExperiment.stepSize is not None and md.defaultExperiment.stopTime is not None
+    for v in md.modelVariables:
+        bracket = re.search(r"\[([^\]]+)\]$", v.description or "")
+        assert bracket, f"{v.name}: description {v.description!r} does not end with [unit]"
+        if v.type == "Real":
+            assert v.unit in units and bracket.group(1) == v.unit, v.name
+        if v.causality == "output":
+            assert v.initial == "exact", v.name
+
+
+def test_port_convention_names(fmu_dir):
+    names = {m: {v.name: v.causality for v in read_model_description(str(_fmu(fmu_dir, m))).modelVariables}
+             for m in ("Disc", "Controller")}
+    disc_in = {"contact.F_x", "contact.F_y", "contact.tau", "actuator.F"}
+    disc_out = {"contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega",
+                "actuator.x", "actuator.v", "p_x", "p_y", "L_z", "kinetic_energy"}
+    assert {n for n, c in names["Disc"].items() if c == "input"} == disc_in
+    assert {n for n, c in names["Disc"].items() if c == "output"} == disc_out
+    assert {n for n, c in names["Controller"].items() if c == "input"} == {"actuator.x", "actuator.v"}
+    assert {n for n, c in names["Controller"].items() if c == "output"} == {"actuator.F", "x_d", "v_d", "error"}
+
+
+def _code_names(fmu) -> dict[str, dict[str, bytes]]:
+    """Top-level Python modules/packages under resources/: name -> {path: content}."""
+    found: dict[str, dict[str, bytes]] = {}
+    with zipfile.ZipFile(fmu) as archive:
+        for name in archive.namelist():
+            parts = name.split("/")
+            if parts[0] != "resources" or len(parts) < 2 or not name.endswith(".py"):
+                continue
+            top = parts[1][:-3] if len(parts) == 2 else parts[1]
+            found.setdefault(top, {})[name] = archive.read(name)
+    return found
+
+
+def test_fmus_bundle_distinct_code_under_distinct_names(fmu_dir):
+    fmus = sorted(fmu_dir.glob("*.fmu"))
+    assert len(fmus) >= 2
+    codes = {fmu.stem: _code_names(fmu) for fmu in fmus}
+    for spec in build_fmu.FMUS:
+        if spec.model in codes:     # exactly: pythonfmu, the slave, its own helper copy and its package
+            assert set(codes[spec.model]) == {"pythonfmu", spec.script[:-3], spec.support_module, spec.package}
+    for a in codes:
+        for b in codes:
+            if a < b:
+                for name in set(codes[a]) & set(codes[b]):
+                    assert codes[a][name] == codes[b][name], f"{a} and {b} bundle different code as {name}"
+
+
+def test_osp_model_descriptions_beside_and_inside(fmu_dir):
+    for fmu in fmu_dir.glob("*.fmu"):
+        beside = fmu_dir / f"{fmu.stem}_OspModelDescription.xml"
+        with zipfile.ZipFile(fmu) as archive:
+            inside = archive.read("resources/OspModelDescription.xml")
+        assert beside.read_bytes() == inside
+        variables = {v.name for v in read_model_description(str(fmu)).modelVariables}
+        refs = [e.get("ref") for e in ET.fromstring(inside).iter() if e.tag.endswith("Variable")]
+        assert refs and set(refs) <= variables
+
+
+def test_rebuilds_only_what_changed(fmu_dir, tmp_path):
+    out = tmp_path / "fmu"
+    shutil.copytree(fmu_dir, out)
+    models = None if HAS_DYNAMICS else ("Disc", "Controller")
+    lines: list[str] = []
+    if HAS_DYNAMICS:
+        assert not build_fmu.is_stale(out)
+    build_fmu.build_all(out, models=models, log=lines.append)
+    assert lines == []                                  # everything up to date
+    manifest = (out / build_fmu.MANIFEST).read_text().replace('"Controller": "', '"Controller": "0')
+    (out / build_fmu.MANIFEST).write_text(manifest)     # as if the controller sources had changed
+    assert build_fmu.is_stale(out)
+    build_fmu.build_all(out, models=models, log=lines.append)
+    assert lines[0] == f"built {out / 'Controller.fmu'}"
+    assert not any("Disc" in line or "SoftLayer" in line for line in lines)
+    if HAS_DYNAMICS:
+        assert not build_fmu.is_stale(out)

@@ -1,0 +1,111 @@
+"""SoftLayer.fmu and the system files: the layer's own refusals, the three FMUs in one process without
+shared code, the SSP (schema-valid, bonds, Case 2 parameter set) and libcosim loading OspSystemStructure.xml."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from build_fmu import BONDS, FMUS, OSP_FILE, SSP_FILE, SSV_FILE
+from fmu_helpers import OK, needs_layer
+
+pytestmark = needs_layer
+SR = "{urn:softroll:powerbonds:1}"
+
+
+def test_layer_refuses_structural_nx_and_bad_interface_parameter(open_slave):
+    layer = open_slave("SoftLayer")
+    n_top = sum(v.name.startswith("surface.uy[") for v in layer.md.modelVariables)
+    assert {f"surface.{q}[{n_top}]" for q in ("uy", "Fn", "Ft")} <= set(layer.vars)
+    layer.initialize(**{"layer.nx": 100})
+    assert any("layer.nx is structural" in m and str(n_top) in m for m in layer.errors()), layer.logs
+    other = open_slave("SoftLayer")
+    other.initialize(**{"interface.mu_kinetic": 0.9})            # above mu_static = 0.8
+    assert any("interface.mu_kinetic must be >= 0 and <= 0.8" in m for m in other.errors()), other.logs
+    assert other.step(1e-4) != OK
+
+
+def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):
+    layer, disc, controller = open_slave("SoftLayer"), open_slave("Disc"), open_slave("Controller")
+    for s in (layer, disc, controller):
+        s.initialize()
+    for _ in range(5):                     # a few coupled Jacobi steps: the disc drops onto the layer
+        pose = disc.get("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega")
+        layer.set_many(dict(zip(("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y",
+                                 "contact.omega"), pose)))
+        controller.set_many({"actuator.x": pose[0], "actuator.v": pose[3]})
+        wrench = layer.get("contact.F_x", "contact.F_y", "contact.tau")
+        disc.set_many({"contact.F_x": wrench[0], "contact.F_y": wrench[1], "contact.tau": wrench[2],
+                       "actuator.F": controller.get("actuator.F")[0]})
+        assert [s.step(1e-3) for s in (layer, disc, controller)] == [OK, OK, OK]
+    # Each slave runs on its own copy of the helper, imported from the same FMU resources as the slave
+    # (pythonfmu caches a slave module per process: all instances of one model share the first import).
+    folders, bases = set(), set()
+    for spec in FMUS:
+        slave_module, support = sys.modules[spec.script[:-3]], sys.modules[spec.support_module]
+        assert Path(slave_module.__file__).parent == Path(support.__file__).parent
+        base = getattr(slave_module, spec.model).__mro__[1]
+        assert base.__module__ == spec.support_module and base is support.SoftrollSlave
+        folders.add(Path(support.__file__).parent)
+        bases.add(base)
+    assert len(folders) == len(bases) == 3
+
+
+def test_ssp_is_valid_with_connections_bonds_and_parameter_set(fmu_dir):
+    from fmpy.ssp.ssd import read_ssd
+    ssd = read_ssd(str(fmu_dir / SSP_FILE), validate=True)          # SSP 1.0 schema
+    assert [e.name for e in ssd.system.elements] == [s.instance for s in FMUS]
+    edges = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
+    for b in BONDS:
+        assert (b.effort_side, b.effort, b.flow_side, b.effort) in edges
+        assert (b.flow_side, b.flow, b.effort_side, b.flow) in edges
+    assert ("disc", "actuator.x", "controller", "actuator.x") in edges and len(edges) == 12
+    with zipfile.ZipFile(fmu_dir / SSP_FILE) as archive:
+        root = ET.fromstring(archive.read("SystemStructure.ssd"))
+        assert {f"resources/{s.model}.fmu" for s in FMUS} | {f"resources/{SSV_FILE}"} <= set(archive.namelist())
+    bonds = {b.get("name"): (b.find(f"{SR}Effort").attrib, b.find(f"{SR}Flow").attrib)
+             for b in root.iter(f"{SR}Bond")}
+    assert bonds == {b.name: ({"element": b.effort_side, "connector": b.effort},
+                              {"element": b.flow_side, "connector": b.flow}) for b in BONDS}
+
+
+def test_case2_parameter_set_is_the_layer_equilibrium(fmu_dir, open_slave):
+    from fmpy.ssp.ssd import read_ssv
+    values = {p.name: p.value for p in read_ssv(str(fmu_dir / SSV_FILE), validate=True).parameters}
+    assert values.pop("layer.initial.equilibrium") == "true"
+    values = {name: float(value) for name, value in values.items()}
+    weight, y0 = values["layer.initial.weight"], values["disc.y0"]
+    assert weight == pytest.approx(5.0 * 9.81) and values["disc.x0"] == values["layer.initial.x"] == 0.075
+    assert 0.0546 < y0 < 0.0549                        # sunk into the 5 mm layer, ~0.4 mm (paper, Table I)
+    layer = open_slave("SoftLayer")
+    layer.initialize(**{"initial.equilibrium": True, "initial.x": 0.075, "initial.weight": weight})
+    assert layer.get("contact.F_y")[0] == pytest.approx(weight, rel=1e-6)
+    layer.set_many({"contact.x": 0.075, "contact.y": y0})
+    assert layer.step(1e-4) == OK                      # the disc held at (x0, y0) stays carried
+    assert layer.get("contact.F_y")[0] == pytest.approx(weight, rel=1e-3)
+
+
+def test_libcosim_loads_and_steps_osp_system_structure(fmu_dir):
+    script = textwrap.dedent(f"""
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+        log_output_level(CosimLogLevel.WARNING)
+        ex = CosimExecution.from_osp_config_file(osp_path={str(fmu_dir / OSP_FILE)!r})
+        observer = CosimObserver.create_last_value()
+        ex.add_observer(observer)
+        disc = ex.slave_index_from_instance_name("disc")
+        refs = {{v.name.decode(): v.reference for v in ex.slave_variables(disc)}}
+        assert ex.step(5)
+        print(ex.num_slaves(), *observer.last_real_values(disc, [refs["contact.y"], refs["contact.F_y"]]))
+    """)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    count, y, f_y = run.stdout.split()[-3:]
+    assert int(count) == 3
+    assert float(y) < 0.0549 and float(f_y) == pytest.approx(5.0 * 9.81, rel=1e-3)   # Case 2 values applied
