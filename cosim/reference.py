@@ -71,6 +71,7 @@ class MonolithicReference:
         self.y0 = self.q[1]
         self.wrench = np.array(wrench, float)
         self.work = {"controller": 0.0, "gravity": 0.0}
+        self._stored0 = self.layer.elastic_energy + self.layer.spring_energy
         self.actuator_force = self._control(self.t, self.q[0], 0.0)[0]
 
     def _control(self, t, x, v):
@@ -136,9 +137,16 @@ class MonolithicReference:
                 lay.max_deformation, *self.wrench)
 
     def energy(self) -> dict:
-        """Energy account [J] since the start: input work = stored change + dissipated + residual."""
+        """Energy account since the start [J]: the work of the controller and of gravity equals the change in
+        kinetic energy (disc and layer) plus the change in stored energy (layer strain and penalty springs)
+        plus what was dissipated (material, contact dampers, friction); the residual is what is left."""
         lay = self.layer
         kinetic = kinetic_energy(self.disc, self.qd) + lay.kinetic_energy
-        return {"input_work_J": self.work["controller"] + self.work["gravity"], "kinetic_J": kinetic,
-                "elastic_J": lay.elastic_energy, "springs_J": lay.spring_energy,
-                "dissipated_J": lay.dissipated_energy, **{f"dissipated_{k}_J": v for k, v in lay.dissipated.items()}}
+        stored = lay.elastic_energy + lay.spring_energy - self._stored0
+        work = self.work["controller"] + self.work["gravity"]
+        dissipated = lay.dissipated_energy
+        residual = work - kinetic - stored - dissipated
+        return {"input_work_J": work, "controller_work_J": self.work["controller"],
+                "gravity_work_J": self.work["gravity"], "kinetic_J": kinetic, "elastic_J": stored,
+                "dissipated_J": dissipated, **{f"dissipated_{k}_J": v for k, v in lay.dissipated.items()},
+                "residual_J": residual, "residual_rel": residual / abs(work) if work else 0.0}

@@ -112,11 +112,13 @@ class LayerIntegrator:
         cand = candidate_nodes(X0 + u_free[top], guess[:2], self.radius, self.margin)
         cand = np.union1d(cand, np.flatnonzero(self.state.active))
         u_top_free = u_free[top]
+        ratio = h / (self.h_prev or h)
+        u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
         for _ in range(m.n_top):
             cols = op.columns(cand)
             sol = solve_interface(self.contact, self.radius, op.compliance[np.ix_(cols, cols)], u_top_free[cand],
                                   X0[cand], X_prev[cand], co.gain, bv[top[cand]], self.state.take(cand),
-                                  pose_prev, disc, self.u[top[cand]])
+                                  pose_prev, disc, u_guess[cand])
             u_new = u_free + op.phi[:, cols] @ sol.contact.force.ravel()
             pose = disc.pose0 + disc.P @ sol.z
             others = np.setdiff1d(np.arange(m.n_top), cand)
