@@ -101,6 +101,14 @@ class RestToRestTrajectory:
 
     def _evaluate(self, t: object, order: int) -> float | np.ndarray:
         """d^order x_d / dt^order at t [s], piecewise per eqs. (12)-(14)."""
+        if isinstance(t, (float, int)) and math.isfinite(t):     # scalar fast path: a controller calls this every step
+            tau = (float(t) - self.t_start) / self.duration
+            if tau <= 0.0 or tau >= 1.0:
+                return float(self.start + (self.travel if tau >= 1.0 else 0.0)) if order == 0 else 0.0
+            poly = 0.0
+            for c in _unit_derivative(order)[::-1]:              # Horner
+                poly = poly * tau + float(c)
+            return float((self.start if order == 0 else 0.0) + self.travel * poly / self.duration**order)
         t_arr = np.asarray(t, dtype=float)
         tau = (t_arr - self.t_start) / self.duration
         c = _unit_derivative(order)

@@ -48,14 +48,31 @@ def _parameters(args) -> tuple[LayerParameters, ContactParameters]:
 
 
 def _write_json(data: dict, target: str | None) -> None:
-    if target is None:
-        return
-    text = json.dumps(data, indent=2)
-    if target == "-":
-        print(text)
-    else:
-        Path(target).parent.mkdir(parents=True, exist_ok=True)
-        Path(target).write_text(text + "\n")
+    from .output import write_json
+
+    write_json(data, target)
+
+
+class _Progress:
+    """A tqdm bar over simulated time on stderr; silent with --quiet."""
+
+    def __init__(self, args, total: float, label: str):
+        self.bar = None
+        if not getattr(args, "quiet", False):
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total, 6), desc=label, unit="s", file=sys.stderr, mininterval=0.25,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} s sim [{elapsed}<{remaining}]")
+        self.done = 0.0
+
+    def __call__(self, t: float, total: float) -> None:
+        if self.bar is not None and (t - self.done >= 0.01 * total or t >= total - 1e-9):
+            self.bar.update(round(t - self.done, 6))
+            self.done = t
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _say(args, text: str) -> None:
@@ -98,6 +115,84 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_settle(args) -> int:
+    from .figures import plot_settle
+    from .scenarios import SettleConfig
+    from .settle import run_settle
+
+    layer, contact = _parameters(args)
+    config = SettleConfig(weight=args.weight, x=args.x, duration=args.duration, step=args.step, layer=layer,
+                          contact=contact, radius=args.radius)
+    progress = _Progress(args, config.duration, "settle")
+    try:
+        result = run_settle(config, progress)
+    finally:
+        progress.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = plot_settle(result, out / "settle_sinkage.png")
+    summary = {k: result[k] for k in ("weight_N", "settled_mm", "static_mm", "rel_diff", "wall_s")}
+    _say(args, f"disc of {result['weight_N']:.2f} N settled to {result['settled_mm']:.4f} mm after "
+               f"{config.duration:g} s; static solver {result['static_mm']:.4f} mm "
+               f"(difference {result['rel_diff']*100:+.3f} %); wall {result['wall_s']:.2f} s\nplot: {fig}")
+    _write_json(summary, args.json)
+    return 0
+
+
+def _roll_config(args):
+    from disc import DiscParameters
+
+    from .scenarios import RollConfig
+
+    layer, contact = _parameters(args)
+    return RollConfig(layer=layer, contact=contact, disc=DiscParameters(mass=args.mass, radius=args.radius),
+                      x0=args.x0, travel=args.travel, duration=args.move_time, t_start=args.t_start,
+                      stop_time=args.stop_time, kp=args.kp, kd=args.kd, step=args.step)
+
+
+def cmd_roll(args) -> int:
+    from .output import roll_summary, write_roll_outputs
+
+    config = _roll_config(args)
+    out = Path(args.out)
+    progress = _Progress(args, config.stop_time, f"roll ({args.engine})")
+    try:
+        if args.engine == "reference":
+            from .roll import run_reference
+
+            result = run_reference(config, progress)
+            extra_json = {}
+        else:
+            from .cosim_roll import run_cosim_report
+
+            result, extra_json = run_cosim_report(config, args, out, progress)
+    finally:
+        progress.close()
+    paths = write_roll_outputs(result, out, prefix=f"roll_{args.engine}", animate=not args.no_animation)
+    summary = roll_summary(result, str(paths["csv"]))
+    summary.update(extra_json)
+    f = summary["final"]
+    _say(args, f"Case 2 ({args.engine}, {summary['algorithm']}): {config.stop_time:g} s simulated in "
+               f"{summary['wall_s']:.2f} s wall, {summary['steps']} steps\n"
+               f"final x = {f['x_m']:.6f} m, theta = {f['theta_rad']:.4f} rad, sinkage = {f['sinkage_mm']:.4f} mm; "
+               f"max tracking error {summary['controller']['max_tracking_error_m']*1e3:.3f} mm\n"
+               f"energy: input {summary['energy']['input_work_J']:.5f} J, residual "
+               f"{summary['energy'].get('residual_rel', float('nan'))*100:.3f} % of it")
+    for kind, path in paths.items():
+        _say(args, f"{kind}: {path}")
+    _write_json(summary, args.json)
+    return 0
+
+
+def cmd_build(args) -> int:
+    import build_fmu
+
+    paths = build_fmu.build_all(Path(args.out) if args.out else None, force=args.force,
+                                log=(lambda *a, **k: None) if args.json == "-" else print)
+    _write_json({"files": [str(p) for p in paths]}, args.json)
+    return 0
+
+
 def _add_physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--radius", type=float, default=0.05, help="disc radius R [m] (default 0.05)")
     p.add_argument("--width", type=float, default=None, help="out-of-plane width b [m] (default: Table I fit)")
@@ -118,6 +213,43 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="fit the out-of-plane width b to Table I for a disc radius")
     _add_physics_options(p)
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)")
+    _add_physics_options(p)
+    p.add_argument("--weight", type=float, default=49.05, help="disc weight W [N] (default 49.05)")
+    p.add_argument("--x", type=float, default=None, help="position on the layer [m] (default: the centre)")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default 2)")
+    p.add_argument("--step", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    p.add_argument("--out", default="out", help="folder for the plot (default out/)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_settle)
+
+    p = sub.add_parser("roll", help="Case 2: the disc rolls along the trajectory (reference or co-simulation)")
+    _add_physics_options(p)
+    p.add_argument("--engine", choices=("reference", "cosim"), default="cosim",
+                   help="monolithic reference or FMU co-simulation (default cosim)")
+    p.add_argument("--algorithm", default="jacobi", help="co-simulation algorithm: jacobi, gauss-seidel, energy, "
+                   "iterative (default jacobi)")
+    p.add_argument("--step", type=float, default=1e-3, help="time step / macro step [s] (default 1e-3)")
+    p.add_argument("--tolerance", type=float, default=None, help="energy/iterative algorithm tolerance")
+    p.add_argument("--mass", type=float, default=5.0, help="disc mass [kg] (default 5)")
+    p.add_argument("--x0", type=float, default=0.075, help="start position [m] (default 0.075)")
+    p.add_argument("--travel", type=float, default=0.1, help="travel X_T [m] (default 0.1)")
+    p.add_argument("--move-time", type=float, default=1.0, help="trajectory duration T [s] (default 1)")
+    p.add_argument("--t-start", type=float, default=0.0, help="trajectory start t0 [s] (default 0)")
+    p.add_argument("--stop-time", type=float, default=2.0, help="simulated time [s] (default 2)")
+    p.add_argument("--kp", type=float, default=5000.0, help="K39 = Kp [N/m] (default 5000)")
+    p.add_argument("--kd", type=float, default=300.0, help="R40 = Kd [N s/m] (default 300)")
+    p.add_argument("--out", default="out", help="folder for CSV, figures and GIF (default out/)")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_roll)
+
+    p = sub.add_parser("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
+    p.add_argument("--out", default=None, help="output folder (default dist/fmu)")
+    p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--json", metavar="FILE", help="write the list of files as JSON")
+    p.set_defaults(func=cmd_build)
     return parser
 
 

@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_fig5"]
+__all__ = ["plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll"]
 
 
 def plot_fig5(result: dict, path: Path) -> Path:
@@ -26,5 +26,131 @@ def plot_fig5(result: dict, path: Path) -> Path:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_settle(result: dict, path: Path) -> Path:
+    """Case 1 dynamics: the deformation under the disc against time, with the static solution."""
+    s = result["series"]
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    ax.plot(s["t"], s["max_deformation"] * 1e3, lw=1.5, label="max. deformation (settling)")
+    ax.axhline(result["static_mm"], color="k", ls="--", lw=1, label=f"static solver: {result['static_mm']:.4f} mm")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("deformation at the contact centre [mm]")
+    ax.set_title(f"Case 1: disc of {result['weight_N']:.2f} N released on the layer")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("softroll", "reference")) -> Path:
+    """Fig. 6: (a) translational momentum p_x, p_y and (b) angular momentum L_z of the disc against time."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
+    ax1.plot(series["t"], series["p_x"], lw=1.6, label=f"p_x ({labels[0]})")
+    ax1.plot(series["t"], series["p_y"], lw=1.2, label=f"p_y ({labels[0]})")
+    ax2.plot(series["t"], series["L_z"], lw=1.6, label=f"L_z ({labels[0]})")
+    if overlay is not None:
+        ax1.plot(overlay["t"], overlay["p_x"], "k--", lw=1, label=f"p_x ({labels[1]})")
+        ax2.plot(overlay["t"], overlay["L_z"], "k--", lw=1, label=f"L_z ({labels[1]})")
+    ax1.set_ylabel("translational momentum [kg m/s]")
+    ax2.set_ylabel("angular momentum [kg m²/s]")
+    ax2.set_xlabel("time [s]")
+    ax1.set_title("Fig. 6 (a) translational and (b) angular momentum of the disc")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, scale: float, window: float) -> None:
+    xc, yc = snap.pose[0], snap.pose[1]
+    sel = np.abs(snap.x - xc) < window
+    x_mm = (snap.x[sel] - xc) * 1e3
+    ax_geom.fill_between(x_mm, 0.0, (thickness + scale * snap.uy[sel]) * 1e3, color="#c9d8e8", lw=0)
+    ax_geom.plot(x_mm, (thickness + scale * snap.uy[sel]) * 1e3, color="#1f4e79", lw=1.2)
+    arc = np.linspace(-min(window, radius * 0.999), min(window, radius * 0.999), 200)
+    y_arc = yc - np.sqrt(radius**2 - arc**2)
+    ax_geom.plot(arc * 1e3, (thickness + scale * (y_arc - thickness)) * 1e3, color="#b03a2e", lw=1.2)
+    ax_geom.set_ylim(0, thickness * 1e3 * 1.6)
+    ax_geom.set_title(f"t = {snap.t:.4f} s, x = {xc * 1e3:.1f} mm", fontsize=8)
+    ax_geom.tick_params(labelsize=7)
+    ax_force.bar(x_mm, snap.Fn[sel], width=0.9 * np.min(np.diff(snap.x)) * 1e3, color="#1f77b4", label="normal")
+    ax_force.bar(x_mm, snap.Ft[sel], width=0.45 * np.min(np.diff(snap.x)) * 1e3, color="#ff7f0e",
+                 label="tangential")
+    ax_force.axhline(0, color="k", lw=0.5)
+    ax_force.tick_params(labelsize=7)
+
+
+def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: float = 3.0,
+              window: float = 0.02) -> Path:
+    """Fig. 7: snapshots of the deformed layer (deformation scaled by ``scale``), the disc and the normal and
+    tangential nodal forces, in a window of +-``window`` [m] around the disc."""
+    n = len(snapshots)
+    cols = min(4, n)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(2 * rows, cols, figsize=(3.2 * cols, 3.4 * rows), squeeze=False,
+                             gridspec_kw={"height_ratios": [1, 1] * rows})
+    for i, snap in enumerate(snapshots):
+        r, c = divmod(i, cols)
+        _draw_snapshot(axes[2 * r, c], axes[2 * r + 1, c], snap, radius, thickness, scale, window)
+        if c == 0:
+            axes[2 * r, c].set_ylabel("y [mm]", fontsize=8)
+            axes[2 * r + 1, c].set_ylabel("nodal force [N]", fontsize=8)
+        axes[2 * r + 1, c].set_xlabel("x − x_disc [mm]", fontsize=8)
+    for j in range(n, rows * cols):
+        r, c = divmod(j, cols)
+        axes[2 * r, c].axis("off")
+        axes[2 * r + 1, c].axis("off")
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle(f"Fig. 7: layer deformation (scaled ×{scale:g}), disc and nodal forces", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def animate_roll(frames, radius: float, thickness: float, path: Path, scale: float = 3.0,
+                 window: float = 0.02, fps: int = 25) -> Path:
+    """An animated GIF of the roll: the deformed layer (deformation scaled by ``scale``), the disc and the
+    normal and tangential nodal forces, in a window of +-``window`` [m] that follows the disc."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    fig, (ax_g, ax_f) = plt.subplots(2, 1, figsize=(5.0, 4.2), dpi=80)
+    f_max = max(max(np.abs(f.Fn).max(), np.abs(f.Ft).max()) for f in frames) * 1.1 or 1.0
+    surface, = ax_g.plot([], [], color="#1f4e79", lw=1.2)
+    disc, = ax_g.plot([], [], color="#b03a2e", lw=1.2)
+    normal = ax_f.vlines([], [], [], color="#1f77b4", lw=3, label="normal")
+    tangential = ax_f.vlines([], [], [], color="#ff7f0e", lw=2, label="tangential")
+    arc = np.linspace(-min(window, radius * 0.999), min(window, radius * 0.999), 120)
+    ax_g.set(xlim=(-window * 1e3, window * 1e3), ylim=(0, thickness * 1.6e3),
+             ylabel=f"y [mm] (deformation ×{scale:g})")
+    ax_f.set(xlim=(-window * 1e3, window * 1e3), ylim=(-0.3 * f_max, f_max), xlabel="x − x_disc [mm]",
+             ylabel="nodal force [N]")
+    ax_f.axhline(0, color="k", lw=0.5)
+    ax_f.legend(fontsize=7, loc="upper right")
+    title = ax_g.set_title("t = 0.00 s   x = 0.0 mm")
+    fig.tight_layout()
+
+    def draw(i):
+        snap = frames[i]
+        xc, yc = snap.pose[0], snap.pose[1]
+        sel = np.abs(snap.x - xc) < window
+        x_mm = (snap.x[sel] - xc) * 1e3
+        surface.set_data(x_mm, (thickness + scale * snap.uy[sel]) * 1e3)
+        y_arc = yc - np.sqrt(radius**2 - arc**2)
+        disc.set_data(arc * 1e3, (thickness + scale * (y_arc - thickness)) * 1e3)
+        normal.set_segments([[(x, 0.0), (x, f)] for x, f in zip(x_mm, snap.Fn[sel])])
+        tangential.set_segments([[(x, 0.0), (x, f)] for x, f in zip(x_mm, snap.Ft[sel])])
+        title.set_text(f"t = {snap.t:.2f} s   x = {xc * 1e3:.1f} mm")
+        return surface, disc, normal, tangential, title
+
+    FuncAnimation(fig, draw, frames=len(frames), blit=False).save(path, writer=PillowWriter(fps=fps))
     plt.close(fig)
     return Path(path)

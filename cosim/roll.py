@@ -36,6 +36,7 @@ class RollResult:
     config: RollConfig
     series: dict
     snapshots: list
+    frames: list          # Snapshots every config.frame_interval [s], for the animation
     energy: dict
     wall_s: float
     steps: int
@@ -58,14 +59,16 @@ def _surface(ref: MonolithicReference) -> tuple:
 def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) -> RollResult:
     """Integrate Case 2 monolithically with step ``config.step`` [s] from the static equilibrium at x0.
 
-    Snapshots at ``config.snapshot_times`` interpolate linearly between the two steps around each time.
+    Snapshots at ``config.snapshot_times`` interpolate linearly between the two steps around each time;
+    animation frames are taken every ``config.frame_interval``.
     ``progress(t, stop_time)`` is called every step.
     """
     ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
     ref.start_at_equilibrium(config.x0)
     rows = [ref.record()]
     pending = sorted(config.snapshot_times)
-    snapshots = []
+    snapshots, frames = [], [Snapshot(0.0, *_surface(ref))]
+    frame_every = max(1, int(round(config.frame_interval / config.step)))
     previous = _surface(ref)
     start = time.perf_counter()
     h = config.step
@@ -73,18 +76,20 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
         t0 = ref.t
         ref.step(h)
         rows.append(ref.record())
-        current = _surface(ref)
-        while pending and pending[0] <= ref.t + 1e-12:
-            t = pending.pop(0)
-            w = (t - t0) / h if t > t0 else 0.0
-            snapshots.append(Snapshot(t, *[(1 - w) * a + w * b for a, b in zip(previous, current)]))
-        previous = current
+        if pending and pending[0] <= ref.t + h + 1e-12 or k % frame_every == 0:
+            current = _surface(ref)
+            while pending and pending[0] <= ref.t + 1e-12:
+                t = pending.pop(0)
+                w = (t - t0) / h if t > t0 else 0.0
+                snapshots.append(Snapshot(t, *[(1 - w) * a + w * b for a, b in zip(previous, current)]))
+            if k % frame_every == 0:
+                frames.append(Snapshot(ref.t, *current))
+            previous = current
         if progress is not None:
             progress(ref.t, config.stop_time)
-    for t in pending:          # at or before t = 0
-        snapshots.append(Snapshot(t, *previous))
     wall = time.perf_counter() - start
     data = np.array(rows, dtype=float)
     series = {name: data[:, i] for i, name in enumerate(SERIES_COLUMNS)}
     series["sinkage"] = sinkage(config, series["y"])
-    return RollResult(config, series, sorted(snapshots, key=lambda s: s.t), ref.energy(), wall, config.n_steps)
+    return RollResult(config, series, sorted(snapshots, key=lambda s: s.t), frames, ref.energy(), wall,
+                      config.n_steps)

@@ -23,7 +23,7 @@ class RollConfig:
     """Case 2: the disc rolls from static equilibrium at x0 along the rest-to-rest trajectory.
 
     x0 [m], travel X_T [m], duration T [s], t_start t0 [s], stop_time [s], kp K39 [N/m], kd R40 [N s/m],
-    step [s] of the monolithic reference, snapshot_times [s] for Fig. 7.
+    step [s] of the monolithic reference, snapshot_times [s] for Fig. 7, frame_interval [s] of the animation.
     """
 
     layer: LayerParameters = field(default_factory=LayerParameters)
@@ -38,6 +38,7 @@ class RollConfig:
     kd: float = 300.0
     step: float = 1e-3
     snapshot_times: tuple = FIG7_TIMES_S
+    frame_interval: float = 0.04
 
     def __post_init__(self) -> None:
         length = self.layer.length

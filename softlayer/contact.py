@@ -6,7 +6,7 @@ The disc point P_i coinciding with S_i moves at v_P = v_c + omega z x r_i (eq. 1
 relative velocity of eq. (3) and Delta w_i its increment over the step.
   Normal (K28, R29):     F_N = k_n delta + r_n delta_dot, delta_dot = n . w, while delta > 0 and F_N > 0 (eq. 5).
   Tangential (K23, R24): trial F_t = k_t (s_prev + t . Delta w) + r_t (t . w), s = spring elongation, zero when
-                         the node comes into contact (eq. 6).
+                         the node comes into contact, so the step of first contact adds no elongation (eq. 6).
   Friction:              stick while |F_t| <= mu F_N, with mu = mu_s from stick and mu_k from slip; otherwise slip
                          at F_t = mu_k F_N sign(trial). While slipping the tangential spring is held at the slip
                          limit (s = F_t / k_t), so that sticking resumes without a jump in force.
@@ -75,13 +75,14 @@ class ContactResult:
     dWdV: np.ndarray
     dWdpose: np.ndarray
     dWdtwist: np.ndarray
-    natural: tuple        # (touching, sticking, slip sign) by the laws themselves, whatever was frozen
+    natural: tuple        # (touching, sticking, slip sign, slip mu, |trial| within the friction bound) by the
+    #                       laws themselves, whatever was frozen
 
 
 def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V: np.ndarray, X_prev: np.ndarray,
                      pose, twist, pose_prev, previous: ContactState,
-                     frozen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                     derivatives: bool = True) -> ContactResult:
+                     frozen: tuple | None = None,
+                     derivatives: bool = True, disc_derivatives: bool = True) -> ContactResult:
     """Evaluate the interface at the end of a step.
 
     Parameters
@@ -93,9 +94,10 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     pose, pose_prev : (x [m], y [m], theta [rad]) of the disc at the step end and start
     twist : (v_x [m/s], v_y [m/s], omega [rad/s]) of the disc at the step end
     previous : ContactState of these nodes at the step start
-    frozen : optional (touching, sticking, slip sign) that override detection and the friction test; Newton's
-        method freezes them when the active set cycles, so that each node keeps one smooth branch
+    frozen : optional per-node modes (touching, sticking, slip sign, slip friction coefficient) that override
+        detection and the friction test, so that each node keeps one smooth branch within a Newton solve
     derivatives : compute the Jacobians (else they are None)
+    disc_derivatives : also those with respect to the disc pose and twist, and the wrench's (else None)
     """
     p = params
     cx, cy, theta = pose
@@ -112,7 +114,10 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     dwy = (cy - pose_prev[1]) + d_theta * rx - (X[:, 1] - X_prev[:, 1])
     rate = nx * wx + ny * wy                        # delta_dot [m/s]
     v_t = nx * wy - ny * wx
-    slip_inc = nx * dwy - ny * dwx
+    # the tangential spring is born relaxed when the node comes into contact: a node that was not in
+    # contact at the step start counts no relative tangential motion in this step
+    was_active = previous.active.astype(float)
+    slip_inc = (nx * dwy - ny * dwx) * was_active
 
     f_lin = p.k_normal * penetration + p.r_normal * rate
     s0 = previous.elongation * previous.active
@@ -121,14 +126,16 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     # in contact: inside the disc and the normal spring-damper in compression (eq. 5)
     nat_touch = (penetration > 0.0) & (f_lin > 0.0)
     mu = p.mu_static + (p.mu_kinetic - p.mu_static) * was_sliding
-    nat_stick = nat_touch & (np.abs(f_trial) <= mu * f_lin)
-    nat_sign = np.sign(f_trial) * (nat_touch & ~nat_stick)
-    touching, stick, sign = (nat_touch, nat_stick, nat_sign) if frozen is None else frozen
+    within_bound = np.abs(f_trial) <= mu * np.maximum(f_lin, 0.0)
+    nat_stick = nat_touch & within_bound
+    nat_sign = np.sign(f_trial)
+    nat_mu = np.full(len(X), p.mu_kinetic)
+    touching, stick, sign, mu_slip = (nat_touch, nat_stick, nat_sign, nat_mu) if frozen is None else frozen
     stick = stick & touching
     slip = touching & ~stick
     tf, sf, lf = touching.astype(float), stick.astype(float), slip.astype(float)
     f_n = f_lin * tf
-    f_t = f_trial * sf + p.mu_kinetic * f_n * sign * lf
+    f_t = f_trial * sf + mu_slip * f_n * sign * lf
     elongation = (s0 + slip_inc) * sf + f_t * (lf / p.k_tangential)
     state = ContactState(touching.copy(), slip, elongation)
     fx = f_n * nx - f_t * ny
@@ -138,7 +145,7 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     wrench = -np.array([fx.sum(), fy.sum(), moment.sum()])
     pen_in = penetration * tf
     energy = 0.5 * p.k_normal * float(pen_in @ pen_in) + 0.5 * p.k_tangential * float(elongation @ elongation)
-    natural = (nat_touch, nat_stick, nat_sign)
+    natural = (nat_touch, nat_stick, nat_sign, nat_mu, within_bound)
     if not derivatives:
         return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, None, None, None, None, None, None,
                              None, None, natural)
@@ -147,12 +154,12 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     kr = p.r_normal * v_t * inv_d
     gnr_x, gnr_y = (-p.k_normal * nx - kr * ny) * tf, (-p.k_normal * ny + kr * nx) * tf
     gnw_x, gnw_y = p.r_normal * nx * tf, p.r_normal * ny * tf
-    c_stick = -(p.k_tangential * (nx * dwx + ny * dwy) + p.r_tangential * rate) * inv_d * sf
-    mu_s = p.mu_kinetic * sign * lf
+    c_stick = -(p.k_tangential * (nx * dwx + ny * dwy) * was_active + p.r_tangential * rate) * inv_d * sf
+    mu_s = mu_slip * sign * lf
     gtr_x, gtr_y = -c_stick * ny + mu_s * gnr_x, c_stick * nx + mu_s * gnr_y
     rt, kt = p.r_tangential * sf, p.k_tangential * sf
     gtw_x, gtw_y = -rt * ny + mu_s * gnw_x, rt * nx + mu_s * gnw_y
-    gtd_x, gtd_y = -kt * ny, kt * nx
+    gtd_x, gtd_y = -kt * ny * was_active, kt * nx * was_active
     a, b = f_n * inv_d, f_t * inv_d                 # geometric stiffness of the turning n and t
     # df/dr = n gn_r + t gt_r + a t t^T - b n t^T; df/dw = n gn_w + t gt_w; df/dDw = t gt_dw
     r00 = nx * gnr_x - ny * gtr_x + a * ny * ny + b * nx * ny
@@ -174,6 +181,9 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     m = len(X)
     dfdX = np.stack([x00, x01, x10, x11], axis=1).reshape(m, 2, 2)
     dfdV = -np.stack([w00, w01, w10, w11], axis=1).reshape(m, 2, 2)
+    if not disc_derivatives:
+        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, None, None, None, None,
+                             None, None, natural)
     dfdpose = np.stack([-x00, -x01, p0, -x10, -x11, p1], axis=1).reshape(m, 2, 3)
     dfdtwist = np.stack([w00, w01, o0, w10, w11, o1], axis=1).reshape(m, 2, 3)
     # moment M = r x f: dM/dX = (f_y, -f_x) + (J r)^T df/dX, and likewise for the other variables

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import ContactState
-from .interface import DiscUnknowns, InterfaceSolution, candidate_nodes, solve_interface
+from .interface import DiscUnknowns, InterfaceSolution, solve_interface
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
@@ -51,6 +51,7 @@ class LayerIntegrator:
     """
 
     margin = 2e-4          # candidate nodes: within R + margin [m] of the disc centre
+    tolerance = 1e-10      # Newton tolerance on the node displacements [m] (1e-6 of the deformation)
 
     def __init__(self, model: LayerModel, contact: ContactParameters, radius: float):
         check_range("disc_radius", radius, "m", gt=0)
@@ -109,24 +110,22 @@ class LayerIntegrator:
         X0 = m.top_positions
         X_prev = X0 + self.u[top]
         guess = disc.pose0 + disc.P @ disc.z0
-        cand = candidate_nodes(X0 + u_free[top], guess[:2], self.radius, self.margin)
-        cand = np.union1d(cand, np.flatnonzero(self.state.active))
+        near = self.state.active | _within(X0 + u_free[top], guess, self.radius + self.margin)
         u_top_free = u_free[top]
         ratio = h / (self.h_prev or h)
         u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
-        for _ in range(m.n_top):
+        while True:
+            cand = np.flatnonzero(near)
             cols = op.columns(cand)
             sol = solve_interface(self.contact, self.radius, op.compliance[np.ix_(cols, cols)], u_top_free[cand],
                                   X0[cand], X_prev[cand], co.gain, bv[top[cand]], self.state.take(cand),
-                                  pose_prev, disc, u_guess[cand])
+                                  pose_prev, disc, u_guess[cand], tol=self.tolerance)
             u_new = u_free + op.phi[:, cols] @ sol.contact.force.ravel()
-            pose = disc.pose0 + disc.P @ sol.z
-            others = np.setdiff1d(np.arange(m.n_top), cand)
-            pos = X0[others] + u_new[top[others]]
-            inside = others[np.hypot(pos[:, 0] - pose[0], pos[:, 1] - pose[1]) < self.radius]
-            if inside.size == 0:
+            # a node outside the candidate set that ends up inside the disc joins it, and the step is redone
+            inside = _within(X0 + u_new[top], disc.pose0 + disc.P @ sol.z, self.radius) & ~near
+            if not inside.any():
                 break
-            cand = np.union1d(cand, inside)
+            near |= inside
         v_new = co.gain * u_new + bv
         self._account(h, sol, cand, u_new, v_new, disc)
         self.u_prev, self.v_prev, self.u, self.v, self.h_prev = self.u, self.v, u_new, v_new, h
@@ -199,6 +198,12 @@ class LayerIntegrator:
     @property
     def max_deformation(self) -> float:
         return float(max(-self.u[self.model.top_dofs[:, 1]].min(), 0.0))
+
+
+def _within(positions: np.ndarray, pose, distance: float) -> np.ndarray:
+    """Mask of the nodes closer than ``distance`` [m] to the disc centre."""
+    dx, dy = positions[:, 0] - pose[0], positions[:, 1] - pose[1]
+    return dx * dx + dy * dy < distance * distance
 
 
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",

@@ -68,7 +68,7 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     An active-set method: Newton's method with each node's contact, stick/slip mode and slip direction
     frozen (a smooth problem), starting from the modes at the initial guess; then the modes are updated
     from the solution, at most ``max_rounds`` times, until they agree with the contact and friction laws.
-    A node that still toggles is left in contact as frozen and sticking (see the comment below).
+    A node that still toggles is left in contact as frozen, slipping at its friction bound (see below).
     """
     args = (contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev, disc)
     u = (u_free if u_guess is None else u_guess).copy()
@@ -79,24 +79,29 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     pose = disc.pose0 + disc.P @ z
     touching = state.active | (np.hypot(*(X0 + u - pose[:2]).T) < radius)
     frozen = (touching, touching & ~(state.active & state.sliding),
-              np.where(state.active & state.sliding, np.sign(state.elongation), 0.0))
+              np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
+              np.full(len(X0), contact.mu_kinetic))
     toggled = np.zeros(len(X0), bool)
     for _ in range(max_rounds):
         u, z, res, converged, its = _newton(*args, u, z, frozen, tol, max_iter)
         iterations += its
         if not converged:
             break
-        natural = tuple(a.copy() for a in res.natural)
-        changed = (natural[0] != frozen[0]) | (natural[1] != frozen[1]) | (natural[2] != frozen[2])
+        natural = tuple(a.copy() for a in res.natural[:4])
+        slipping = natural[0] & ~natural[1]
+        changed = (natural[0] != frozen[0]) | (natural[1] != frozen[1]) | (slipping & (natural[2] != frozen[2]))
         if not changed.any():
             return InterfaceSolution(u, z, res, iterations)
         if np.all(toggled[changed]):
-            # The laws jump there (the damper term at contact entry; mu_s > mu_k at breakaway), so this step
-            # has no exact solution. Keep contact as frozen and let the node stick: an elastic spring force
-            # a little above mu_s F_N for one step, never a slip against the relative motion, which would
-            # create energy. The next step starts from this state and slips if it must.
+            # The laws jump there (the damper term at contact entry; mu_s > mu_k at breakaway; the slip
+            # direction at vanishing slip), so this step has no exact solution. Keep contact as frozen and
+            # keep friction within its bound without weakening: stick if the trial force is within
+            # mu F_N (mu = mu_s from stick, mu_k from slip), else slip at mu F_N along the trial force.
+            # Never above the friction bound, and with mu = 0 no tangential force at all.
             natural[0][changed] = frozen[0][changed]
-            natural[1][changed] = natural[0][changed]
+            natural[1][changed] = res.natural[4][changed] & frozen[0][changed]
+            was_sliding = state.active & state.sliding
+            natural[3][changed] = np.where(was_sliding[changed], contact.mu_kinetic, contact.mu_static)
             u, z, res, converged, its = _newton(*args, u, z, natural, tol, max_iter)
             iterations += its
             if converged:
@@ -110,20 +115,18 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
 
 def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev,
             disc, u, z, frozen, tol, max_iter):
-    """Damped Newton iteration; returns (u, z, result, converged, iterations).
+    """Newton's method with the modes frozen (a smooth problem); returns (u, z, result, converged, iterations).
 
-    Convergence: a correction below ``tol``, or in the quadratic regime a correction whose square over the
-    previous one (the error it leaves) is below ``tol``; the final evaluation then skips the Jacobians.
+    Convergence: a correction below ``tol``, or one whose square over the length scale of the nonlinearity
+    (the error it leaves) is below ``tol``; the final evaluation then skips the Jacobians.
     """
     m, k = len(X0), len(disc.z0)
     eye = np.eye(2 * m)
-    diag = np.arange(m)
-    force_scale = 1.0 / max(float(np.mean(np.diag(compliance))), 1e-300)   # [N/m]: R_u -> a force
-    merit_prev, step, alpha, size_prev, final = np.inf, None, 1.0, None, False
+    size_prev, final = None, False
     for iteration in range(1, max_iter + 1):
         res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev,
                                disc.pose0 + disc.P @ z, disc.twist0 + disc.T @ z, pose_prev, state, frozen,
-                               derivatives=not final)
+                               derivatives=not final, disc_derivatives=k > 0)
         if final:
             return u, z, res, True, iteration
         r_u = u.ravel() - u_free.ravel() - compliance @ res.force.ravel()
@@ -133,18 +136,9 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
             r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
         else:
             r_z = np.zeros(0)
-        merit = float(np.sum((force_scale * r_u) ** 2) + np.sum(r_z**2))
-        # backtracking: the laws are only piecewise smooth, so a full step can overshoot a kink
-        if merit > merit_prev and alpha > 1.0 / 64:
-            alpha *= 0.5
-            u = u - alpha * step[:2 * m].reshape(m, 2)
-            z = z - alpha * step[2 * m:]
-            continue
-        merit_prev, alpha = merit, 1.0
-        du_full = np.zeros((m, 2, m, 2))
-        du_full[diag, :, diag, :] = res.dfdX + velocity_gain * res.dfdV   # block diagonal
+        d_u = res.dfdX + velocity_gain * res.dfdV                          # (m, 2, 2) diagonal blocks
         jac = np.empty((2 * m + k, 2 * m + k))
-        jac[:2 * m, :2 * m] = eye - compliance @ du_full.reshape(2 * m, 2 * m)
+        jac[:2 * m, :2 * m] = eye - np.matmul(compliance.reshape(2 * m, m, 1, 2), d_u).reshape(2 * m, 2 * m)
         if k:
             d_z = (res.dfdpose @ disc.P + res.dfdtwist @ disc.T).reshape(2 * m, k)
             jac[:2 * m, 2 * m:] = -compliance @ d_z
@@ -158,6 +152,9 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
         u = u + step[:2 * m].reshape(m, 2)
         z = z + step[2 * m:]
         size = float(np.max(np.abs(step), initial=0.0))
-        final = size < tol or (size_prev is not None and size < 1e-6 and size * size / size_prev < tol)
+        # Newton's error after a step of this size is about size^2 / (length scale of the nonlinearity):
+        # the previous step in the quadratic regime, or at least the disc radius (the contact geometry)
+        scale = radius if size_prev is None else min(radius, size_prev)
+        final = size < tol or size * size / scale < tol
         size_prev = size
     return u, z, res, False, max_iter

@@ -6,7 +6,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+import scipy.linalg as la
 
 from .fields import mass_matrix, rayleigh_damping, stiffness_matrix
 from .mesh import QuadMesh
@@ -17,18 +17,27 @@ __all__ = ["LayerModel", "CondensedOperator"]
 
 class CondensedOperator:
     """A sparse SPD operator A over the free DOFs, factorised once, with its response to unit forces at
-    the top-surface DOFs precomputed: ``phi = A^-1 E`` and the top-surface compliance ``G = E^T A^-1 E``."""
+    the top-surface DOFs precomputed: ``phi = A^-1 E`` and the top-surface compliance ``G = E^T A^-1 E``.
+
+    The DOF numbering keeps A banded (half-bandwidth about 2 (ny + 2)), so a banded Cholesky factor
+    (LAPACK pbtrf/pbtrs through scipy.linalg) solves in O(n b) per right-hand side.
+    """
 
     def __init__(self, matrix: sp.spmatrix, top_dofs: np.ndarray):
-        self._lu = spla.splu(sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A")
+        coo = sp.coo_matrix(matrix)
+        upper = coo.col >= coo.row
+        bandwidth = int(np.max(coo.col[upper] - coo.row[upper]))
+        banded = np.zeros((bandwidth + 1, matrix.shape[0]))
+        banded[bandwidth + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]   # upper form
+        self._factor = (la.cholesky_banded(banded, lower=False), False)
         self.top_dofs = top_dofs                         # (n_top, 2) indices into the free vector
         unit = np.zeros((matrix.shape[0], top_dofs.size))
         unit[top_dofs.ravel(), np.arange(top_dofs.size)] = 1.0
-        self.phi = self._lu.solve(unit)                  # (n_free, 2 n_top)
+        self.phi = self.solve(unit)                      # (n_free, 2 n_top)
         self.compliance = self.phi[top_dofs.ravel()]     # (2 n_top, 2 n_top)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return self._lu.solve(rhs)
+        return la.cho_solve_banded(self._factor, rhs, check_finite=False)
 
     def columns(self, nodes: np.ndarray) -> np.ndarray:
         """Column indices of ``phi`` / ``compliance`` for the (x, y) DOFs of the given top nodes."""

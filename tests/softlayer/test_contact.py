@@ -63,8 +63,9 @@ def test_friction_stick_then_slip_then_stick_again():
     # stick: the spring loads linearly with the relative tangential displacement
     forces, sliding, state = _slide(1e-5, 30)
     k = np.flatnonzero(np.array(sliding))[0]         # first slipping step
-    np.testing.assert_allclose(forces[:k], P.k_tangential * 1e-5 * np.arange(1, k + 1))
-    assert forces[k - 1] <= P.mu_static * f_n < P.k_tangential * 1e-5 * (k + 1)
+    # the first step makes the contact with a relaxed spring; each later step loads it by k_t * slip
+    np.testing.assert_allclose(forces[:k], P.k_tangential * 1e-5 * np.arange(k), atol=1e-9)
+    assert forces[k - 1] <= P.mu_static * f_n < P.k_tangential * 1e-5 * k
     # slip: kinetic friction along the relative motion; the spring is held at the slip limit
     np.testing.assert_allclose(forces[k:], P.mu_kinetic * f_n)
     assert state.elongation[0] == pytest.approx(P.mu_kinetic * f_n / P.k_tangential)
