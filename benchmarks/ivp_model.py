@@ -412,8 +412,10 @@ def integrate(model: IvpRollModel, stop_time: float, rtol: float, atol_scale: fl
     t_eval : output times [s] (default: every 1 ms).
     """
     n, nt = model.n, model.n_top
-    scales = np.concatenate([np.full(n, 1e-4), np.full(n, 1e-2), np.full(3, 1e-2), np.full(3, 1e-1),
-                             np.full(nt, 1e-6)])
+    import os
+    lu_, lv_, ls_ = (float(v) for v in os.environ.get("SC", "1e-4,1e-2,1e-6").split(","))
+    scales = np.concatenate([np.full(n, lu_), np.full(n, lv_), np.full(3, 1e-2), np.full(3, 1e-1),
+                             np.full(nt, ls_)])
     atol = scales * (rtol if atol_scale is None else atol_scale)
     t_eval = np.linspace(0.0, stop_time, int(round(stop_time / 1e-3)) + 1) if t_eval is None else t_eval
     start = time.perf_counter()
@@ -425,13 +427,19 @@ def integrate(model: IvpRollModel, stop_time: float, rtol: float, atol_scale: fl
     t, ts, xs, ys = 0.0, [t_eval[:1]], [y[model.iq:model.iq + 1]], [y[model.iq + 1:model.iq + 2]]
     stats = np.zeros(3, int)
     segments = events = 0
+    h_last = None
     while t < stop_time:
         segments += 1
         if segments > max_segments:
             raise RuntimeError(f"more than {max_segments} segments by t = {t:.6g} s")
         evs, labels = model.events(y)
         te = t_eval[(t_eval > t) & (t_eval <= stop_time)]
-        sol = solve_ivp(model.rhs, (t, stop_time), y, t_eval=te, events=evs, rtol=rtol, atol=atol, **solver)
+        import os
+        fs = float(os.environ.get("FS", "0"))
+        extra = dict(first_step=h_last * fs, dense_output=True) if fs and h_last else ({"dense_output": True} if fs else {})
+        sol = solve_ivp(model.rhs, (t, stop_time), y, t_eval=te, events=evs, rtol=rtol, atol=atol, **solver, **extra)
+        if fs and len(sol.sol.ts) > 2:
+            h_last = sol.sol.ts[-2] - sol.sol.ts[-3]
         stats += (sol.nfev, sol.njev, sol.nlu)
         if len(sol.t):
             ts.append(sol.t), xs.append(sol.y[model.iq]), ys.append(sol.y[model.iq + 1])

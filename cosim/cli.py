@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import fields, replace
@@ -147,7 +148,8 @@ def _roll_config(args):
     layer, contact = _parameters(args)
     return RollConfig(layer=layer, contact=contact, disc=DiscParameters(mass=args.mass, radius=args.radius),
                       x0=args.x0, travel=args.travel, duration=args.move_time, t_start=args.t_start,
-                      stop_time=args.stop_time, kp=args.kp, kd=args.kd, step=args.step)
+                      stop_time=args.stop_time, kp=args.kp, kd=args.kd,
+                      **({"step": args.step} if args.step is not None and args.engine == "reference" else {}))
 
 
 def cmd_roll(args) -> int:
@@ -163,9 +165,12 @@ def cmd_roll(args) -> int:
             result = run_reference(config, progress)
             extra_json = {}
         else:
-            from .cosim_roll import run_cosim_report
+            from .report import run_cosim_against_reference
 
-            result, extra_json = run_cosim_report(config, args, out, progress)
+            progress.close()
+            result, _, extra_json = run_cosim_against_reference(
+                config, args.algorithm, args.step or 1e-3, args.tolerance, out,
+                lambda total, label: _Progress(args, total, label))
     finally:
         progress.close()
     paths = write_roll_outputs(result, out, prefix=f"roll_{args.engine}", animate=not args.no_animation)
@@ -182,6 +187,28 @@ def cmd_roll(args) -> int:
         _say(args, f"{kind}: {path}")
     _write_json(summary, args.json)
     return 0
+
+
+def cmd_demo(args) -> int:
+    from .report import run_demo
+
+    log = (lambda *a, **k: None) if args.json == "-" else print
+    result = run_demo(Path(args.out), lambda total, label: _Progress(args, total, label), log=log)
+    s = result["case2"]
+    err = s["vs_reference"]
+    _say(args, f"\nCase 2 co-simulation ({s['algorithm']}, macro step {s['macro_step_s']*1e3:.3f} ms): "
+               f"{s['duration_s']:g} s simulated in {s['wall_s']:.2f} s wall\n"
+               f"against the reference: x {err['x_rel']*100:.3f} %, sinkage {err['sinkage_rel']*100:.3f} %, "
+               f"L_z {err['Lz_rel']*100:.3f} %, contact force {err['contact_force_rel']*100:.3f} %\n"
+               f"report: {result['report']}")
+    _write_json(result, args.json)
+    return 0
+
+
+def cmd_convergence(args) -> int:
+    from .convergence import run_convergence_cli
+
+    return run_convergence_cli(args)
 
 
 def cmd_build(args) -> int:
@@ -230,7 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="monolithic reference or FMU co-simulation (default cosim)")
     p.add_argument("--algorithm", default="jacobi", help="co-simulation algorithm: jacobi, gauss-seidel, energy, "
                    "iterative (default jacobi)")
-    p.add_argument("--step", type=float, default=1e-3, help="time step / macro step [s] (default 1e-3)")
+    p.add_argument("--step", type=float, default=None,
+                   help="reference time step / co-simulation macro step [s] (default 1.25e-3 / 1e-3)")
     p.add_argument("--tolerance", type=float, default=None, help="energy/iterative algorithm tolerance")
     p.add_argument("--mass", type=float, default=5.0, help="disc mass [kg] (default 5)")
     p.add_argument("--x0", type=float, default=0.075, help="start position [m] (default 0.075)")
@@ -244,6 +272,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_roll)
+
+    p = sub.add_parser("demo", help="the main job: build if stale, Table I, Case 2 co-simulation vs reference")
+    p.add_argument("--out", default="report", help="report folder (default report/)")
+    p.add_argument("--json", metavar="FILE", help="write the summary as JSON to FILE ('-' for stdout only)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
     p.add_argument("--out", default=None, help="output folder (default dist/fmu)")
@@ -264,6 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConvergenceError as exc:
         print(f"softroll {args.command}: solver failed: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:          # e.g. piped into `head`: stop quietly
+        sys.stdout = open(os.devnull, "w")
+        return 0
 
 
 if __name__ == "__main__":

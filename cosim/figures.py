@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll"]
+__all__ = ["plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay"]
 
 
 def plot_fig5(result: dict, path: Path) -> Path:
@@ -152,5 +152,30 @@ def animate_roll(frames, radius: float, thickness: float, path: Path, scale: flo
         return surface, disc, normal, tangential, title
 
     FuncAnimation(fig, draw, frames=len(frames), blit=False).save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simulation") -> Path:
+    """Co-simulation against the monolithic reference: x, sinkage, L_z and F_y, each with its error."""
+    quantities = (("x", 1e3, "x [mm]"), ("sinkage", 1e3, "sinkage [mm]"), ("L_z", 1.0, "L_z [kg m²/s]"),
+                  ("F_y", 1.0, "contact F_y [N]"))
+    fig, axes = plt.subplots(2, len(quantities), figsize=(13.0, 5.0), sharex=True)
+    t = cosim["t"]
+    for j, (name, scale, label_y) in enumerate(quantities):
+        ref_on = np.interp(t, reference["t"], reference[name])
+        axes[0, j].plot(reference["t"], reference[name] * scale, "k-", lw=1.2, label="reference")
+        axes[0, j].plot(t, cosim[name] * scale, "--", color="#d62728", lw=1.2, label=label)
+        axes[0, j].set_ylabel(label_y, fontsize=9)
+        axes[1, j].plot(t, (cosim[name] - ref_on) * scale, color="#d62728", lw=1.0)
+        axes[1, j].set_ylabel(f"error in {label_y}", fontsize=9)
+        axes[1, j].set_xlabel("time [s]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=8)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{label} against the monolithic reference", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

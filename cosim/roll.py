@@ -74,7 +74,7 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
     h = config.step
     for k in range(1, config.n_steps + 1):
         t0 = ref.t
-        ref.step(h)
+        ref.step(min(h, config.stop_time - t0))
         rows.append(ref.record())
         if pending and pending[0] <= ref.t + h + 1e-12 or k % frame_every == 0:
             current = _surface(ref)

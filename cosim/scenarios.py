@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from controller import PDGains, RestToRestTrajectory, TrajectoryController
 from disc import DiscParameters
 from softlayer import ContactParameters, LayerParameters
@@ -36,7 +38,7 @@ class RollConfig:
     stop_time: float = 2.0
     kp: float = 5000.0
     kd: float = 300.0
-    step: float = 1e-3
+    step: float = 1.25e-3           # converged: halving it changes x, sinkage and L_z by < 0.1 % (tests)
     snapshot_times: tuple = FIG7_TIMES_S
     frame_interval: float = 0.04
 
@@ -58,7 +60,8 @@ class RollConfig:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.stop_time / self.step))
+        """Steps of the reference; the last one is shortened to land on stop_time."""
+        return int(np.ceil(self.stop_time / self.step - 1e-9))
 
 
 @dataclass(frozen=True)
