@@ -301,11 +301,12 @@ class IvpRollModel:
 
     # -- events and mode switches --------------------------------------------------------------------
     def event_values(self, y, idx):
-        """(gap, friction) event functions of the nodes idx under their current modes.
+        """Event functions of the nodes idx under their current modes, and the trial forces.
 
-        gap = min(k_n delta, F_N,lin) [N] (> 0: the contact law says touching); friction [N] for a sticking
-        node mu_s F_N,lin - |k_t s + r_t v_t| (> 0: sticks), for a slipping node k_t (sign v_t) - mu_k k_n
-        delta_dot [N s/m... scaled to N/(m/s) * m/s] (> 0: keeps slipping), nan out of contact.
+        gap = min(k_n delta, F_N,lin) [N] (> 0: the contact law says touching, F_N,lin = k_n delta + r_n delta_dot);
+        friction: sticking node mu_s F_N,lin - |k_t s + r_t v_t| [N] (> 0: sticks); slipping node
+        k_t sign v_t - mu_k k_n delta_dot [N/s] (> 0: the free spring would outrun the slip limit, keeps
+        slipping); nan out of contact. Returns (gap, friction, trial force [N], F_N,lin [N]).
         """
         c = self.contact
         _, _, _, _, _, _, pen, rate, vt = self._kinematics(y, idx)
@@ -402,44 +403,42 @@ def _banded_cholesky(matrix: sp.spmatrix):
     return lambda rhs: la.cho_solve_banded(factor, rhs, check_finite=False)
 
 
-def integrate(model: IvpRollModel, stop_time: float, rtol: float, atol_scale: float | None = None,
-              dense: bool = False, t_eval: np.ndarray | None = None, max_segments: int = 20000) -> IvpResult:
-    """Integrate from the static equilibrium to stop_time [s] with scipy BDF, restarting at mode switches.
+# absolute tolerance per unit rtol of each block: u [m], v [m/s], q [m, m, rad], qd [m/s, m/s, rad/s], s [m]
+ATOL_SCALES = {"u": 1e-3, "v": 1e-1, "q": 1e-2, "qd": 1e-1, "s": 1e-5}
 
-    rtol : relative tolerance; absolute tolerances are rtol times the block scales (u 1e-4 m, v 1e-2 m/s,
-    q 1e-2 m or rad, qd 1e-1, s 1e-6 m) unless atol_scale multiplies them instead.
+
+def integrate(model: IvpRollModel, stop_time: float, rtol: float, dense: bool = False,
+              t_eval: np.ndarray | None = None, max_segments: int = 20000) -> IvpResult:
+    """Integrate from the static equilibrium to stop_time [s] with scipy's BDF, restarting at mode switches.
+
+    rtol : relative tolerance; atol = rtol * ATOL_SCALES per block.
     dense : plain ``BDF`` with the dense Jacobian; else ``MassMatrixBDF`` with the sparse S J.
-    t_eval : output times [s] (default: every 1 ms).
+    t_eval : output times [s] (default: every 1 ms). The wall time counts the integration only, not the
+    static equilibrium (as ``run_reference``).
     """
     n, nt = model.n, model.n_top
-    import os
-    lu_, lv_, ls_ = (float(v) for v in os.environ.get("SC", "1e-4,1e-2,1e-6").split(","))
-    scales = np.concatenate([np.full(n, lu_), np.full(n, lv_), np.full(3, 1e-2), np.full(3, 1e-1),
-                             np.full(nt, ls_)])
-    atol = scales * (rtol if atol_scale is None else atol_scale)
+    sc = ATOL_SCALES
+    atol = rtol * np.concatenate([np.full(n, sc["u"]), np.full(n, sc["v"]), np.full(3, sc["q"]),
+                                  np.full(3, sc["qd"]), np.full(nt, sc["s"])])
     t_eval = np.linspace(0.0, stop_time, int(round(stop_time / 1e-3)) + 1) if t_eval is None else t_eval
-    start = time.perf_counter()
     y = model.initial_state()
-    for node, kind in model.consistent(y):
-        y = model.switch(y, node, kind)
-    solver = dict(method="BDF", jac=model.jac_dense) if dense else \
-        dict(method=MassMatrixBDF, jac=model.jac_scaled, scaling=model.scaling())
+    if dense:
+        model.jac_dense(0.0, y)                  # the dense M^-1 K, M^-1 C, M^-1 E: set-up, not timed
+        solver = dict(method="BDF", jac=model.jac_dense)
+    else:
+        solver = dict(method=MassMatrixBDF, jac=model.jac_scaled, scaling=model.scaling())
+    start = time.perf_counter()
+    y = _settle(model, y)
     t, ts, xs, ys = 0.0, [t_eval[:1]], [y[model.iq:model.iq + 1]], [y[model.iq + 1:model.iq + 2]]
     stats = np.zeros(3, int)
-    segments = events = 0
-    h_last = None
+    segments = switches = 0
     while t < stop_time:
         segments += 1
         if segments > max_segments:
             raise RuntimeError(f"more than {max_segments} segments by t = {t:.6g} s")
         evs, labels = model.events(y)
         te = t_eval[(t_eval > t) & (t_eval <= stop_time)]
-        import os
-        fs = float(os.environ.get("FS", "0"))
-        extra = dict(first_step=h_last * fs, dense_output=True) if fs and h_last else ({"dense_output": True} if fs else {})
-        sol = solve_ivp(model.rhs, (t, stop_time), y, t_eval=te, events=evs, rtol=rtol, atol=atol, **solver, **extra)
-        if fs and len(sol.sol.ts) > 2:
-            h_last = sol.sol.ts[-2] - sol.sol.ts[-3]
+        sol = solve_ivp(model.rhs, (t, stop_time), y, t_eval=te, events=evs, rtol=rtol, atol=atol, **solver)
         stats += (sol.nfev, sol.njev, sol.nlu)
         if len(sol.t):
             ts.append(sol.t), xs.append(sol.y[model.iq]), ys.append(sol.y[model.iq + 1])
@@ -447,21 +446,25 @@ def integrate(model: IvpRollModel, stop_time: float, rtol: float, atol_scale: fl
             raise RuntimeError(f"solve_ivp failed at t = {t:.6g} s: {sol.message}")
         if sol.status == 0:
             break
-        fired = [(sol.t_events[i][0], i) for i in range(len(evs)) if len(sol.t_events[i])]
-        t, i = min(fired)
+        t, i = min((sol.t_events[i][0], i) for i in range(len(evs)) if len(sol.t_events[i]))
         y = sol.y_events[i][0]
         node, kind = labels[i]
         if kind != "guard":
-            events += 1
+            switches += 1
             y = model.switch(y, node, kind)
-        for _ in range(4):                       # a switch can make a neighbour's mode wrong at once
-            bad = model.consistent(y)
-            if not bad:
-                break
-            for node, kind in bad:
-                events += 1
-                y = model.switch(y, node, kind)
+        y = _settle(model, y)
     wall = time.perf_counter() - start
     t_all, x_all, y_all = (np.concatenate(a) for a in (ts, xs, ys))
     c = model.config
-    return IvpResult(t_all, x_all, c.layer.thickness + c.disc.radius - y_all, wall, segments, events, *stats)
+    return IvpResult(t_all, x_all, c.layer.thickness + c.disc.radius - y_all, wall, segments, switches, *stats)
+
+
+def _settle(model: IvpRollModel, y: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """Switch the nodes whose mode the laws contradict at y (a switch can upset a neighbour at once)."""
+    for _ in range(rounds):
+        bad = model.consistent(y)
+        if not bad:
+            return y
+        for node, kind in bad:
+            y = model.switch(y, node, kind)
+    raise RuntimeError(f"contact modes still inconsistent after {rounds} rounds: {model.consistent(y)}")

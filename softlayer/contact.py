@@ -56,8 +56,12 @@ class ContactResult:
     force : (m, 2) force on each node [N]; normal, tangential : (m,) F_N and F_t [N]; penetration (m,) [m];
     state : the updated ContactState; wrench : (3,) (F_x [N], F_y [N], tau [N m]) on the disc about its centre;
     spring_energy : potential energy of the penalty springs [J];
-    dfdX, dfdV : (m, 2, 2) d force_i / d X_i [N/m], d V_i [N s/m]; dfdpose, dfdtwist : (m, 2, 3);
-    dWdX, dWdV : (m, 3, 2) d wrench / d X_i, d V_i; dWdpose, dWdtwist : (3, 3).
+    dfdX, dfdV : (m, 2, 2) d force_i / d X_i [N/m], d V_i [N s/m];
+    natural : (touching, sticking, slip sign, slip mu, |trial| within the friction bound) by the laws
+    themselves, whatever was frozen.
+    The derivatives with respect to the disc follow from three (m, 2) arrays, ``d_theta`` = d force_i / d theta,
+    ``d_omega`` = d force_i / d omega and ``arm`` = z x r_i (the lever of node i): ``dfdpose``, ``dfdtwist``
+    (m, 2, 3), ``dWdX``, ``dWdV`` (m, 3, 2), ``dWdpose`` and ``dWdtwist`` (3, 3) are built from them on demand.
     """
 
     force: np.ndarray
@@ -67,16 +71,44 @@ class ContactResult:
     state: ContactState
     wrench: np.ndarray
     spring_energy: float
-    dfdX: np.ndarray
-    dfdV: np.ndarray
-    dfdpose: np.ndarray
-    dfdtwist: np.ndarray
-    dWdX: np.ndarray
-    dWdV: np.ndarray
-    dWdpose: np.ndarray
-    dWdtwist: np.ndarray
-    natural: tuple        # (touching, sticking, slip sign, slip mu, |trial| within the friction bound) by the
-    #                       laws themselves, whatever was frozen
+    dfdX: np.ndarray = None
+    dfdV: np.ndarray = None
+    natural: tuple = ()
+    d_theta: np.ndarray = None
+    d_omega: np.ndarray = None
+    arm: np.ndarray = None
+
+    @property
+    def dfdpose(self) -> np.ndarray:
+        return np.concatenate([-self.dfdX, self.d_theta[:, :, None]], axis=2)
+
+    @property
+    def dfdtwist(self) -> np.ndarray:
+        return np.concatenate([-self.dfdV, self.d_omega[:, :, None]], axis=2)
+
+    def _moment_rows(self, d: np.ndarray) -> np.ndarray:
+        """d(r x f)/d(.) for per-node force derivatives d (m, 2, j), the lever held fixed."""
+        return np.einsum("mi,mij->mj", self.arm, d)
+
+    @property
+    def dWdX(self) -> np.ndarray:
+        lever = np.column_stack([self.force[:, 1], -self.force[:, 0]])       # d(r x f)/dr at fixed f
+        return -np.concatenate([self.dfdX, (lever + self._moment_rows(self.dfdX))[:, None, :]], axis=1)
+
+    @property
+    def dWdV(self) -> np.ndarray:
+        return -np.concatenate([self.dfdV, self._moment_rows(self.dfdV)[:, None, :]], axis=1)
+
+    @property
+    def dWdpose(self) -> np.ndarray:
+        lever = np.column_stack([self.force[:, 1], -self.force[:, 0]])
+        moment = self._moment_rows(self.dfdpose).sum(axis=0)
+        moment[:2] -= lever.sum(axis=0)                                       # r = X - c
+        return -np.vstack([self.dfdpose.sum(axis=0), moment])
+
+    @property
+    def dWdtwist(self) -> np.ndarray:
+        return -np.vstack([self.dfdtwist.sum(axis=0), self._moment_rows(self.dfdtwist).sum(axis=0)])
 
 
 def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V: np.ndarray, X_prev: np.ndarray,
@@ -147,8 +179,7 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     energy = 0.5 * p.k_normal * float(pen_in @ pen_in) + 0.5 * p.k_tangential * float(elongation @ elongation)
     natural = (nat_touch, nat_stick, nat_sign, nat_mu, within_bound)
     if not derivatives:
-        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, None, None, None, None, None, None,
-                             None, None, natural)
+        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, natural=natural)
 
     # gradients of F_N and F_t wrt r (w, Delta w held), w and Delta w
     kr = p.r_normal * v_t * inv_d
@@ -175,25 +206,13 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     x01 = r01 - omega * w00 - d_theta * d00 - d01
     x10 = r10 + omega * w11 + d_theta * d11 - d10
     x11 = r11 - omega * w10 - d_theta * d10 - d11
-    jrx, jry = -ry, rx                              # J r
-    p0, p1 = d00 * jrx + d01 * jry, d10 * jrx + d11 * jry          # d f / d theta
-    o0, o1 = w00 * jrx + w01 * jry, w10 * jrx + w11 * jry          # d f / d omega
     m = len(X)
     dfdX = np.stack([x00, x01, x10, x11], axis=1).reshape(m, 2, 2)
     dfdV = -np.stack([w00, w01, w10, w11], axis=1).reshape(m, 2, 2)
     if not disc_derivatives:
-        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, None, None, None, None,
-                             None, None, natural)
-    dfdpose = np.stack([-x00, -x01, p0, -x10, -x11, p1], axis=1).reshape(m, 2, 3)
-    dfdtwist = np.stack([w00, w01, o0, w10, w11, o1], axis=1).reshape(m, 2, 3)
-    # moment M = r x f: dM/dX = (f_y, -f_x) + (J r)^T df/dX, and likewise for the other variables
-    mx0, mx1 = fy + jrx * x00 + jry * x10, -fx + jrx * x01 + jry * x11
-    mv0, mv1 = -(jrx * w00 + jry * w10), -(jrx * w01 + jry * w11)
-    dWdX = -np.stack([x00, x01, x10, x11, mx0, mx1], axis=1).reshape(m, 3, 2)
-    dWdV = np.stack([w00, w01, w10, w11, -mv0, -mv1], axis=1).reshape(m, 3, 2)
-    mp = np.array([-mx0.sum(), -mx1.sum(), (jrx * p0 + jry * p1).sum()])
-    mt = np.array([(jrx * w00 + jry * w10).sum(), (jrx * w01 + jry * w11).sum(), (jrx * o0 + jry * o1).sum()])
-    dWdpose = -np.vstack([dfdpose.sum(axis=0), mp])
-    dWdtwist = -np.vstack([dfdtwist.sum(axis=0), mt])
-    return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, dfdpose, dfdtwist,
-                         dWdX, dWdV, dWdpose, dWdtwist, natural)
+        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, natural)
+    jrx, jry = -ry, rx                              # J r = z x r
+    d_theta = np.stack([d00 * jrx + d01 * jry, d10 * jrx + d11 * jry], axis=1)
+    d_omega = np.stack([w00 * jrx + w01 * jry, w10 * jrx + w11 * jry], axis=1)
+    return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, natural, d_theta, d_omega,
+                         np.stack([jrx, jry], axis=1))

@@ -87,14 +87,15 @@ class LayerIntegrator:
         return Bdf2Coefficients.for_step(h, self.h_prev or h)
 
     def operator(self, gain: float) -> CondensedOperator:
+        """The step operator A = gain^2 M + gain C + K, factorised; the 8 most recently used are kept."""
         key = round(gain, 9)
-        op = self._operators.get(key)
+        op = self._operators.pop(key, None)
         if op is None:
             if len(self._operators) >= 8:
-                self._operators.pop(next(iter(self._operators)))
+                self._operators.pop(next(iter(self._operators)))      # least recently used
             m = self.model
             op = CondensedOperator(gain**2 * m.mass + gain * m.damping + m.stiffness, m.top_dofs)
-            self._operators[key] = op
+        self._operators[key] = op
         return op
 
     def advance(self, h: float, disc: DiscUnknowns, pose_prev) -> InterfaceSolution:

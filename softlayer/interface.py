@@ -130,20 +130,17 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
         if final:
             return u, z, res, True, iteration
         r_u = u.ravel() - u_free.ravel() - compliance @ res.force.ravel()
-        if k:
-            dW_du = (res.dWdX + velocity_gain * res.dWdV).transpose(1, 0, 2).reshape(3, 2 * m)
-            dW_dz = res.dWdpose @ disc.P + res.dWdtwist @ disc.T
-            r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
-        else:
-            r_z = np.zeros(0)
         d_u = res.dfdX + velocity_gain * res.dfdV                          # (m, 2, 2) diagonal blocks
         jac = np.empty((2 * m + k, 2 * m + k))
         jac[:2 * m, :2 * m] = eye - np.matmul(compliance.reshape(2 * m, m, 1, 2), d_u).reshape(2 * m, 2 * m)
         if k:
-            d_z = (res.dfdpose @ disc.P + res.dfdtwist @ disc.T).reshape(2 * m, k)
-            jac[:2 * m, 2 * m:] = -compliance @ d_z
+            d_z, dW_du, dW_dz = _disc_jacobians(res, d_u, disc)
+            r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
+            jac[:2 * m, 2 * m:] = -compliance @ d_z.reshape(2 * m, k)
             jac[2 * m:, :2 * m] = j_zu
             jac[2 * m:, 2 * m:] = j_zz
+        else:
+            r_z = np.zeros(0)
         try:
             step = np.linalg.solve(jac, -np.concatenate([r_u, r_z]))
         except np.linalg.LinAlgError:
@@ -158,3 +155,18 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
         final = size < tol or size * size / scale < tol
         size_prev = size
     return u, z, res, False, max_iter
+
+
+def _disc_jacobians(res: ContactResult, d_u: np.ndarray, disc: DiscUnknowns):
+    """Derivatives with respect to the disc unknowns z, from the compact terms of ``res``:
+    d force_i / dz (m, 2, k), d wrench / d u (3, 2m) and d wrench / dz (3, k); ``d_u`` = d force_i / d u_i."""
+    P, T = disc.P, disc.T
+    d_z = (-np.matmul(res.dfdX, P[:2]) - np.matmul(res.dfdV, T[:2])
+           + res.d_theta[:, :, None] * P[2] + res.d_omega[:, :, None] * T[2])
+    arm, f = res.arm, res.force
+    lever = np.column_stack([f[:, 1], -f[:, 0]])                       # d(r x f)/dr at fixed f
+    moment_u = lever + np.einsum("mi,mij->mj", arm, d_u)
+    dW_du = -np.concatenate([d_u.transpose(1, 0, 2).reshape(2, -1), moment_u.reshape(1, -1)], axis=0)
+    moment_z = np.einsum("mi,mij->j", arm, d_z) - lever.sum(axis=0) @ P[:2]
+    dW_dz = -np.vstack([d_z.sum(axis=0), moment_z])
+    return d_z, dW_du, dW_dz
