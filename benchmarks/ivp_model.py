@@ -19,7 +19,8 @@ held over a segment of ``solve_ivp`` and switched at terminal events, then the i
   re-stick     slip -> stick when sign v_t falls through mu_k (k_n delta_dot) / k_t, the rate of the slip
                limit (the continuous form of the stick test of ``softlayer.contact``; r_n delta_ddot is dropped
                from dF_N/dt, r_n / k_n = 5e-7 s); s := sign mu_k F_N / k_t
-The mode switches of the implicit reference are these events for h -> 0.
+As its step goes to 0 the implicit reference converges to the solution of this ODE (its laws are the
+step-wise form of these; benchmarks/bench_reference.py measures the two against each other).
 
 The explicit form has a dense Jacobian (M^-1 K for a consistent mass matrix).  ``jac_scaled`` returns
 S J with S = diag(I, M, I, M_d, I), which is sparse; ``MassMatrixBDF`` is scipy's BDF with the Newton matrix
@@ -66,7 +67,8 @@ class MassMatrixBDF(BDF):
 
 @dataclass
 class IvpResult:
-    """Samples at ``t`` [s] of x [m] and sinkage [m]; solver statistics."""
+    """Samples at ``t`` [s] of x [m] and sinkage [m]; wall time [s]; solve_ivp segments, contact mode
+    switches (``events``) and scipy's counts of RHS calls, Jacobians and LU factorisations."""
 
     t: np.ndarray
     x: np.ndarray
@@ -95,8 +97,7 @@ class IvpRollModel:
         self.controller = config.controller()
         self.n, self.n_top = m.n_free, m.n_top
         n = self.n
-        self.iu, self.iv, self.iq, self.iqd = 0, n, 2 * n, 2 * n + 3
-        self.i_s = 2 * n + 6
+        self.iq, self.iqd, self.i_s = 2 * n, 2 * n + 3, 2 * n + 6     # offsets of q, qd, s in y (u: 0, v: n)
         self.size = 2 * n + 6 + self.n_top
         self.top = m.top_dofs                                    # (n_top, 2) free-vector indices
         self.X0 = m.top_positions
@@ -108,7 +109,6 @@ class IvpRollModel:
         self.sliding = np.zeros(self.n_top, bool)
         self.sign = np.zeros(self.n_top)
         self._base = self._constant_jacobian()
-        self._cache = (None, None, None)
         self._dense = None
 
     # -- state ---------------------------------------------------------------------------------------
@@ -126,6 +126,7 @@ class IvpRollModel:
         return y
 
     def split(self, y):
+        """Views (u, v, q, qd, s) of the state y."""
         n = self.n
         return y[:n], y[n:2 * n], y[2 * n:2 * n + 3], y[2 * n + 3:2 * n + 6], y[2 * n + 6:]
 
@@ -166,12 +167,13 @@ class IvpRollModel:
 
     # -- right-hand side -----------------------------------------------------------------------------
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt at time t [s] with the current contact modes."""
         m, c = self.model, self.contact
         u, v, q, qd, s = self.split(y)
         idx, res = self._forces(y, derivatives=False)
         load = -(m.stiffness @ u) - m.damping @ v
         load[self.top[idx].ravel()] += res.force.ravel()
-        x_d, v_d = self._reference(t)
+        x_d, v_d = self._desired(t)
         kp, kd = self.config.kp, self.config.kd
         disc = res.wrench + self.gravity
         disc[0] += kp * (x_d - q[0]) + kd * (v_d - qd[0])
@@ -182,7 +184,8 @@ class IvpRollModel:
             sdot[idx] = np.where(slide, self.sign[idx] * c.mu_kinetic * c.k_normal * rate / c.k_tangential, vt)
         return np.concatenate([v, self.mass_solve(load), qd, disc / self.disc_mass, sdot])
 
-    def _reference(self, t):
+    def _desired(self, t):
+        """(x_d [m], v_d [m/s]) of the rest-to-rest trajectory at t [s]."""
         traj = self.controller.trajectory
         return float(traj.position(t)), float(traj.velocity(t))
 
@@ -413,7 +416,7 @@ def integrate(model: IvpRollModel, stop_time: float, rtol: float, dense: bool = 
 
     rtol : relative tolerance; atol = rtol * ATOL_SCALES per block.
     dense : plain ``BDF`` with the dense Jacobian; else ``MassMatrixBDF`` with the sparse S J.
-    t_eval : output times [s] (default: every 1 ms). The wall time counts the integration only, not the
+    t_eval : output times [s] (default: every 1 ms, from 0). The wall time counts the integration only, not the
     static equilibrium (as ``run_reference``).
     """
     n, nt = model.n, model.n_top
