@@ -36,11 +36,15 @@ from .scenarios import RollConfig
 from .ssp import read_ssp
 from .system import System
 
-__all__ = ["ALGORITHM_NAMES", "SERIES_VARIABLES", "ensure_fmus", "roll_parameters", "run_cosim", "run_libcosim",
-           "softroll_system", "write_osp_variant"]
+__all__ = ["ALGORITHM_NAMES", "DEFAULT_ENERGY_TOLERANCE", "DEFAULT_STEP", "SERIES_VARIABLES", "algorithm_for",
+           "ensure_fmus", "roll_parameters", "run_cosim", "run_libcosim", "softroll_system", "write_osp_variant"]
 
 Progress = Optional[Callable[[float, float], None]]
 ALGORITHM_NAMES = ("jacobi", "gauss-seidel", "energy", "iterative")
+#: default macro step [s] per algorithm (initial step for energy): Jacobi needs 0.5 ms for the contact forces
+#: of Fig. 7 within 5 % of the reference (its error is the PD controller's one-step lag, see run_cosim)
+DEFAULT_STEP = {"jacobi": 5e-4, "gauss-seidel": 1e-3, "energy": 1e-3, "iterative": 1e-3}
+DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance of the energy algorithm
 SSP_FILE, OSP_FILE = "SoftContactRolling.ssp", "OspSystemStructure.xml"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 
@@ -56,7 +60,6 @@ SERIES_VARIABLES = {
 }
 ENERGY_VARIABLES = ("disc.kinetic_energy", "layer.elastic_energy", "layer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
-assert set(SERIES_VARIABLES) | {"t"} == set(SERIES_COLUMNS)
 
 
 # ---------------------------------------------------------------------------- the system
@@ -134,42 +137,50 @@ def _surface_variables(n_top: int) -> tuple[str, ...]:
     return tuple(f"layer.surface.{q}[{i}]" for q in ("uy", "Fn", "Ft") for i in range(1, n_top + 1))
 
 
-def algorithm_for(name: str, step: float, tolerance: float | None = None) -> AlgorithmConfig:
-    """Master config of ``name`` with macro step ``step`` [s] (the initial step for ``energy``).
+def algorithm_for(name: str, step: float | None = None, tolerance: float | None = None) -> AlgorithmConfig:
+    """Master config of ``name`` with macro step ``step`` [s] (the initial step for ``energy``; default
+    DEFAULT_STEP[name]).
 
-    ``tolerance``: for ``energy`` the absolute [J] and relative energy-residual tolerances (default 1e-4
-    both, as libcosim's ECCO tests); for ``iterative`` its relative convergence tolerance; the fixed-step
-    non-iterative algorithms take none.
+    ``tolerance``: for ``energy`` the absolute [J] and relative energy-residual tolerances (default
+    DEFAULT_ENERGY_TOLERANCE), with quantized steps (``EnergyConfig.quantize``) between 1e-5 s and 10 ms; for
+    ``iterative`` its relative convergence tolerance; the fixed-step non-iterative algorithms take none.
+    Gauss-Seidel steps the layer, then the disc, then the controller.
     """
+    if name not in ALGORITHM_NAMES:
+        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHM_NAMES)}, got {name!r}")
+    step = DEFAULT_STEP[name] if step is None else step
     if not step > 0:
         raise ValueError(f"step must be > 0 s, got {step}")
-    if name == "jacobi":
-        config = JacobiConfig(step)
-    elif name == "gauss-seidel":
-        config = GaussSeidelConfig(step, order=("layer", "disc", "controller"))
-    elif name == "energy":
-        tol = 1e-4 if tolerance is None else tolerance
-        return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=max(step, 2e-2),
-                            abs_tolerance=tol, rel_tolerance=tol)
-    elif name == "iterative":
+    if name == "energy":
+        tol = DEFAULT_ENERGY_TOLERANCE if tolerance is None else tolerance
+        return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=max(step, 1e-2),
+                            abs_tolerance=tol, rel_tolerance=tol, quantize=True)
+    if name == "iterative":
         return IterativeConfig(step, rel_tolerance=1e-10 if tolerance is None else tolerance)
-    else:
-        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHM_NAMES)}, got {name!r}")
     if tolerance is not None:
         raise ValueError(f"tolerance applies to 'energy' and 'iterative' only, got {tolerance} for {name!r}")
-    return config
+    if name == "gauss-seidel":
+        return GaussSeidelConfig(step, order=("layer", "disc", "controller"))
+    return JacobiConfig(step)
 
 
 # ---------------------------------------------------------------------------- the master
-def run_cosim(config: RollConfig = RollConfig(), algorithm: str = "jacobi", step: float = 1e-3,
+def run_cosim(config: RollConfig = RollConfig(), algorithm: str = "jacobi", step: float | None = None,
               tolerance: float | None = None, fmu_dir: Path | None = None, progress: Progress = None) -> RollResult:
-    """Co-simulate Case 2 with the master's ``algorithm`` at macro step ``step`` [s].
+    """Co-simulate Case 2 with the master's ``algorithm`` at macro step ``step`` [s] (default
+    DEFAULT_STEP[algorithm]; ``tolerance`` as in :func:`algorithm_for`).
 
     Returns a RollResult (engine ``"cosim"``) with the reference's columns at the start and at the end of
     every accepted macro step, the snapshots at ``config.snapshot_times`` from the layer's surface arrays
     (``ux`` is not an FMU output: NaN, and ``x`` is the undeformed node position), and in ``extra``: the
     algorithm, mean ``macro_step_s``, ``macro_steps``, ``rejected_steps``, the ``bonds`` energy account and
     the ``step_sizes`` [s]. The FMUs in ``fmu_dir`` (default dist/fmu) are rebuilt first if stale.
+
+    Accuracy (against the reference at its default step): Jacobi's error is dominated by the controller's
+    one-step lag, F_c(t_k+1) = kp (x_d(t_k+1) - x_k) + kd (v_d(t_k+1) - v_k): the disc runs ahead by about
+    v h, which shifts the contact patch against the nodes. Jacobi is unstable from 2 ms on (the
+    Jacobi-coupled vertical contact mode loses its damping). Gauss-Seidel (layer, disc, controller) feeds
+    the controller x_k+1 and has neither error.
     """
     fmu_dir = ensure_fmus(fmu_dir)
     algo = algorithm_for(algorithm, step, tolerance)
@@ -236,11 +247,18 @@ def _energy(config: RollConfig, result: CosimResult, series: dict) -> dict:
             "coupling_residual_J": float(sum(b.residual for b in result.bonds.values()))}
 
 
-def _roll_result(config: RollConfig, result: CosimResult, surface, wall: float, setup: float) -> RollResult:
-    series = {"t": result.time.copy()}
-    for column, variable in SERIES_VARIABLES.items():
-        series[column] = result.values[variable]
+def _series(config: RollConfig, t: np.ndarray, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The reference's columns from the FMU variables (NaN for a column no FMU variable maps to)."""
+    series = {"t": np.asarray(t, float)}
+    for column in SERIES_COLUMNS[1:]:
+        variable = SERIES_VARIABLES.get(column)
+        series[column] = values[variable] if variable else np.full(len(t), np.nan)
     series["sinkage"] = sinkage(config, series["y"])
+    return series
+
+
+def _roll_result(config: RollConfig, result: CosimResult, surface, wall: float, setup: float) -> RollResult:
+    series = _series(config, result.time, result.values)
     n_top = len(surface) // 3
     taken = {round(s.t, 9): s for s in _snapshots(config, result.snapshot_time, result.snapshots, n_top)}
     snapshots = [taken[round(float(t), 9)] for t in sorted(config.snapshot_times)]
@@ -305,8 +323,9 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
     ``fixedStep``: libcosim's fixed-step algorithm loaded from a copy of the written OspSystemStructure.xml
     with BaseStepSize = ``step`` [s] (:func:`write_osp_variant`). ``ecco``: the system (simulators, initial
     values, connections and the four power bonds) is read from that file by :func:`cosim.osp.read_osp` and
-    set up through libcosimpy's API with ECCO (initial step ``step``, abs/rel ``tolerance``), because the
-    OSP parser of libcosimpy 0.0.6 accepts only one power bond per file. The series hold every
+    set up through libcosimpy's API with ECCO (initial step ``step``, abs/rel ``tolerance``, steps in
+    [1e-5 s, 10 ms], libcosim's default gains), because the OSP parser of libcosimpy 0.0.6 accepts only one
+    power bond per file (its bond-count check runs inside the loop over the bonds). The series hold every
     communication point; no snapshots (libcosim does not land on the snapshot times). ``extra`` holds
     ``macro_steps`` and ``step_sizes``.
     """
@@ -329,10 +348,7 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
         smallest = step if algorithm == "fixedStep" else min(step, 1e-5)
         data, wall = _run_execution(execution, index, config.stop_time, int(config.stop_time / smallest) + 16)
         del execution
-    series = {"t": data.pop("t")}
-    for column, variable in SERIES_VARIABLES.items():
-        series[column] = data[variable]
-    series["sinkage"] = sinkage(config, series["y"])
+    series = _series(config, data.pop("t"), data)
     sizes = np.diff(series["t"])
     extra = {"algorithm": f"libcosim-{algorithm}", "macro_step_s": float(np.mean(sizes)), "macro_steps": len(sizes),
              "rejected_steps": 0, "bonds": [], "step_sizes": sizes}
@@ -342,11 +358,13 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
 
 def _ecco_execution(system: System, step: float, tolerance: float):
     from libcosimpy.CosimAlgorithm import CosimAlgorithm, EccoParams
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     params = EccoParams(safety_factor=0.8, step_size=step, min_step_size=min(step, 1e-5),
-                        max_step_size=max(step, 2e-2), min_change_rate=0.2, max_change_rate=1.5,
+                        max_step_size=max(step, 1e-2), min_change_rate=0.2, max_change_rate=1.5,
                         abs_tolerance=tolerance, rel_tolerance=tolerance, p_gain=0.2, i_gain=0.15)
     ecco = CosimAlgorithm.create_ecco_algorithm(params)
     execution = CosimExecution.from_algorithm(ecco)
@@ -366,9 +384,16 @@ def _ecco_execution(system: System, step: float, tolerance: float):
         if execution.connect_real_variables(index[src.instance], refs[src.instance][src.variable][0],
                                             index[dst.instance], refs[dst.instance][dst.variable][0]) < 0:
             raise RuntimeError(f"libcosim refused the connection {c}")
+    # ECCO reads the bond inputs too: a variable must be exposed (here: observed) before libcosim reads it
+    exposer = CosimObserver.create_time_series(buffer_size=2)
+    execution.add_observer(exposer)
+    execution._softroll_exposer = exposer
     for bond in system.bonds.values():
         e, f = bond.effort, bond.flow                 # effort side: out effort, in flow; flow side: the reverse
         a, b = e.source.instance, f.source.instance
+        ports = ((a, e.source.variable), (a, f.target.variable), (b, f.source.variable), (b, e.target.variable))
+        for inst, var in ports:
+            exposer.start_time_series(index[inst], refs[inst][var][0], CosimVariableType.REAL)
         if ecco.add_power_bond(index[a], refs[a][e.source.variable][0], refs[a][f.target.variable][0],
                                index[b], refs[b][f.source.variable][0], refs[b][e.target.variable][0]) < 0:
             raise RuntimeError(f"libcosim refused the power bond {bond.name}")
@@ -379,17 +404,17 @@ def _run_execution(execution, index: dict[str, int], stop_time: float,
                    max_samples: int) -> tuple[dict[str, np.ndarray], float]:
     """simulate_until(stop_time) with a time-series observer on the series variables; (data, wall [s]).
 
-    The time-series observer of libcosimpy 0.0.6 returns the samples up to one step before the end (its
-    sample trimming drops the last); the final values come from a last-value observer."""
+    libcosimpy 0.0.6 trims a sample list by counting step numbers equal to 0, so a read that starts at
+    step 0 loses its last sample: steps 1..N are read from step 1 and step 0 on its own. (No last-value
+    observer: it reads every variable of every FMU at every step, 600 surface variables of the layer.)
+    """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimObserver import CosimObserver
 
     variables = tuple(SERIES_VARIABLES.values())
     refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for name, i in index.items()}
     series = CosimObserver.create_time_series(buffer_size=max_samples)
-    last = CosimObserver.create_last_value()
     execution.add_observer(series)
-    execution.add_observer(last)
     kinds = {}
     for name in variables:
         inst, var = name.split(".", 1)
@@ -405,17 +430,15 @@ def _run_execution(execution, index: dict[str, int], stop_time: float,
     for name in variables:
         inst, var = name.split(".", 1)
         ref, i = refs[inst][var], index[inst]
-        if kinds[name] == CosimVariableType.INTEGER:
-            t, _, v = series.time_series_integer_samples(i, ref, 0, max_samples)
-            final = last.last_integer_values(i, [ref])
-        else:
-            t, _, v = series.time_series_real_samples(i, ref, 0, max_samples)
-            final = last.last_real_values(i, [ref])
-        t, v = list(t), list(v)
-        if not t or t[-1] != stop_ns:
-            t, v = t + [stop_ns], v + list(final)
+        read = (series.time_series_integer_samples if kinds[name] == CosimVariableType.INTEGER
+                else series.time_series_real_samples)
+        t0, _, v0 = read(i, ref, 0, 2)
+        t, _, v = read(i, ref, 1, max_samples)
+        t, v = list(t0) + list(t), list(v0) + list(v)
         if times is None:
             times = np.array(t, dtype=np.int64)
+            if times[-1] < stop_ns or np.any(np.diff(times) <= 0):     # ECCO may end past stop_ns
+                raise RuntimeError(f"libcosim time series ends at {times[-1]} ns, before {stop_ns} ns")
         data[name] = np.array(v, dtype=float)
     data["t"] = times / 1e9
     return data, wall

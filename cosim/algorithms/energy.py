@@ -12,6 +12,7 @@ step error is the RMS over bonds of dE / (abs_tolerance + rel_tolerance E).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -35,6 +36,10 @@ class EnergyConfig:
     min_change_rate, max_change_rate : float — bounds of the step-size ratio per accepted step [-]
     p_gain, i_gain : float — PI-controller exponents [-]
     reject : bool — redo a step whose error exceeds 1 from the saved FMU states (needs canGetAndSetFMUstate)
+    quantize : int — 0: off; n > 0: take each step rounded down to step_size * 2^(k/n) (k an integer, n
+        levels per octave), the controller keeping its continuous step: an FMU that factorises its implicit
+        solver per step size (the SoftLayer FMU) then sees a few distinct steps instead of a new one at
+        every macro step, for up to 2^(1/n) times more steps
     """
 
     step_size: float = 1e-3
@@ -48,6 +53,7 @@ class EnergyConfig:
     p_gain: float = 0.2
     i_gain: float = 0.15
     reject: bool = True
+    quantize: int = 0
     name: ClassVar[str] = "energy"
 
     def __post_init__(self):
@@ -65,6 +71,8 @@ class EnergyConfig:
                              f"{self.min_change_rate}, {self.max_change_rate}")
         if self.p_gain < 0 or self.i_gain < 0:
             raise ValueError(f"p_gain and i_gain must be >= 0, got {self.p_gain}, {self.i_gain}")
+        if int(self.quantize) != self.quantize or self.quantize < 0:
+            raise ValueError(f"quantize must be an integer >= 0 (levels per octave, 0: off), got {self.quantize}")
 
 
 class EnergyConserving(Algorithm):
@@ -88,6 +96,7 @@ class EnergyConserving(Algorithm):
         self.h = to_ns(cfg.step_size)
         self.h_min, self.h_max = max(1, to_ns(cfg.min_step_size)), to_ns(cfg.max_step_size)
         self.prev = 0.0
+        self.base_ns = self.h
         if cfg.reject:
             self.c.require_states(cfg.name)
 
@@ -102,6 +111,15 @@ class EnergyConserving(Algorithm):
         eps = residual / tolerance
         return float(np.sqrt(np.mean(eps**2)))
 
+    def quantized(self, h_ns: int) -> int:
+        """The step taken for the controller's step ``h_ns`` [ns] (``quantize`` = n: the largest
+        step_size * 2^(k/n) <= h_ns)."""
+        n = int(self.config.quantize)
+        if not n:
+            return h_ns
+        k = math.floor(n * math.log2(h_ns / self.base_ns) + 1e-9)
+        return max(self.h_min, int(round(self.base_ns * 2.0 ** (k / n))))
+
     def _next_step(self, h_ns: int, eps: float) -> int:
         cfg = self.config
         if self.prev == 0.0 or eps == 0.0:
@@ -115,7 +133,8 @@ class EnergyConserving(Algorithm):
     def step(self, t_ns: int, limit_ns: int) -> int:
         c, cfg = self.c, self.config
         while True:
-            h_ns = min(self.h, limit_ns)
+            planned = self.quantized(self.h)
+            h_ns = min(planned, limit_ns)
             y0 = c.y.copy()
             if cfg.reject:
                 states = c.save()
@@ -137,6 +156,6 @@ class EnergyConserving(Algorithm):
                     continue
                 c.free(states)
             self.log.accept(t_ns, h_ns, u, y0, c.y)
-            if h_ns == self.h:
-                self.h = self._next_step(h_ns, eps)
+            if h_ns == planned:
+                self.h = self._next_step(self.h, eps)
             return h_ns

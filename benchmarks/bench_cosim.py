@@ -1,0 +1,149 @@
+"""Case 2 co-simulation benchmarks, printed side by side in one run (timings are never asserted):
+
+(a) wall time of the default co-simulation of Case 2 (``run_cosim`` defaults: Jacobi, 0.5 ms) and of the
+    monolithic reference (target: co-simulation <= 4 s for 2 s simulated);
+(b) the master's Jacobi against libcosim's fixed-step algorithm on the same three FMUs at the same step
+    (target: master <= 1.5 x libcosim);
+(c) macro steps needed for equal x error: the energy algorithm against fixed-step Jacobi (target <= 1/3) and
+    against libcosim's ECCO with the system read from the written OspSystemStructure.xml (target: fewer).
+
+Usage: ``python benchmarks/bench_cosim.py [--stop-time 2.0] [--skip-ecco] [--json FILE]``. The machine is
+shared: quote the ratios of one run, not the absolute times.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cosim.compare import compare  # noqa: E402
+from cosim.cosim_roll import DEFAULT_STEP, ensure_fmus, run_cosim, run_libcosim  # noqa: E402
+from cosim.roll import run_reference  # noqa: E402
+from cosim.scenarios import RollConfig  # noqa: E402
+
+JACOBI_STEPS = (1e-3, 5e-4, 2.5e-4)          # [s], for the Jacobi error line x_rel(h)
+ENERGY_TOLERANCES = (3e-5, 1e-5, 3e-6, 1e-6)  # abs [J] and rel tolerance of the energy algorithm
+ECCO_TOLERANCE = 1e-5
+
+
+def timed(fn, *args, **kwargs):
+    start = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - start
+
+
+def loglog_fit(x, y) -> tuple[float, float]:
+    """(slope, intercept) of log y against log x."""
+    return tuple(np.polyfit(np.log(x), np.log(y), 1))
+
+
+def steps_for_error(fit, stop_time: float, error: float) -> float:
+    """Fixed-step macro steps over ``stop_time`` [s] for x error ``error`` on the line ``fit``."""
+    slope, intercept = fit
+    h = np.exp((np.log(error) - intercept) / slope)
+    return stop_time / h
+
+
+def steps_at_error(errors, steps, error: float) -> float:
+    """Macro steps at x error ``error``: log-log interpolation between the two bracketing runs of a sweep
+    (extrapolation along the fit of the whole sweep outside it)."""
+    e, n = np.log(np.asarray(errors, float)), np.log(np.asarray(steps, float))
+    order = np.argsort(e)
+    e, n = e[order], n[order]
+    if e[0] <= np.log(error) <= e[-1]:
+        return float(np.exp(np.interp(np.log(error), e, n)))
+    slope, intercept = np.polyfit(e, n, 1)
+    return float(np.exp(intercept + slope * np.log(error)))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stop-time", type=float, default=2.0, help="simulated time [s] (default 2)")
+    parser.add_argument("--skip-ecco", action="store_true", help="skip libcosim's ECCO (minutes)")
+    parser.add_argument("--json", help="write the numbers as JSON to this file")
+    args = parser.parse_args(argv)
+    config = RollConfig(stop_time=args.stop_time)
+    fmu_dir = ensure_fmus()
+    out: dict = {"stop_time_s": config.stop_time}
+
+    # (a) the default co-simulation and the reference
+    reference, ref_total = timed(run_reference, config)
+    default, cosim_total = timed(run_cosim, config)
+    gs, gs_total = timed(run_cosim, config, "gauss-seidel")
+    print(f"(a) Case 2, {config.stop_time:g} s simulated")
+    print(f"    reference (BDF2, {config.step * 1e3:g} ms):        wall {reference.wall_s:6.2f} s stepping, "
+          f"{ref_total:6.2f} s in all")
+    for name, run, total in (("jacobi", default, cosim_total), ("gauss-seidel", gs, gs_total)):
+        err = compare(run, reference)
+        print(f"    co-simulation {name:12s} {run.extra['macro_step_s'] * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
+              f"(setup {run.extra['setup_s']:.2f} s), {total:6.2f} s in all; {run.wall_s / reference.wall_s:4.2f} x "
+              f"the reference; x {err['x_rel'] * 100:.3f} %, sinkage {err['sinkage_rel'] * 100:.3f} %, "
+              f"Lz {err['Lz_rel'] * 100:.3f} %, Fn {err['contact_force_rel'] * 100:.2f} %")
+        out[f"cosim_{name}"] = {"wall_s": run.wall_s, "total_s": total, "errors": err,
+                                "macro_step_s": run.extra["macro_step_s"]}
+    out["reference"] = {"wall_s": reference.wall_s, "total_s": ref_total}
+    print(f"    target: default co-simulation <= 4 s -> {default.wall_s:.2f} s "
+          f"({'met' if default.wall_s <= 4.0 else 'NOT met'})")
+
+    # (b) the master against libcosim, same FMUs, same fixed step
+    step = DEFAULT_STEP["jacobi"]
+    plain = RollConfig(stop_time=args.stop_time, snapshot_times=())
+    lib, lib_total = timed(run_libcosim, plain, step, "fixedStep")
+    ours, ours_total = timed(run_cosim, plain, "jacobi", step)
+    same = max(float(np.max(np.abs(ours.series[k] - lib.series[k]))) for k in ("x", "y", "F_c"))
+    print(f"(b) fixed step {step * 1e3:g} ms, {ours.steps} steps, no snapshot landings")
+    print(f"    master jacobi: {ours.wall_s:6.2f} s simulate(), {ours_total:6.2f} s in all")
+    print(f"    libcosim     : {lib.wall_s:6.2f} s simulate_until(), {lib_total:6.2f} s in all (incl. loading)")
+    print(f"    master / libcosim = {ours.wall_s / lib.wall_s:.2f} (stepping), {ours_total / lib_total:.2f} (in all); "
+          f"target <= 1.5; largest difference of x, y, F_c: {same:.1e}")
+    out["master_vs_libcosim"] = {"step_s": step, "master_s": ours.wall_s, "libcosim_s": lib.wall_s,
+                                 "master_total_s": ours_total, "libcosim_total_s": lib_total,
+                                 "max_difference": same}
+
+    # (c) macro steps for equal x error
+    print("(c) macro steps for equal x error")
+    jac = []
+    for h in JACOBI_STEPS:
+        run = default if h == step else run_cosim(config, "jacobi", h)
+        jac.append((h, run.steps, compare(run, reference)["x_rel"]))
+        print(f"    jacobi {h * 1e3:5.2f} ms: {run.steps:6d} steps, x_rel {jac[-1][2] * 100:.4f} %")
+    fit = loglog_fit([j[0] for j in jac], [j[2] for j in jac])
+    print(f"    jacobi: x_rel ~ h^{fit[0]:.2f}")
+    energy = []
+    for tol in ENERGY_TOLERANCES:
+        run = run_cosim(config, "energy", tolerance=tol)
+        x = compare(run, reference)["x_rel"]
+        n_jac = steps_for_error(fit, config.stop_time, x)
+        energy.append((tol, run.steps, x, run.extra["rejected_steps"]))
+        tried = run.steps + run.extra["rejected_steps"]
+        print(f"    energy tol {tol:.0e}: {run.steps:6d} steps ({run.extra['rejected_steps']} rejected, mean "
+              f"{run.extra['macro_step_s'] * 1e3:.3f} ms), x_rel {x * 100:.4f} %; jacobi needs {n_jac:7.0f} steps "
+              f"-> ratio {run.steps / n_jac:.3f} (with rejections {tried / n_jac:.3f}); target <= 0.333")
+    out["energy_vs_jacobi"] = {"jacobi": jac, "jacobi_fit": fit, "energy": energy}
+    if not args.skip_ecco:
+        ecco, ecco_total = timed(run_libcosim, config, 1e-3, "ecco", ECCO_TOLERANCE)
+        ecco_err = compare(ecco, reference)
+        x = ecco_err["x_rel"]
+        n_energy = steps_at_error([e[2] for e in energy], [e[1] for e in energy], x)
+        same_tol = next((e for e in energy if e[0] == ECCO_TOLERANCE), None)
+        print(f"    libcosim ECCO tol {ECCO_TOLERANCE:.0e} (initial 1 ms, 4 power bonds): {ecco.steps:6d} steps, "
+              f"x_rel {x * 100:.4f} %, sinkage_rel {ecco_err['sinkage_rel'] * 100:.2f} %, Lz_rel "
+              f"{ecco_err['Lz_rel'] * 100:.2f} %, wall {ecco_total:.1f} s")
+        print(f"    energy needs {n_energy:7.0f} steps for that x error (log-log interpolation of its sweep) -> ratio "
+              f"{n_energy / ecco.steps:.3f} (target < 1)"
+              + (f"; at the same tolerance energy takes {same_tol[1]} steps" if same_tol else ""))
+        out["energy_vs_ecco"] = {"ecco_steps": ecco.steps, "ecco_x_rel": x, "energy_steps": n_energy,
+                                 "ecco_wall_s": ecco_total, "ecco_errors": ecco_err}
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Case 2 co-simulated from the three FMUs (the master and libcosim) against the monolithic reference.
+
+The reference (``cosim.reference``, one implicit BDF2 scheme for layer, disc and controller) is independent of
+the master and of the FMU coupling; the co-simulation errors are checked against the issue's targets on a
+short run (0.8 s: the disc accelerates to its top speed, 0.22 m/s, and passes six of the Fig. 7 snapshots).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from build_fmu import build_all
+from cosim import CausalityError, System, UnitMismatchError
+from cosim.compare import ERROR_KEYS, cached_reference, compare
+from cosim.cosim_roll import run_cosim, run_libcosim
+from cosim.roll import RollResult, Snapshot
+from cosim.scenarios import RollConfig
+from fmus.oscillators import fmus  # noqa: F401  (fixture: the test FMUs, KinematicNode among them)
+
+SHORT = RollConfig(stop_time=0.8)
+TARGETS = {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_force_rel": 0.05}
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("softroll_fmu")
+    build_all(out, log=None)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    return cached_reference(SHORT, tmp_path_factory.mktemp("reference_cache"))
+
+
+def test_without_travel_the_disc_stays_at_rest(fmu_dir):
+    # the layer starts in the static equilibrium of the disc and the disc at its pose: nothing may move
+    result = run_cosim(RollConfig(travel=0.0, stop_time=0.1, snapshot_times=(0.0, 0.05)), "jacobi", fmu_dir=fmu_dir)
+    s = result.series
+    sink = s["sinkage"][0]
+    assert 3e-4 < sink < 5e-4                                     # the ~0.39 mm of Table I at 49 N
+    for name in ("x", "y"):
+        assert np.max(np.abs(s[name] - s[name][0])) < 1e-9 * sink, name
+    for name in ("theta", "vx", "vy", "omega", "F_c", "F_x", "tau"):
+        assert np.max(np.abs(s[name])) < 1e-9, name
+    np.testing.assert_allclose(s["F_y"], 5.0 * 9.81, rtol=1e-9)   # the layer carries the weight m g
+    start, later = result.snapshots
+    assert (start.t, later.t) == (0.0, 0.05)
+    assert np.sum(start.Fn) == pytest.approx(5.0 * 9.81, rel=0.01)  # radial node forces, about vertical
+    np.testing.assert_allclose(later.Fn, start.Fn, rtol=0, atol=1e-9 * np.max(start.Fn))
+
+
+def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
+    result = run_cosim(SHORT, "jacobi", fmu_dir=fmu_dir)
+    assert result.engine == "cosim" and set(result.series) >= set(reference.series)
+    assert [s.t for s in result.snapshots] == [s.t for s in reference.snapshots] == [0.0, 0.3652, 0.4441, 0.5017,
+                                                                                      0.5665, 0.6451, 0.7473]
+    extra = result.extra
+    assert extra["algorithm"] == "jacobi" and extra["rejected_steps"] == 0
+    assert extra["macro_steps"] == len(extra["step_sizes"]) == len(result.series["t"]) - 1
+    assert np.sum(extra["step_sizes"]) == pytest.approx(SHORT.stop_time, abs=1e-12)
+    assert {0.3652, 0.5665} <= set(result.series["t"])           # the master landed on the snapshot times
+    assert [b["name"] for b in extra["bonds"]] == ["contact_x", "contact_y", "contact_rz", "actuator"]
+    nodes = result.series["contact_nodes"]                       # an Integer FMU output, recorded every step
+    assert np.array_equal(nodes, np.round(nodes)) and nodes[0] == reference.series["contact_nodes"][0] >= 5
+    errors = compare(result, reference)
+    for key, limit in TARGETS.items():
+        assert errors[key] <= limit, (key, errors)
+
+
+def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, reference):
+    # libcosim's fixed-step algorithm from the written OspSystemStructure.xml (BaseStepSize 1 ms), 0.8 s;
+    # the master's Jacobi is libcosim's algorithm, so without snapshot landings both agree to the last bit
+    lib = run_libcosim(SHORT, 1e-3, "fixedStep", fmu_dir=fmu_dir)
+    assert lib.steps == 800 and lib.series["t"][-1] == pytest.approx(0.8, abs=1e-12)
+    errors = compare(lib, reference)
+    assert errors["x_rel"] <= 0.02 and errors["sinkage_rel"] <= 0.02, errors
+    ours = run_cosim(RollConfig(stop_time=0.8, snapshot_times=()), "jacobi", 1e-3, fmu_dir=fmu_dir)
+    for name in ("x", "y", "theta", "F_c", "F_y"):
+        np.testing.assert_allclose(ours.series[name], lib.series[name], rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):  # noqa: F811
+    # No contact compliance: the disc's velocity imposed straight on kinematically driven layer nodes, whose
+    # velocity is fed back to the disc. Both ends of the bond impose flow. The Disc FMU (an inertia in
+    # integral causality) has effort inputs only, so the wiring is refused, before any FMU is loaded, at the
+    # velocity entering its force input.
+    system = System("disc_on_nodes")
+    system.add_component("disc", fmu_dir / "Disc.fmu")
+    system.add_component("nodes", fmus["KinematicNode"])
+    system.add_bond("contact_x", effort=("nodes.v", "disc.contact.F_x"), flow=("disc.contact.v_x", "nodes.v_in"))
+    with pytest.raises(UnitMismatchError, match=r"nodes\.v is in 'm/s' but disc\.contact\.F_x is in 'N'"):
+        system.validate()
+    # the same bond between two flow sources whose units agree is refused as derivative causality
+    system = System("nodes_on_nodes")
+    system.add_component("disc_rim", fmus["KinematicNode"])
+    system.add_component("nodes", fmus["KinematicNode"])
+    system.add_bond("contact_x", effort=("nodes.v", "disc_rim.v_in"), flow=("disc_rim.v", "nodes.v_in"))
+    with pytest.raises(CausalityError, match="both sides impose flow.*derivative causality"):
+        system.validate()
+
+
+def _hand_made(t, x, y, theta, L, p, fn_list, config) -> RollResult:
+    series = {"t": t, "x": x, "y": y, "theta": theta, "L_z": L, "p_x": p,
+              "sinkage": config.layer.thickness + config.disc.radius - y}
+    zeros = np.zeros(3)
+    snaps = [Snapshot(ts, zeros, zeros, zeros, np.asarray(fn, float), zeros, zeros) for ts, fn in fn_list]
+    return RollResult(config=config, series=series, snapshots=snaps, frames=[], energy={}, wall_s=0.0, steps=len(t))
+
+
+def test_compare_against_hand_made_series():
+    config = RollConfig(travel=0.1, stop_time=1.0)
+    t_ref = np.linspace(0.0, 1.0, 11)
+    ones = np.ones_like(t_ref)
+    y_ref = 0.055 - 4e-4 * ones                                    # sinkage 0.4 mm
+    ref = _hand_made(t_ref, 0.075 + 0.1 * t_ref, y_ref, -2.0 * t_ref, 0.5 * t_ref, 1.0 * t_ref,
+                     [(0.0, [3.0, 4.0, 0.0]), (0.5, [1.0, 0.0, 0.0])], config)
+    # the co-simulation on a finer, shifted grid: the reference is interpolated onto it (linear data)
+    t = np.linspace(0.0, 1.0, 21)
+    cosim = _hand_made(t, 0.075 + 0.1 * t + 2e-4 * t, 0.055 - 4.2e-4 + 0 * t, -2.0 * t - 0.01 * t,
+                       0.5 * t + 0.025 * np.sin(np.pi * t), 1.0 * t, [(0.0, [3.0, 4.0, 1.0]), (0.5, [1.0, 0.0, 0.0]),
+                                                              (0.7, [9.0, 9.0, 9.0])], config)
+    errors = compare(cosim, ref)
+    assert tuple(errors) == ERROR_KEYS
+    assert errors["x_rel"] == pytest.approx(2e-4 / 0.1)            # max at t = 1: 2e-4 m over X_T
+    assert errors["sinkage_rel"] == pytest.approx(2e-5 / 4e-4)     # 0.02 mm over the mean 0.4 mm
+    assert errors["theta_rel"] == pytest.approx(0.01 / 2.0)        # 0.01 rad over max |theta_ref| = 2 rad
+    assert errors["Lz_rel"] == pytest.approx(0.025 / 0.5)          # sin peak at t = 0.5
+    assert errors["px_rel"] == 0.0
+    assert errors["contact_force_rel"] == pytest.approx(1.0 / 5.0)  # ||(0,0,1)|| / ||(3,4,0)||; t = 0.7 unmatched
+
+
+def test_reference_cache_reloads_the_same_run(tmp_path):
+    config = RollConfig(stop_time=0.02, snapshot_times=(0.01,))
+    first = cached_reference(config, tmp_path)
+    again = cached_reference(config, tmp_path)
+    assert first.extra["cached"] is False and again.extra["cached"] is True
+    for name, values in first.series.items():
+        np.testing.assert_array_equal(again.series[name], values, err_msg=name)
+    np.testing.assert_array_equal(again.snapshots[0].Fn, first.snapshots[0].Fn)
+    assert again.energy == pytest.approx(first.energy)
+    other = cached_reference(RollConfig(stop_time=0.02, snapshot_times=(0.01,), kp=4000.0), tmp_path)
+    assert other.extra["cached"] is False                          # another parameter, another entry
+    assert len(list(tmp_path.glob("reference_*.npz"))) == 2
