@@ -169,7 +169,7 @@ def cmd_roll(args) -> int:
 
             progress.close()
             result, _, extra_json = run_cosim_against_reference(
-                config, args.algorithm, args.step or 1e-3, args.tolerance, out,
+                config, args.algorithm, args.step, args.tolerance, out,
                 lambda total, label: _Progress(args, total, label))
     finally:
         progress.close()
@@ -183,6 +183,13 @@ def cmd_roll(args) -> int:
                f"max tracking error {summary['controller']['max_tracking_error_m']*1e3:.3f} mm\n"
                f"energy: input {summary['energy']['input_work_J']:.5f} J, residual "
                f"{summary['energy'].get('residual_rel', float('nan'))*100:.3f} % of it")
+    if "vs_reference" in summary:
+        e = summary["vs_reference"]
+        _say(args, f"against the reference: x {e['x_rel']*100:.3f} %, sinkage {e['sinkage_rel']*100:.3f} %, "
+                   f"theta {e['theta_rel']*100:.3f} %, L_z {e['Lz_rel']*100:.3f} %, p_x {e['px_rel']*100:.3f} %, "
+                   f"contact force {e['contact_force_rel']*100:.3f} % ({summary['macro_steps']} macro steps of "
+                   f"{summary['macro_step_s']*1e3:.3f} ms on average, {summary['rejected_steps']} rejected)")
+        paths["overlay"] = summary["overlay_png"]
     for kind, path in paths.items():
         _say(args, f"{kind}: {path}")
     _write_json(summary, args.json)
@@ -208,6 +215,10 @@ def cmd_demo(args) -> int:
 def cmd_convergence(args) -> int:
     from .convergence import run_convergence_cli
 
+    for name in ("steps", "tolerances"):
+        text = getattr(args, name)
+        if text:
+            setattr(args, name, tuple(float(v) for v in text.split(",") if v.strip()))
     return run_convergence_cli(args)
 
 
@@ -255,10 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_physics_options(p)
     p.add_argument("--engine", choices=("reference", "cosim"), default="cosim",
                    help="monolithic reference or FMU co-simulation (default cosim)")
-    p.add_argument("--algorithm", default="jacobi", help="co-simulation algorithm: jacobi, gauss-seidel, energy, "
-                   "iterative (default jacobi)")
+    p.add_argument("--algorithm", default="gauss-seidel", choices=("jacobi", "gauss-seidel", "energy", "iterative"),
+                   help="co-simulation algorithm (default gauss-seidel)")
     p.add_argument("--step", type=float, default=None,
-                   help="reference time step / co-simulation macro step [s] (default 1.25e-3 / 1e-3)")
+                   help="reference time step / co-simulation macro step [s] (default 1.25e-3 / per algorithm: "
+                        "jacobi 5e-4, gauss-seidel 1.25e-3, energy 1e-3 initial, iterative 1.25e-3)")
     p.add_argument("--tolerance", type=float, default=None, help="energy/iterative algorithm tolerance")
     p.add_argument("--mass", type=float, default=5.0, help="disc mass [kg] (default 5)")
     p.add_argument("--x0", type=float, default=0.075, help="start position [m] (default 0.075)")
@@ -272,6 +284,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_roll)
+
+    p = sub.add_parser("convergence", help="error against the reference as the macro step halves, per algorithm")
+    p.add_argument("--algorithms", default=None, help="comma-separated (default: jacobi,gauss-seidel,energy)")
+    p.add_argument("--steps", default=None, help="comma-separated macro steps [s] (default 4e-3 ... 2.5e-4)")
+    p.add_argument("--tolerances", default=None, help="comma-separated energy tolerances (energy algorithm)")
+    p.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default 1.2)")
+    p.add_argument("--out", default="out/convergence", help="folder for the plot, table and JSON")
+    p.add_argument("--json", metavar="FILE", help="write the study as JSON to FILE ('-' for stdout only)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_convergence)
 
     p = sub.add_parser("demo", help="the main job: build if stale, Table I, Case 2 co-simulation vs reference")
     p.add_argument("--out", default="report", help="report folder (default report/)")

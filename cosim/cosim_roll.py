@@ -36,14 +36,16 @@ from .scenarios import RollConfig
 from .ssp import read_ssp
 from .system import System
 
-__all__ = ["ALGORITHM_NAMES", "DEFAULT_ENERGY_TOLERANCE", "DEFAULT_STEP", "SERIES_VARIABLES", "algorithm_for",
+__all__ = ["ALGORITHM_NAMES", "DEFAULT_ALGORITHM", "DEFAULT_ENERGY_TOLERANCE", "DEFAULT_STEP", "SERIES_VARIABLES", "algorithm_for",
            "ensure_fmus", "roll_parameters", "run_cosim", "run_libcosim", "softroll_system", "write_osp_variant"]
 
 Progress = Optional[Callable[[float, float], None]]
 ALGORITHM_NAMES = ("jacobi", "gauss-seidel", "energy", "iterative")
 #: default macro step [s] per algorithm (initial step for energy): Jacobi needs 0.5 ms for the contact forces
 #: of Fig. 7 within 5 % of the reference (its error is the PD controller's one-step lag, see run_cosim)
-DEFAULT_STEP = {"jacobi": 5e-4, "gauss-seidel": 1e-3, "energy": 1e-3, "iterative": 1e-3}
+#: default macro step [s] per algorithm: the largest that meets the accuracy targets on Case 2 (README)
+DEFAULT_STEP = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3}
+DEFAULT_ALGORITHM = "gauss-seidel"
 DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance of the energy algorithm
 SSP_FILE, OSP_FILE = "SoftContactRolling.ssp", "OspSystemStructure.xml"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
@@ -102,7 +104,8 @@ def roll_parameters(config: RollConfig) -> dict[str, dict[str, object]]:
     layer = {f"layer.{f.name}": _plain(getattr(config.layer, f.name)) for f in fields(config.layer)}
     layer.update({f"interface.{f.name}": _plain(getattr(config.contact, f.name)) for f in fields(config.contact)})
     layer.update({"disc_radius": config.disc.radius, "initial.equilibrium": True, "initial.x": config.x0,
-                  "initial.weight": config.disc.weight})
+                  "initial.weight": config.disc.weight,
+                  "solver.max_step": config.step})      # the layer integrates as the reference does
     disc = {"mass": config.disc.mass, "radius": config.disc.radius, "gravity": config.disc.gravity,
             "x0": x, "y0": y, "theta0": theta, "v_x0": 0.0, "v_y0": 0.0, "omega0": 0.0}
     controller = {"trajectory.start": config.x0, "trajectory.travel": config.travel,

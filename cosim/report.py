@@ -101,8 +101,8 @@ Final x = {summary['final']['x_m']:.6f} m, theta = {summary['final']['theta_rad'
 """
 
 
-def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorithm: str = "jacobi",
-             step: float = 1e-3, log: Callable[[str], None] = print) -> dict:
+def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorithm: str = "gauss-seidel",
+             step: Optional[float] = None, log: Callable[[str], None] = print) -> dict:
     """The main job: build the FMUs if stale, Table I, Case 2 co-simulated against the reference, report."""
     import build_fmu
 
@@ -118,6 +118,7 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     log(format_table1(table1))
     config = RollConfig()
     result, reference, keys = run_cosim_against_reference(config, algorithm, step, None, out_dir, progress)
+    keys["algorithm"] = algorithm
     paths = write_roll_outputs(result, out_dir, prefix="roll_cosim")
     ref_paths = write_roll_outputs(reference, out_dir, prefix="roll_reference", animate=False)
     figures.update({"overlay": keys["overlay_png"], "fig6": paths["fig6"], "fig7": paths["fig7"],

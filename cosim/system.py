@@ -296,14 +296,14 @@ class System:
             raise SystemDefinitionError(f"system '{self.name}' has no components")
         for component in self.components.values():
             self._check_parameters(component)
+        for bond in self.bonds.values():     # causality of the bonds first: it explains a unit mismatch too
+            self._check_bond(bond)
         fed: dict[VariableRef, Connection] = {}
         for c in self.connections:
             self._check_connection(c)
             if c.target in fed:
                 raise CausalityError(f"input {c.target} is fed twice: by {fed[c.target].source} and by {c.source}")
             fed[c.target] = c
-        for bond in self.bonds.values():
-            self._check_bond(bond)
 
     def _check_parameters(self, component: Component) -> None:
         for name in component.parameters:
@@ -315,7 +315,7 @@ class System:
                     f"variability={v.variability}); settable are non-constant parameters, inputs and "
                     f"variables with initial=exact/approx")
 
-    def _check_connection(self, c: Connection) -> None:
+    def _check_connection(self, c: Connection, units: bool = True) -> None:
         src, dst = self.variable(c.source), self.variable(c.target)
         if src.causality not in ("output", "calculatedParameter"):
             raise CausalityError(f"connection {c}: source {c.source} has causality '{src.causality}', "
@@ -326,6 +326,8 @@ class System:
         if src.type != "Real" or dst.type != "Real":
             raise CausalityError(f"connection {c}: only Real connections are supported, got "
                                  f"{src.type} -> {dst.type}")
+        if not units:
+            return
         md_s, md_t = self.model_description(c.source.instance), self.model_description(c.target.instance)
         unit_s, unit_t = variable_unit(src), variable_unit(dst)
         if not _units_match(md_s, unit_s, md_t, unit_t):
@@ -337,7 +339,7 @@ class System:
     def _check_bond(self, bond: PowerBond) -> None:
         e, f = bond.effort, bond.flow
         for c in (e, f):
-            self._check_connection(c)
+            self._check_connection(c, units=False)
         a, b = e.source.instance, f.source.instance
         if a == b or e.target.instance != b or f.target.instance != a:
             raise CausalityError(
@@ -357,6 +359,8 @@ class System:
             raise CausalityError(
                 f"power bond '{bond.name}': effort and flow are swapped ({e.source} is a {q_e or 'non-effort'}, "
                 f"{f.source} is a {q_f or 'non-flow'}); declare the effort output as effort")
+        for c in (e, f):
+            self._check_connection(c)
 
     def __repr__(self) -> str:
         return (f"System({self.name!r}, components={list(self.components)}, "

@@ -52,6 +52,20 @@ class InitialEquilibrium:
             raise ValueError(f"weight must be >= 0 N, got {self.weight!r}")
 
 
+@dataclass(frozen=True)
+class SolverSettings:
+    """The layer's integrator: largest internal BDF2 step max_step [s], > 0 (a communication step is split
+    into equal steps no longer than this)."""
+
+    max_step: float = 1.25e-3
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_step) and self.max_step > 0.0):
+            raise ValueError(f"max_step must be > 0 s, got {self.max_step!r}")
+
+
+SOLVER_META = {"max_step": ("s", "largest internal BDF2 step of the layer; a communication step is split into "
+                                 "equal steps no longer than this (1.25 ms: converged, see the README)")}
 LAYER_META = {"nx": ("1", "elements along the length; structural: fixed when the FMU is built, it sets the "
                          "length of the surface.* arrays")}
 GEOMETRY_META = {"disc_radius": ("m", "radius of the disc in contact with the layer")}
@@ -108,6 +122,7 @@ class SoftLayer(SoftrollSlave):
         self.interface_group = self.add_parameters(ContactParameters(), prefix="interface.")
         self.geometry_group = self.add_parameters(DiscGeometry(), meta=GEOMETRY_META)
         self.initial_group = self.add_parameters(InitialEquilibrium(), prefix="initial.", meta=INITIAL_META)
+        self.solver_group = self.add_parameters(SolverSettings(), prefix="solver.", meta=SOLVER_META)
         self.motion = self.add_inputs(INPUTS, start=INPUT_START)
         xs = surface_nodes()
         self.wrench = self.add_outputs(WRENCH)
@@ -138,7 +153,7 @@ class SoftLayer(SoftrollSlave):
 
     def _make_stepper(self) -> LayerStepper:
         return LayerStepper(self.layer_group.build(), self.interface_group.build(),
-                            self.geometry_group.build().disc_radius)
+                            self.geometry_group.build().disc_radius, self.solver_group.build().max_step)
 
     def advance(self, t: float, dt: float) -> None:
         self.stepper.step(dt, self.motion[:3].copy(), self.motion[3:].copy())

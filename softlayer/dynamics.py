@@ -221,7 +221,7 @@ class LayerStepper:
     """
 
     def __init__(self, layer: LayerParameters = LayerParameters(), contact: ContactParameters = ContactParameters(),
-                 disc_radius: float = 0.05, max_substep: float = 5e-4):
+                 disc_radius: float = 0.05, max_substep: float = 1.25e-3):
         check_range("max_substep", max_substep, "s", gt=0)
         self.model = LayerModel(layer)
         self.integrator = LayerIntegrator(self.model, contact, disc_radius)

@@ -82,14 +82,14 @@ def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, re
 
 def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):  # noqa: F811
     # No contact compliance: the disc's velocity imposed straight on kinematically driven layer nodes, whose
-    # velocity is fed back to the disc. Both ends of the bond impose flow. The Disc FMU (an inertia in
-    # integral causality) has effort inputs only, so the wiring is refused, before any FMU is loaded, at the
-    # velocity entering its force input.
+    # velocity is fed back to the disc. Both ends of the bond impose flow: the derivative causality that the
+    # paper removes with the penalty interface. It is refused before any FMU is loaded, and the message says
+    # why (bond causality is checked before the units, which do not match either).
     system = System("disc_on_nodes")
     system.add_component("disc", fmu_dir / "Disc.fmu")
     system.add_component("nodes", fmus["KinematicNode"])
     system.add_bond("contact_x", effort=("nodes.v", "disc.contact.F_x"), flow=("disc.contact.v_x", "nodes.v_in"))
-    with pytest.raises(UnitMismatchError, match=r"nodes\.v is in 'm/s' but disc\.contact\.F_x is in 'N'"):
+    with pytest.raises(CausalityError, match="both sides impose flow.*derivative causality"):
         system.validate()
     # the same bond between two flow sources whose units agree is refused as derivative causality
     system = System("nodes_on_nodes")
