@@ -1,6 +1,6 @@
 """Case 2 co-simulation benchmarks, printed side by side in one run (timings are never asserted):
 
-(a) wall time of the default co-simulation of Case 2 (``run_cosim`` defaults: Jacobi, 0.5 ms) and of the
+(a) wall time of the default co-simulation of Case 2 (``run_cosim`` defaults: Gauss-Seidel, 1.25 ms) and of the
     monolithic reference (target: co-simulation <= 4 s for 2 s simulated);
 (b) the master's Jacobi against libcosim's fixed-step algorithm on the same three FMUs at the same step
     (target: master <= 1.5 x libcosim);
@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.compare import compare  # noqa: E402
-from cosim.cosim_roll import DEFAULT_STEP, ensure_fmus, run_cosim, run_libcosim  # noqa: E402
+from cosim.cosim_roll import DEFAULT_ALGORITHM, DEFAULT_STEP, ensure_fmus, run_cosim, run_libcosim  # noqa: E402
 from cosim.roll import run_reference  # noqa: E402
 from cosim.scenarios import RollConfig  # noqa: E402
 
@@ -74,18 +74,18 @@ def main(argv=None) -> int:
 
     # (a) the default co-simulation and the reference
     reference, ref_total = timed(run_reference, config)
-    default, cosim_total = timed(run_cosim, config)
-    gs, gs_total = timed(run_cosim, config, "gauss-seidel")
+    default, cosim_total = timed(run_cosim, config)                 # the default algorithm and step
+    jacobi_run, jacobi_total = timed(run_cosim, config, "jacobi")
     print(f"(a) Case 2, {config.stop_time:g} s simulated")
     print(f"    reference (BDF2, {config.step * 1e3:g} ms):        wall {reference.wall_s:6.2f} s stepping, "
           f"{ref_total:6.2f} s in all")
-    for name, run, total in (("jacobi", default, cosim_total), ("gauss-seidel", gs, gs_total)):
+    for name, run, total in ((f"{DEFAULT_ALGORITHM} (default)", default, cosim_total), ("jacobi", jacobi_run, jacobi_total)):
         err = compare(run, reference)
-        print(f"    co-simulation {name:12s} {run.extra['macro_step_s'] * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
+        print(f"    co-simulation {name:22s} {run.extra['macro_step_s'] * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
               f"(setup {run.extra['setup_s']:.2f} s), {total:6.2f} s in all; {run.wall_s / reference.wall_s:4.2f} x "
               f"the reference; x {err['x_rel'] * 100:.3f} %, sinkage {err['sinkage_rel'] * 100:.3f} %, "
               f"Lz {err['Lz_rel'] * 100:.3f} %, Fn {err['contact_force_rel'] * 100:.2f} %")
-        out[f"cosim_{name}"] = {"wall_s": run.wall_s, "total_s": total, "errors": err,
+        out[f"cosim_{name.split()[0]}"] = {"wall_s": run.wall_s, "total_s": total, "errors": err,
                                 "macro_step_s": run.extra["macro_step_s"]}
     out["reference"] = {"wall_s": reference.wall_s, "total_s": ref_total}
     print(f"    target: default co-simulation <= 4 s -> {default.wall_s:.2f} s "
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     print("(c) macro steps for equal x error")
     jac = []
     for h in JACOBI_STEPS:
-        run = default if h == step else run_cosim(config, "jacobi", h)
+        run = jacobi_run if h == step else run_cosim(config, "jacobi", h)
         jac.append((h, run.steps, compare(run, reference)["x_rel"]))
         print(f"    jacobi {h * 1e3:5.2f} ms: {run.steps:6d} steps, x_rel {jac[-1][2] * 100:.4f} %")
     fit = loglog_fit([j[0] for j in jac], [j[2] for j in jac])

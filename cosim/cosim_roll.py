@@ -46,6 +46,7 @@ ALGORITHM_NAMES = ("jacobi", "gauss-seidel", "energy", "iterative")
 #: default macro step [s] per algorithm: the largest that meets the accuracy targets on Case 2 (README)
 DEFAULT_STEP = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3}
 DEFAULT_ALGORITHM = "gauss-seidel"
+SWEEP_ORDER = ("layer", "disc", "controller")   # Gauss-Seidel order: contact force, then the disc, then the PD
 DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance of the energy algorithm
 SSP_FILE, OSP_FILE = "SoftContactRolling.ssp", "OspSystemStructure.xml"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
@@ -157,18 +158,18 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
     if name == "energy":
         tol = DEFAULT_ENERGY_TOLERANCE if tolerance is None else tolerance
         return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=max(step, 1e-2),
-                            abs_tolerance=tol, rel_tolerance=tol, quantize=True)
+                            abs_tolerance=tol, rel_tolerance=tol, quantize=True, order=SWEEP_ORDER)
     if name == "iterative":
         return IterativeConfig(step, rel_tolerance=1e-10 if tolerance is None else tolerance)
     if tolerance is not None:
         raise ValueError(f"tolerance applies to 'energy' and 'iterative' only, got {tolerance} for {name!r}")
     if name == "gauss-seidel":
-        return GaussSeidelConfig(step, order=("layer", "disc", "controller"))
+        return GaussSeidelConfig(step, order=SWEEP_ORDER)
     return JacobiConfig(step)
 
 
 # ---------------------------------------------------------------------------- the master
-def run_cosim(config: RollConfig = RollConfig(), algorithm: str = "jacobi", step: float | None = None,
+def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORITHM, step: float | None = None,
               tolerance: float | None = None, fmu_dir: Path | None = None, progress: Progress = None) -> RollResult:
     """Co-simulate Case 2 with the master's ``algorithm`` at macro step ``step`` [s] (default
     DEFAULT_STEP[algorithm]; ``tolerance`` as in :func:`algorithm_for`).

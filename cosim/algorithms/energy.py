@@ -40,6 +40,8 @@ class EnergyConfig:
         levels per octave), the controller keeping its continuous step: an FMU that factorises its implicit
         solver per step size (the SoftLayer FMU) then sees a few distinct steps instead of a new one at
         every macro step, for up to 2^(1/n) times more steps
+    order : tuple[str, ...] | None — None: Jacobi steps (as ECCO); else the instance names in the order of a
+        Gauss-Seidel sweep, each FMU reading the latest outputs; the residual then uses the inputs applied
     """
 
     step_size: float = 1e-3
@@ -54,9 +56,12 @@ class EnergyConfig:
     i_gain: float = 0.15
     reject: bool = True
     quantize: int = 0
+    order: tuple | None = None
     name: ClassVar[str] = "energy"
 
     def __post_init__(self):
+        if self.order is not None:
+            object.__setattr__(self, "order", tuple(self.order))
         check_positive("min_step_size", self.min_step_size)
         if not self.min_step_size <= self.step_size <= self.max_step_size:
             raise ValueError(f"step_size must be in [min_step_size, max_step_size] = "
@@ -76,7 +81,7 @@ class EnergyConfig:
 
 
 class EnergyConserving(Algorithm):
-    """Jacobi steps with the step size chosen from the power-bond energy residual.
+    """Jacobi (or Gauss-Seidel) steps with the step size chosen from the power-bond energy residual.
 
     After each step the error eps (module docstring) is computed. Accepted steps update the step size as
     libcosim's ECCO: ``h <- clamp(h * clamp(safety eps^-(i+p) eps_prev^p, min_rate, max_rate), h_min, h_max)``,
@@ -97,6 +102,11 @@ class EnergyConserving(Algorithm):
         self.h_min, self.h_max = max(1, to_ns(cfg.min_step_size)), to_ns(cfg.max_step_size)
         self.prev = 0.0
         self.base_ns = self.h
+        names = self.c.names
+        self.sweep = cfg.order is not None
+        if self.sweep and sorted(cfg.order) != sorted(names):
+            raise ValueError(f"order must list every instance exactly once ({', '.join(names)}), got {cfg.order}")
+        self.order = [names.index(n) for n in cfg.order] if self.sweep else list(range(len(names)))
         if cfg.reject:
             self.c.require_states(cfg.name)
 
@@ -139,10 +149,14 @@ class EnergyConserving(Algorithm):
             if cfg.reject:
                 states = c.save()
             u = c.gather()
-            for i in range(len(c.instances)):
+            for i in self.order:
+                if self.sweep:                     # Gauss-Seidel: the latest outputs, this step's included
+                    s = c.in_slices[i]
+                    c.u[s] = c.y[c.src[s]]
                 c.set_inputs(i)
                 c.do_step(i, t_ns, h_ns)
                 c.get_outputs(i)
+            u = c.u.copy() if self.sweep else u
             p_effort, p_flow = c.bond_powers(u, c.y)
             eps = self.error(p_effort, p_flow, h_ns)
             if cfg.reject:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from build_fmu import build_all
-from cosim import CausalityError, System, UnitMismatchError
+from cosim import CausalityError, System
 from cosim.compare import ERROR_KEYS, cached_reference, compare
 from cosim.cosim_roll import run_cosim, run_libcosim
 from cosim.roll import RollResult, Snapshot

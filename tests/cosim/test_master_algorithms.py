@@ -180,3 +180,22 @@ def test_configs_validate_their_parameters():
     assert algorithm_config("gauss-seidel", step_size=1e-3, order=["b", "a"]).order == ("b", "a")
     with pytest.raises(ValueError, match="output_times must lie in"):
         Experiment(stop_time=1.0, output_times=(2.0,))
+
+
+def test_energy_algorithm_with_a_gauss_seidel_sweep(fmus):
+    """The sweep variant steps the FMUs in order, each reading the latest outputs: a different coupling from
+    the ECCO-like Jacobi variant that converges as the tolerance tightens; a wrong order is refused."""
+    system = oscillator(fmus)
+    errors, mean_steps = [], []
+    for tol in (1e-4, 2.5e-5, 6.25e-6):
+        cfg = EnergyConfig(step_size=1e-3, abs_tolerance=tol, rel_tolerance=0.0, max_step_size=0.05,
+                           order=("spring", "mass"))
+        result = simulate(system, cfg, OUT)
+        errors.append(max_error(result))
+        mean_steps.append(np.mean(result.step_sizes))
+    assert errors[0] > errors[1] > errors[2] and mean_steps[0] > 3 * mean_steps[-1]
+    jacobi = simulate(system, EnergyConfig(step_size=1e-3, abs_tolerance=6.25e-6, rel_tolerance=0.0,
+                                           max_step_size=0.05), OUT)
+    assert abs(max_error(jacobi) - errors[-1]) > 1e-5
+    with pytest.raises(ValueError, match="order must list every instance exactly once"):
+        simulate(system, EnergyConfig(step_size=1e-3, order=("mass",)), OUT)
