@@ -160,7 +160,7 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
         return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=max(step, 1e-2),
                             abs_tolerance=tol, rel_tolerance=tol, quantize=True, order=SWEEP_ORDER)
     if name == "iterative":
-        return IterativeConfig(step, rel_tolerance=1e-10 if tolerance is None else tolerance)
+        return IterativeConfig(step, rel_tolerance=1e-8 if tolerance is None else tolerance)
     if tolerance is not None:
         raise ValueError(f"tolerance applies to 'energy' and 'iterative' only, got {tolerance} for {name!r}")
     if name == "gauss-seidel":

@@ -61,7 +61,8 @@ class Iterative(FixedStepAlgorithm):
     """Fixed-point iteration of the macro step on the held inputs u.
 
     One evaluation G(u): restore all FMU states to t_k, set inputs u, read outputs y_start, step over h,
-    read outputs y_end; G(u) = (y_start + y_end)[src] / 2 (``trapezoidal``) or y_end[src] (``end``).
+    read outputs y_end; G(u) = (y_start + y_end)[src] / 2 for the inputs on power bonds and y_start[src] for
+    the other signals (``trapezoidal``), or y_end[src] for all (``end``).
     Iterate until |G(u) - u| <= abs_tolerance + rel_tolerance |G(u)| for every input; the state reached
     with the last u is kept. The first guess is the previous step's converged u (the initialization
     outputs for the first step). IQN-ILS: with residuals r = G(u) - u and the differences V of r and W of
@@ -76,6 +77,11 @@ class Iterative(FixedStepAlgorithm):
         self.u_prev = self.c.u.copy()
         self.y_start = np.zeros_like(self.c.y)
         self.y_end = np.zeros_like(self.c.y)
+        # inputs on power bonds take the trapezoidal mean; the other signals (quasi-port displacements)
+        # keep their step-start value, as in the non-iterative algorithms
+        self.on_bond = np.zeros(len(self.c.u), bool)
+        self.on_bond[self.c.e_in] = True
+        self.on_bond[self.c.f_in] = True
 
     def _evaluate(self, u: np.ndarray, t_ns: int, h_ns: int) -> np.ndarray:
         c, trapezoidal = self.c, self.config.coupling == "trapezoidal"
@@ -85,8 +91,10 @@ class Iterative(FixedStepAlgorithm):
                 c.get_outputs(i, self.y_start)
             c.do_step(i, t_ns, h_ns)
             c.get_outputs(i, self.y_end)
-        y = 0.5 * (self.y_start + self.y_end) if trapezoidal else self.y_end
-        return y[c.src]
+        if not trapezoidal:
+            return self.y_end[c.src]
+        start = self.y_start[c.src]
+        return np.where(self.on_bond, 0.5 * (start + self.y_end[c.src]), start)
 
     def step(self, t_ns: int, limit_ns: int) -> int:
         c, cfg = self.c, self.config
