@@ -5,7 +5,6 @@ Exit codes: 0 success, 1 a check failed or a solver did not converge, 2 bad usag
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time

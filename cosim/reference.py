@@ -7,11 +7,9 @@ unknowns, with the same BDF2 coefficients as the layer. The physics code is the 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from controller import PDGains, RestToRestTrajectory, TrajectoryController
+from controller import TrajectoryController
 from disc import DiscParameters, kinetic_energy, momenta
 from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
 from softlayer.dynamics import LayerIntegrator

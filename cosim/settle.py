@@ -6,7 +6,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from softlayer import LayerModel, solve_static
+from softlayer import solve_static
 
 from .reference import SERIES_COLUMNS, MonolithicReference
 from .scenarios import SettleConfig

@@ -137,7 +137,6 @@ class LayerIntegrator:
         self.tangential = np.zeros(m.n_top)
         self.normal[cand], self.tangential[cand] = sol.contact.normal, sol.contact.tangential
         self.spring_energy = sol.contact.spring_energy
-        self.candidates = cand
         return sol
 
     def _account(self, h, sol, cand, u_new, v_new, disc) -> None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import ContactResult, ContactState
+from .contact import ContactState
 from .interface import ConvergenceError, DiscUnknowns, candidate_nodes, solve_interface
 from .model import LayerModel
 from .parameters import ContactParameters, check_range
