@@ -109,3 +109,29 @@ def test_libcosim_loads_and_steps_osp_system_structure(fmu_dir):
     count, y, f_y = run.stdout.split()[-3:]
     assert int(count) == 3
     assert float(y) < 0.0549 and float(f_y) == pytest.approx(5.0 * 9.81, rel=1e-3)   # Case 2 values applied
+
+
+def test_layer_pressed_step_by_step_in_fmpy_matches_the_static_solver(fmu_dir):
+    """SoftLayer.fmu alone in fmpy.simulate_fmu, its disc motion from an input file: the disc is lowered from
+    first touch to the static equilibrium of 49.05 N at the layer centre, then held. The layer's contact force
+    and its deformation match the static solver within 1 %."""
+    import numpy as np
+    from fmpy import simulate_fmu
+
+    from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+
+    layer, weight, x = LayerParameters(), 49.05, 0.125
+    static = solve_static(LayerModel(layer), ContactParameters(), 0.05, x, weight)
+    y_touch, y_eq = layer.thickness + 0.05, static.pose[1]
+    ramp, hold = 0.2, 0.1
+    t = np.array([0.0, ramp, ramp + 1e-9, ramp + hold])
+    v_y = (y_eq - y_touch) / ramp
+    names = ["contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega"]
+    rows = [(0.0, x, y_touch, 0.0, 0.0, v_y, 0.0), (ramp, x, y_eq, 0.0, 0.0, v_y, 0.0),
+            (ramp + 1e-9, x, y_eq, 0.0, 0.0, 0.0, 0.0), (ramp + hold, x, y_eq, 0.0, 0.0, 0.0, 0.0)]
+    signals = np.array(rows, dtype=[("time", float)] + [(n, float) for n in names])
+    assert len(t) == len(signals)
+    result = simulate_fmu(str(fmu_dir / "SoftLayer.fmu"), stop_time=ramp + hold, output_interval=1e-3,
+                          input=signals, output=["contact.F_y", "max_deformation"])
+    assert result["contact.F_y"][-1] == pytest.approx(weight, rel=0.01)
+    assert result["max_deformation"][-1] == pytest.approx(static.max_deformation, rel=0.01)
