@@ -31,13 +31,15 @@ def plot_fig5(result: dict, path: Path) -> Path:
 
 
 def plot_settle(result: dict, path: Path) -> Path:
-    """Case 1 dynamics: the deformation under the disc against time, with the static solution."""
+    """Case 1 dynamics: the disc's sinkage and the layer's deformation against time, with the static solution."""
     s = result["series"]
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
-    ax.plot(s["t"], s["max_deformation"] * 1e3, lw=1.5, label="max. deformation (settling)")
+    sinkage = s["y"][0] - s["y"]          # released touching the undeformed layer: y[0] = H + R
+    ax.plot(s["t"], sinkage * 1e3, lw=1.2, color="#7f7f7f", label="sinkage of the disc centre")
+    ax.plot(s["t"], s["max_deformation"] * 1e3, lw=1.5, label="max. deformation of the layer")
     ax.axhline(result["static_mm"], color="k", ls="--", lw=1, label=f"static solver: {result['static_mm']:.4f} mm")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("deformation at the contact centre [mm]")
+    ax.set_ylabel("sinkage / deformation [mm]")
     ax.set_title(f"Case 1: disc of {result['weight_N']:.2f} N released on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
