@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import ContactState
-from .interface import DiscUnknowns, InterfaceSolution, solve_interface
+from .interface import DiscUnknowns, InterfaceSolution, solve_surface, within
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
@@ -111,22 +111,12 @@ class LayerIntegrator:
         X0 = m.top_positions
         X_prev = X0 + self.u[top]
         guess = disc.pose0 + disc.P @ disc.z0
-        near = self.state.active | _within(X0 + u_free[top], guess, self.radius + self.margin)
-        u_top_free = u_free[top]
+        near = self.state.active | within(X0 + u_free[top], guess, self.radius + self.margin)
         ratio = h / (self.h_prev or h)
         u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
-        while True:
-            cand = np.flatnonzero(near)
-            cols = op.columns(cand)
-            sol = solve_interface(self.contact, self.radius, op.compliance[np.ix_(cols, cols)], u_top_free[cand],
-                                  X0[cand], X_prev[cand], co.gain, bv[top[cand]], self.state.take(cand),
-                                  pose_prev, disc, u_guess[cand], tol=self.tolerance)
-            u_new = u_free + op.phi[:, cols] @ sol.contact.force.ravel()
-            # a node outside the candidate set that ends up inside the disc joins it, and the step is redone
-            inside = _within(X0 + u_new[top], disc.pose0 + disc.P @ sol.z, self.radius) & ~near
-            if not inside.any():
-                break
-            near |= inside
+        sol, cand, _ = solve_surface(self.contact, self.radius, op, u_free[top], X0, X_prev, co.gain, bv[top],
+                                     self.state, pose_prev, disc, u_guess, near, self.tolerance)
+        u_new = u_free + op.phi[:, op.columns(cand)] @ sol.contact.force.ravel()
         v_new = co.gain * u_new + bv
         self._account(h, sol, cand, u_new, v_new, disc)
         self.u_prev, self.v_prev, self.u, self.v, self.h_prev = self.u, self.v, u_new, v_new, h
@@ -198,12 +188,6 @@ class LayerIntegrator:
     @property
     def max_deformation(self) -> float:
         return float(max(-self.u[self.model.top_dofs[:, 1]].min(), 0.0))
-
-
-def _within(positions: np.ndarray, pose, distance: float) -> np.ndarray:
-    """Mask of the nodes closer than ``distance`` [m] to the disc centre."""
-    dx, dy = positions[:, 0] - pose[0], positions[:, 1] - pose[1]
-    return dx * dx + dy * dy < distance * distance
 
 
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",

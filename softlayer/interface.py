@@ -17,7 +17,7 @@ import numpy as np
 from .contact import ContactResult, ContactState, evaluate_contact
 from .parameters import ContactParameters
 
-__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "solve_interface", "candidate_nodes"]
+__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "solve_interface", "solve_surface", "within"]
 
 
 class ConvergenceError(RuntimeError):
@@ -48,10 +48,36 @@ class InterfaceSolution:
     iterations: int
 
 
-def candidate_nodes(positions: np.ndarray, centre, radius: float, margin: float) -> np.ndarray:
-    """Indices of nodes whose distance to the disc centre is below radius + margin [m]."""
-    d = np.hypot(positions[:, 0] - centre[0], positions[:, 1] - centre[1])
-    return np.flatnonzero(d < radius + margin)
+def within(positions: np.ndarray, centre, distance: float) -> np.ndarray:
+    """Mask of the nodes closer than ``distance`` [m] to the disc centre (x, y, ...)."""
+    dx, dy = positions[:, 0] - centre[0], positions[:, 1] - centre[1]
+    return dx * dx + dy * dy < distance * distance
+
+
+def solve_surface(contact: ContactParameters, radius: float, operator, u_free: np.ndarray, X0: np.ndarray,
+                  X_prev: np.ndarray, velocity_gain: float, velocity_offset: np.ndarray, state: ContactState,
+                  pose_prev, disc: DiscUnknowns, u_guess: np.ndarray, near: np.ndarray,
+                  tol: float) -> tuple[InterfaceSolution, np.ndarray, np.ndarray]:
+    """Solve the interface over the whole top surface, on a candidate set that grows as needed.
+
+    All arrays are over the n_top top nodes: free response ``u_free``, undeformed ``X0`` and start-of-step
+    ``X_prev`` positions, ``velocity_offset`` (all (n_top, 2) [m, m/s]), ``state``, the guess ``u_guess``, and
+    the initial candidate mask ``near``. ``operator`` is the condensed step operator (a ``CondensedOperator``).
+    A node outside the candidate set that ends up inside the disc joins it, and the solve is redone.
+    Returns (solution on the candidates, their indices, the top-surface displacement (n_top, 2) [m]).
+    """
+    near = near.copy()
+    while True:
+        cand = np.flatnonzero(near)
+        cols = operator.columns(cand)
+        sol = solve_interface(contact, radius, operator.compliance[np.ix_(cols, cols)], u_free[cand], X0[cand],
+                              X_prev[cand], velocity_gain, velocity_offset[cand], state.take(cand), pose_prev, disc,
+                              u_guess[cand], tol=tol)
+        u_top = u_free + (operator.compliance[:, cols] @ sol.contact.force.ravel()).reshape(-1, 2)
+        inside = within(X0 + u_top, disc.pose0 + disc.P @ sol.z, radius) & ~near
+        if not inside.any():
+            return sol, cand, u_top
+        near |= inside
 
 
 def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, u_free: np.ndarray,

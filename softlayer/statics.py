@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import ContactState
-from .interface import ConvergenceError, DiscUnknowns, candidate_nodes, solve_interface
+from .interface import ConvergenceError, DiscUnknowns, solve_surface, within
 from .model import LayerModel
 from .parameters import ContactParameters, check_range
 
@@ -66,6 +66,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
     y = _first_touch_height(top0, x, radius)
     pose_prev = np.array([x, y, 0.0])
     X_prev = top0.copy()
+    u_top = np.zeros((n_top, 2))
     pose0 = np.array([x, 0.0, 0.0])
     twist0 = np.zeros(3)
     P = np.array([[0.0], [1.0], [0.0]])
@@ -82,31 +83,18 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         if step_no > 1:   # thin-layer scaling: sinkage ~ load^(2/3)
             sink_guess = (p.thickness + radius - y) * ((step_no / (step_no - 1)) ** (2.0 / 3.0) - 1.0)
         y -= sink_guess
-        u_top = (op.compliance @ f_top.ravel()).reshape(n_top, 2)
-        cand = candidate_nodes(top0 + u_top, (x, y), radius, margin)
-        for _ in range(n_top):
-            cols = op.columns(cand)
-            u_free = u_top[cand] - (op.compliance[np.ix_(cols, cols)] @ f_top[cand].ravel()).reshape(-1, 2)
-            others = np.setdiff1d(np.arange(n_top), cand)
-            u_free_all = u_top - (op.compliance[:, cols] @ f_top[cand].ravel()).reshape(n_top, 2)
-            disc = DiscUnknowns(pose0, twist0, P, np.zeros((3, 1)), vertical_balance(load), np.array([y]))
-            sol = solve_interface(contact, radius, op.compliance[np.ix_(cols, cols)], u_free, top0[cand],
-                                  X_prev[cand], 0.0, 0.0, state.take(cand), pose_prev, disc, u_top[cand], tol=1e-15)
-            y_new = sol.z[0]
-            u_all = u_free_all + (op.compliance[:, cols] @ sol.contact.force.ravel()).reshape(n_top, 2)
-            pos = top0 + u_all
-            outside = others[np.hypot(*(pos[others] - (x, y_new)).T) < radius]
-            if outside.size == 0:
-                break
-            cand = np.union1d(cand, outside)
-        y = y_new
+        disc = DiscUnknowns(pose0, twist0, P, np.zeros((3, 1)), vertical_balance(load), np.array([y]))
+        near = state.active | within(top0 + u_top, (x, y), radius + margin)
+        # u = K^-1 E f: with every loaded node among the candidates, the free response is zero
+        sol, cand, u_top = solve_surface(contact, radius, op, np.zeros((n_top, 2)), top0, X_prev, 0.0,
+                                         np.zeros((n_top, 2)), state, pose_prev, disc, u_top, near, 1e-15)
+        y = sol.z[0]
         f_top = np.zeros((n_top, 2))
         f_top[cand] = sol.contact.force
         new_state = ContactState.empty(n_top)
         new_state.put(cand, sol.contact.state)
         state = new_state
-        u_top = u_all
-        X_prev = top0 + u_all
+        X_prev = top0 + u_top
         pose_prev = np.array([x, y, 0.0])
 
     u = op.solve(_top_load(model, f_top))
