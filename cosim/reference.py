@@ -70,14 +70,11 @@ class MonolithicReference:
         self.wrench = np.array(wrench, float)
         self.work = {"controller": 0.0, "gravity": 0.0}
         self._stored0 = self.layer.elastic_energy + self.layer.spring_energy
-        self.actuator_force = self._control(self.t, self.q[0], 0.0)[0]
+        self.actuator_force = self._actuator_force(self.t, self.q[0], 0.0)
 
-    def _control(self, t, x, v):
-        if self.controller is None:
-            return 0.0, np.nan, 0.0, 0.0
-        out = self.controller(t, x, v)
-        kp, kd = -np.array(self.controller.force_derivatives())
-        return out.force, out.x_d, kp, kd
+    def _actuator_force(self, t: float, x: float, v: float) -> float:
+        """F_c [N] of the PD controller (controller package) at t [s], x [m], v [m/s]; 0 without one."""
+        return 0.0 if self.controller is None else self.controller(t, x, v).force
 
     def _reference_motion(self, t):
         """(x_d [m], v_d [m/s], K39 [N/m], R40 [N s/m]) at time t [s]; zero gains without a controller."""
@@ -113,11 +110,10 @@ class MonolithicReference:
         sol = self.layer.advance(h, disc, self.q)
         q_new = sol.z
         qd_new = co.gain * q_new + bq
-        force = self._control(t_new, q_new[0], qd_new[0])[0]
+        force = self._actuator_force(t_new, q_new[0], qd_new[0])
         # Simpson's rule for the controller's work, with the mid-step velocity and force
         v_mid = (q_new[0] - self.q[0]) / h
-        x_dm, v_dm, kp, kd = self._reference_motion(self.t + 0.5 * h)
-        f_mid = kp * (x_dm - 0.5 * (q_new[0] + self.q[0])) + kd * (v_dm - v_mid)
+        f_mid = self._actuator_force(self.t + 0.5 * h, 0.5 * (q_new[0] + self.q[0]), v_mid)
         self.work["controller"] += h / 6.0 * (self.actuator_force * self.qd[0] + 4.0 * f_mid * v_mid
                                               + force * qd_new[0])
         self.work["gravity"] = -self.disc.weight * (q_new[1] - self.y0)
@@ -129,7 +125,7 @@ class MonolithicReference:
     def record(self) -> tuple:
         """One row of SERIES_COLUMNS (SI units)."""
         p = momenta(self.disc, self.qd)
-        x_d = self._control(self.t, self.q[0], self.qd[0])[1]
+        x_d = np.nan if self.controller is None else self.controller.trajectory.position(self.t)
         lay = self.layer
         return (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
                 lay.max_deformation, *self.wrench)
