@@ -12,6 +12,14 @@ import numpy as np  # noqa: E402
 __all__ = ["plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay"]
 
 
+def _save(fig, path: Path, dpi: int) -> Path:
+    """Lay out, write and close a figure; returns its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
+
+
 def plot_fig5(result: dict, path: Path) -> Path:
     """Fig. 5: force against maximum deformation, model curve with the paper's points."""
     rows = result["rows"]
@@ -24,10 +32,7 @@ def plot_fig5(result: dict, path: Path) -> Path:
     ax.set_title(f"Fig. 5: disc R = {result['parameters']['radius_m']*1e3:.0f} mm on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, dpi=120)
 
 
 def plot_settle(result: dict, path: Path) -> Path:
@@ -43,10 +48,7 @@ def plot_settle(result: dict, path: Path) -> Path:
     ax.set_title(f"Case 1: disc of {result['weight_N']:.2f} N released on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, dpi=120)
 
 
 def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("softroll", "reference")) -> Path:
@@ -65,10 +67,7 @@ def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("so
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, dpi=120)
 
 
 def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, scale: float, window: float) -> None:
@@ -112,10 +111,7 @@ def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: flo
         axes[2 * r + 1, c].axis("off")
     axes[1, 0].legend(fontsize=7)
     fig.suptitle(f"Fig. 7: layer deformation (scaled ×{scale:g}), disc and nodal forces", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, dpi=110)
 
 
 def animate_roll(frames, radius: float, thickness: float, path: Path, scale: float = 3.0,
@@ -177,7 +173,4 @@ def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simu
             ax.tick_params(labelsize=8)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{label} against the monolithic reference", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, dpi=110)
