@@ -11,7 +11,7 @@ import numpy as np
 
 from controller import TrajectoryController
 from disc import DiscParameters, kinetic_energy, momenta
-from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+from softlayer import ContactParameters, LayerModel, LayerParameters
 from softlayer.dynamics import LayerIntegrator
 from softlayer.interface import DiscUnknowns
 from softlayer.parameters import check_range
@@ -50,10 +50,7 @@ class MonolithicReference:
     # -- initial states ------------------------------------------------------------------------------
     def start_at_equilibrium(self, x: float) -> None:
         """Disc in static equilibrium at x [m] (Case 2): layer, contact springs and disc consistent."""
-        sol = solve_static(self.model, self.layer.contact, self.disc.radius, x, self.disc.weight)
-        self.layer.reset(sol.u, sol.state)
-        self.layer.normal, self.layer.tangential = sol.normal.copy(), sol.tangential.copy()
-        self.layer.spring_energy = sol.spring_energy
+        sol = self.layer.start_at_equilibrium(x, self.disc.weight)
         self._start(sol.pose, sol.wrench)
 
     def start_touching(self, x: float) -> None:

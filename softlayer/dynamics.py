@@ -75,6 +75,14 @@ class LayerIntegrator:
         self.work_in = 0.0          # work done on the layer through the contact bond [J]
         self._power = {"material": 0.0, "contact_dampers": 0.0, "work_in": 0.0}   # rates at the step start [W]
 
+    def start_at_equilibrium(self, x: float, weight: float):
+        """Start at rest in the static equilibrium of the disc at x [m] under weight [N] (same contact
+        springs and forces as the static solver); returns the ``StaticSolution``."""
+        sol = solve_static(self.model, self.contact, self.radius, x, weight)
+        self.reset(sol.u, sol.state)
+        self.normal, self.tangential, self.spring_energy = sol.normal.copy(), sol.tangential.copy(), sol.spring_energy
+        return sol
+
     def get_state(self) -> dict:
         return copy.deepcopy({k: getattr(self, k) for k in _STATE_KEYS})
 
@@ -225,10 +233,7 @@ class LayerStepper:
 
     def set_equilibrium(self, x: float, weight: float) -> np.ndarray:
         """Put the layer in static equilibrium with the disc at x [m] under weight [N]; returns the pose."""
-        it = self.integrator
-        sol = solve_static(self.model, it.contact, it.radius, x, weight)
-        it.reset(sol.u, sol.state)
-        it.normal, it.tangential, it.spring_energy = sol.normal.copy(), sol.tangential.copy(), sol.spring_energy
+        sol = self.integrator.start_at_equilibrium(x, weight)
         self.wrench = sol.wrench.copy()
         return sol.pose.copy()
 
