@@ -23,12 +23,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.compare import compare  # noqa: E402
-from cosim.cosim_roll import DEFAULT_ALGORITHM, DEFAULT_STEP, ensure_fmus, run_cosim, run_libcosim  # noqa: E402
+from cosim.cosim_roll import (DEFAULT_ALGORITHM, DEFAULT_STEP, ensure_fmus, energy_tolerance, run_cosim,  # noqa: E402
+                               run_libcosim)
 from cosim.roll import run_reference  # noqa: E402
 from cosim.scenarios import RollConfig  # noqa: E402
 
 JACOBI_STEPS = (1e-3, 5e-4, 2.5e-4)          # [s], for the Jacobi error line x_rel(h)
-ENERGY_TOLERANCES = (3e-5, 1e-5, 3e-6, 1e-6)  # abs [J] and rel tolerance of the energy algorithm
+ENERGY_STEPS = (4e-3, 2e-3, 1e-3, 5e-4)     # [s], nominal steps of the energy algorithm (default tolerances)
 ECCO_TOLERANCE = 1e-5
 
 
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the numbers as JSON to this file")
     args = parser.parse_args(argv)
     config = RollConfig(stop_time=args.stop_time)
-    fmu_dir = ensure_fmus()
+    ensure_fmus()
     out: dict = {"stop_time_s": config.stop_time}
 
     # (a) the default co-simulation and the reference
@@ -116,26 +117,32 @@ def main(argv=None) -> int:
     fit = loglog_fit([j[0] for j in jac], [j[2] for j in jac])
     print(f"    jacobi: x_rel ~ h^{fit[0]:.2f}")
     energy = []
-    for tol in ENERGY_TOLERANCES:
-        run = run_cosim(config, "energy", tolerance=tol)
+    for h in ENERGY_STEPS:
+        tol = energy_tolerance(h)
+        run = run_cosim(config, "energy", h, tol)
         x = compare(run, reference)["x_rel"]
         n_jac = steps_for_error(fit, config.stop_time, x)
-        energy.append((tol, run.steps, x, run.extra["rejected_steps"]))
+        energy.append((tol, run.steps, x, run.extra["rejected_steps"], h))
         tried = run.steps + run.extra["rejected_steps"]
-        print(f"    energy tol {tol:.0e}: {run.steps:6d} steps ({run.extra['rejected_steps']} rejected, mean "
-              f"{run.extra['macro_step_s'] * 1e3:.3f} ms), x_rel {x * 100:.4f} %; jacobi needs {n_jac:7.0f} steps "
-              f"-> ratio {run.steps / n_jac:.3f} (with rejections {tried / n_jac:.3f}); target <= 0.333")
+        print(f"    energy {h * 1e3:4.2g} ms, tol {tol:.2g}: {run.steps:6d} steps ({run.extra['rejected_steps']} "
+              f"rejected, mean {run.extra['macro_step_s'] * 1e3:.3f} ms), x_rel {x * 100:.4f} %; jacobi needs "
+              f"{n_jac:7.0f} steps -> ratio {run.steps / n_jac:.3f} (with rejections {tried / n_jac:.3f}); "
+              f"target <= 0.333")
     out["energy_vs_jacobi"] = {"jacobi": jac, "jacobi_fit": fit, "energy": energy}
     if not args.skip_ecco:
         ecco, ecco_total = timed(run_libcosim, config, 1e-3, "ecco", ECCO_TOLERANCE)
         ecco_err = compare(ecco, reference)
         x = ecco_err["x_rel"]
-        n_energy = steps_at_error([e[2] for e in energy], [e[1] for e in energy], x)
-        same_tol = next((e for e in energy if e[0] == ECCO_TOLERANCE), None)
+        # the fewest steps of an energy run at least as accurate in x as ECCO; else interpolate the sweep
+        better = [e[1] for e in energy if e[2] <= x]
+        n_energy = min(better) if better else steps_at_error([e[2] for e in energy], [e[1] for e in energy], x)
+        how = ("its cheapest run at least as accurate" if better
+               else "log-log interpolation of its sweep")
+        same_tol = next((e for e in energy if abs(e[0] - ECCO_TOLERANCE) <= 1e-9 * ECCO_TOLERANCE), None)
         print(f"    libcosim ECCO tol {ECCO_TOLERANCE:.0e} (initial 1 ms, 4 power bonds): {ecco.steps:6d} steps, "
               f"x_rel {x * 100:.4f} %, sinkage_rel {ecco_err['sinkage_rel'] * 100:.2f} %, Lz_rel "
               f"{ecco_err['Lz_rel'] * 100:.2f} %, wall {ecco_total:.1f} s")
-        print(f"    energy needs {n_energy:7.0f} steps for that x error (log-log interpolation of its sweep) -> ratio "
+        print(f"    energy needs {n_energy:7.0f} steps for that x error ({how}) -> ratio "
               f"{n_energy / ecco.steps:.3f} (target < 1)"
               + (f"; at the same tolerance energy takes {same_tol[1]} steps" if same_tol else ""))
         out["energy_vs_ecco"] = {"ecco_steps": ecco.steps, "ecco_x_rel": x, "energy_steps": n_energy,

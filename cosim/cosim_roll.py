@@ -36,18 +36,23 @@ from .scenarios import RollConfig
 from .ssp import read_ssp
 from .system import System
 
-__all__ = ["ALGORITHM_NAMES", "DEFAULT_ALGORITHM", "DEFAULT_ENERGY_TOLERANCE", "DEFAULT_STEP", "SERIES_VARIABLES", "algorithm_for",
-           "ensure_fmus", "roll_parameters", "run_cosim", "run_libcosim", "softroll_system", "write_osp_variant"]
+__all__ = ["ALGORITHM_NAMES", "DEFAULT_ALGORITHM", "DEFAULT_ENERGY_TOLERANCE", "DEFAULT_STEP", "ENERGY_MAX_STEPS",
+           "SERIES_VARIABLES", "algorithm_for", "energy_tolerance", "ensure_fmus", "roll_parameters", "run_cosim",
+           "run_libcosim", "softroll_system", "write_osp_variant"]
 
 Progress = Optional[Callable[[float, float], None]]
 ALGORITHM_NAMES = ("jacobi", "gauss-seidel", "energy", "iterative")
-#: default macro step [s] per algorithm (initial step for energy): Jacobi needs 0.5 ms for the contact forces
-#: of Fig. 7 within 5 % of the reference (its error is the PD controller's one-step lag, see run_cosim)
-#: default macro step [s] per algorithm: the largest that meets the accuracy targets on Case 2 (README)
+#: default macro step [s] per algorithm (nominal step for energy): the largest that meets the accuracy targets
+#: on Case 2 (README). Jacobi needs 0.5 ms for the contact forces of Fig. 7 within 5 % of the reference (its
+#: error is the PD controller's one-step lag, see run_cosim)
 DEFAULT_STEP = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3}
 DEFAULT_ALGORITHM = "gauss-seidel"
 SWEEP_ORDER = ("layer", "disc", "controller")   # Gauss-Seidel order: contact force, then the disc, then the PD
-DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance of the energy algorithm
+DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance at energy's default step
+#: the energy algorithm's largest macro step, in nominal steps. The energy residual is blind where the bonds
+#: carry little power (the start of the move, the rest), yet x still drifts there at the rate of the step:
+#: a larger cap makes x converge more slowly than the mean step (order 0.89 at 4, 0.93 at 8; README)
+ENERGY_MAX_STEPS = 2
 SSP_FILE, OSP_FILE = "SoftContactRolling.ssp", "OspSystemStructure.xml"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 
@@ -141,14 +146,22 @@ def _surface_variables(n_top: int) -> tuple[str, ...]:
     return tuple(f"layer.surface.{q}[{i}]" for q in ("uy", "Fn", "Ft") for i in range(1, n_top + 1))
 
 
-def algorithm_for(name: str, step: float | None = None, tolerance: float | None = None) -> AlgorithmConfig:
-    """Master config of ``name`` with macro step ``step`` [s] (the initial step for ``energy``; default
-    DEFAULT_STEP[name]).
+def energy_tolerance(step: float) -> float:
+    """Default energy-residual tolerance (abs [J] and rel) of the energy algorithm at nominal step ``step`` [s]:
+    DEFAULT_ENERGY_TOLERANCE at DEFAULT_STEP["energy"], scaled by step^2. A step's residual grows as h^2, so
+    the steps the controller picks then scale with ``step``, and halving ``step`` halves them all."""
+    return DEFAULT_ENERGY_TOLERANCE * (step / DEFAULT_STEP["energy"]) ** 2
 
-    ``tolerance``: for ``energy`` the absolute [J] and relative energy-residual tolerances (default
-    DEFAULT_ENERGY_TOLERANCE), with quantized steps (``EnergyConfig.quantize``) between 1e-5 s and 10 ms; for
-    ``iterative`` its relative convergence tolerance; the fixed-step non-iterative algorithms take none.
-    Gauss-Seidel steps the layer, then the disc, then the controller.
+
+def algorithm_for(name: str, step: float | None = None, tolerance: float | None = None) -> AlgorithmConfig:
+    """Master config of ``name`` with macro step ``step`` [s] (default DEFAULT_STEP[name]).
+
+    For ``energy``, ``step`` is the nominal step: the first step, and the largest is ENERGY_MAX_STEPS times
+    it; the steps are quantized (``EnergyConfig.quantize``) and no shorter than 1e-5 s. ``tolerance`` is its
+    absolute [J] and relative energy-residual tolerance (default :func:`energy_tolerance` of ``step``). For
+    ``iterative``, ``tolerance`` is the relative convergence tolerance (default 1e-8); the fixed-step
+    non-iterative algorithms take none. Gauss-Seidel (and the energy algorithm's sweep) steps the layer,
+    then the disc, then the controller.
     """
     if name not in ALGORITHM_NAMES:
         raise ValueError(f"algorithm must be one of {', '.join(ALGORITHM_NAMES)}, got {name!r}")
@@ -156,8 +169,8 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
     if not step > 0:
         raise ValueError(f"step must be > 0 s, got {step}")
     if name == "energy":
-        tol = DEFAULT_ENERGY_TOLERANCE if tolerance is None else tolerance
-        return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=max(step, 1e-2),
+        tol = energy_tolerance(step) if tolerance is None else tolerance
+        return EnergyConfig(step_size=step, min_step_size=min(step, 1e-5), max_step_size=ENERGY_MAX_STEPS * step,
                             abs_tolerance=tol, rel_tolerance=tol, quantize=True, order=SWEEP_ORDER)
     if name == "iterative":
         return IterativeConfig(step, rel_tolerance=1e-8 if tolerance is None else tolerance)

@@ -8,7 +8,6 @@ import pytest
 from cosim.roll import run_reference
 from cosim.scenarios import RollConfig, SettleConfig
 from cosim.settle import run_settle
-from softlayer import ContactParameters
 
 BASE = RollConfig(snapshot_times=())
 
