@@ -269,10 +269,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="co-simulation algorithm (default gauss-seidel)")
     p.add_argument("--step", type=float, default=None,
                    help="reference time step / co-simulation macro step [s] (default 1.25e-3 / per algorithm: "
-                        "jacobi 5e-4, gauss-seidel 1.25e-3, energy 1e-3 nominal (steps up to twice it), iterative 1.25e-3)")
+                        "jacobi 5e-4, gauss-seidel 1.25e-3, energy 1e-3 nominal (steps up to twice it), "
+                        "iterative 1.25e-3)")
     p.add_argument("--tolerance", type=float, default=None,
-                   help="energy: energy-residual tolerance [J] (default 1e-5 (step / 1 ms)^2); "
-                        "iterative: relative convergence tolerance (default 1e-8)")
+                   help="energy: absolute [J] and relative energy-residual tolerance (default "
+                        "1e-5 (step / 1 ms)^2); iterative: relative convergence tolerance (default 1e-8)")
     p.add_argument("--mass", type=float, default=5.0, help="disc mass [kg] (default 5)")
     p.add_argument("--x0", type=float, default=0.075, help="start position [m] (default 0.075)")
     p.add_argument("--travel", type=float, default=0.1, help="travel X_T [m] (default 0.1)")
@@ -288,10 +289,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("convergence", help="error against the reference as the macro step halves, per algorithm")
     p.add_argument("--algorithms", default=None,
-                   help="comma-separated (default: jacobi,gauss-seidel,energy,iterative; iterative takes ~3 min)")
+                   help="comma-separated (default: jacobi,gauss-seidel,energy,iterative; about 4 min in all)")
     p.add_argument("--steps", default=None, help="comma-separated macro steps [s] (default 4e-3 ... 2.5e-4)")
     p.add_argument("--tolerances", default=None,
-                   help="comma-separated energy tolerances, one per step (default 1e-5 (h / 1 ms)^2)")
+                   help="comma-separated energy tolerances (abs [J] and rel), one per step "
+                        "(default 1e-5 (h / 1 ms)^2)")
     p.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default 1.2)")
     p.add_argument("--out", default="out/convergence", help="folder for the plot, table and JSON")
     p.add_argument("--json", metavar="FILE", help="write the study as JSON to FILE ('-' for stdout only)")

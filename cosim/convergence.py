@@ -86,6 +86,8 @@ def convergence_study(config: RollConfig = RollConfig(stop_time=STUDY_STOP_TIME)
     """
     if len(steps) < 2:
         raise ValueError(f"steps needs >= 2 values, got {len(steps)}")
+    if tolerances is not None and "energy" not in algorithms:
+        raise ValueError("tolerances apply to the energy algorithm only, which is not among the algorithms")
     tolerances = tuple(energy_tolerance(s) for s in steps) if tolerances is None else tuple(tolerances)
     if len(tolerances) != len(steps):
         raise ValueError(f"tolerances needs one value per step ({len(steps)}), got {len(tolerances)}")
@@ -104,7 +106,7 @@ def convergence_study(config: RollConfig = RollConfig(stop_time=STUDY_STOP_TIME)
             runs.append(row)
             if log:
                 knob = f"h {step * 1e3:.3g} ms" + (f", tol {tolerance:.2g}" if tolerance is not None else "")
-                log(f"{algorithm:13s} {knob:12s} mean h {row['macro_step_s'] * 1e3:7.4f} ms  x_rel "
+                log(f"{algorithm:13s} {knob:22s} mean h {row['macro_step_s'] * 1e3:7.4f} ms  x_rel "
                     f"{row['x_rel'] * 100:9.4f} %  sinkage {row['sinkage_rel'] * 100:8.4f} %  Lz "
                     f"{row['Lz_rel'] * 100:8.4f} %  Fn {row['contact_force_rel'] * 100:7.3f} %  wall "
                     f"{row['wall_s']:6.2f} s" + (f"  FAILED {row['failed']}" if row["failed"] else ""))

@@ -50,8 +50,8 @@ DEFAULT_ALGORITHM = "gauss-seidel"
 SWEEP_ORDER = ("layer", "disc", "controller")   # Gauss-Seidel order: contact force, then the disc, then the PD
 DEFAULT_ENERGY_TOLERANCE = 1e-5     # abs [J] and rel energy-residual tolerance at energy's default step
 #: the energy algorithm's largest macro step, in nominal steps. The energy residual is blind where the bonds
-#: carry little power (the start of the move, the rest), yet x still drifts there at the rate of the step:
-#: a larger cap makes x converge more slowly than the mean step (order 0.89 at 4, 0.93 at 8; README)
+#: carry little power (the start of the move, the rest), yet x still drifts there at the rate of the step.
+#: Observed order in x on Case 2 (`softroll convergence`): 1.00 with 2, 0.89 with 4, 0.93 with 8 (README)
 ENERGY_MAX_STEPS = 2
 SSP_FILE, OSP_FILE = "SoftContactRolling.ssp", "OspSystemStructure.xml"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"

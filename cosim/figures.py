@@ -178,8 +178,8 @@ def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simu
 
 def plot_convergence(study: dict, path: Path) -> Path:
     """Log-log errors against the mean macro step, one colour per algorithm: x_rel (left, with the observed
-    order) and sinkage_rel (right). Unstable runs (``study["runs"][i]["unstable"]``) are drawn as crosses on the
-    top edge where they are off the scale of the stable runs; failed runs are left out."""
+    order) and sinkage_rel (right). Unstable runs (``study["runs"][i]["unstable"]``, a diverged one has an
+    infinite error) are crosses, clamped to the scale of the stable runs; failed runs are left out."""
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
     runs = [r for r in study["runs"] if not r["failed"]]
@@ -188,22 +188,24 @@ def plot_convergence(study: dict, path: Path) -> Path:
     nominal_ms = sorted({round(r["step_s"] * 1e3, 6) for r in runs})
     for ax, key, title in ((axes[0], "x_rel", "x"), (axes[1], "sinkage_rel", "sinkage")):
         stable = [r[key] * 100 for r in runs if not r["unstable"] and np.isfinite(r[key]) and r[key] > 0]
-        top = 3.0 * max(stable) if stable else None
+        low, top = (min(stable) / 2, 3.0 * max(stable)) if stable else (None, None)
         for k, algorithm in enumerate(dict.fromkeys(r["algorithm"] for r in runs)):
             rows = sorted((r for r in runs if r["algorithm"] == algorithm), key=lambda r: r["macro_step_s"])
             good = [r for r in rows if not r["unstable"]]
-            label = algorithm + (f" (order {study['order'][algorithm]:.2f})" if key == "x_rel" else "")
-            ax.loglog([r["macro_step_s"] * 1e3 for r in good], [r[key] * 100 for r in good], "o-", color=f"C{k}",
-                      label=label)
-            bad = [r for r in rows if r["unstable"] and np.isfinite(r[key])]
-            if bad:
+            if good:
+                order = study["order"].get(algorithm, float("nan"))
+                label = algorithm + (f" (order {order:.2f})" if key == "x_rel" and np.isfinite(order) else "")
+                ax.loglog([r["macro_step_s"] * 1e3 for r in good], [r[key] * 100 for r in good], "o-",
+                          color=f"C{k}", label=label)
+            bad = [r for r in rows if r["unstable"] and not np.isnan(r[key])]
+            if bad and top is not None:
                 ax.loglog([r["macro_step_s"] * 1e3 for r in bad],
-                          [min(r[key] * 100, top) if top else r[key] * 100 for r in bad], "x", color=f"C{k}",
+                          [float(np.clip(r[key] * 100, low, top)) for r in bad], "x", color=f"C{k}",
                           markersize=9, mew=2, label=f"{algorithm}, unstable")
         if stable and steps_ms:                           # a first-order guide through the smallest error
             h = np.array([steps_ms[0], steps_ms[-1]])
             ax.loglog(h, min(stable) * h / h[0], ":", color="0.4", label="order 1")
-            ax.set_ylim(min(stable) / 2, top)
+            ax.set_ylim(low, top)
         ax.set_xlabel("mean macro step [ms]")
         ax.set_ylabel(f"{title} error against the reference [%]")
         ax.set_title(f"{title}: " + ("max |x - x_ref| / X_T" if key == "x_rel" else "max |s - s_ref| / mean s_ref"))
@@ -211,7 +213,8 @@ def plot_convergence(study: dict, path: Path) -> Path:
         ax.set_xticks(nominal_ms)                         # ticks at the study's (nominal) macro steps
         ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.suptitle(f"Case 2 co-simulation against the monolithic reference, {study['config']['stop_time']:g} s")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

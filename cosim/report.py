@@ -31,8 +31,9 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
 
     Returns (cosim RollResult, reference RollResult, the JSON keys the co-simulation adds to a roll summary).
     """
-    from .cosim_roll import run_cosim
+    from .cosim_roll import algorithm_for, run_cosim
 
+    algorithm_for(algorithm, step, tolerance)          # bad options fail here, before the reference runs
     bar = progress(config.stop_time, "reference") if progress else None
     reference = cached_reference(config, cache_dir(), bar)
     if bar is not None:

@@ -21,8 +21,9 @@ SHORT_ARGS = ["--stop-time", "0.2", "--no-animation", "--quiet"]
 
 
 @pytest.fixture(autouse=True)
-def reference_cache(tmp_path_factory, monkeypatch):
-    folder = tmp_path_factory.getbasetemp() / "softroll_cache"
+def reference_cache(tmp_path, monkeypatch):
+    """A reference cache of each test's own."""
+    folder = tmp_path / "softroll_cache"
     monkeypatch.setenv("SOFTROLL_CACHE", str(folder))
     return folder
 
@@ -58,9 +59,10 @@ def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_pat
     (["--algorithm", "jacobi", "--tolerance", "1e-5"], "tolerance applies to 'energy' and 'iterative' only"),
     (["--algorithm", "energy", "--tolerance=-1"], "abs_tolerance [J] and rel_tolerance must be >= 0"),
 ])
-def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tmp_path, capsys):
+def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tmp_path, capsys, reference_cache):
     assert main(["roll", "--engine", "cosim", "--out", str(tmp_path)] + argv + SHORT_ARGS) == 2
     assert message in capsys.readouterr().err
+    assert not reference_cache.exists()                  # refused before the reference ran
 
 
 def test_observed_order_is_the_log_log_slope_of_the_valid_points():
@@ -72,9 +74,10 @@ def test_observed_order_is_the_log_log_slope_of_the_valid_points():
 
 def test_the_energy_algorithms_nominal_step_sets_its_steps_and_tolerance():
     config = algorithm_for("energy", 2e-3)
-    assert config.step_size == 2e-3 and config.max_step_size == pytest.approx(ENERGY_MAX_STEPS * 2e-3)
-    assert config.abs_tolerance == config.rel_tolerance == energy_tolerance(2e-3)
-    assert energy_tolerance(2e-3) == pytest.approx(4 * energy_tolerance(1e-3))   # h^2: the residual of a step
+    assert ENERGY_MAX_STEPS == 2                          # README, CLI help: the largest step is twice the nominal
+    assert config.step_size == 2e-3 and config.max_step_size == pytest.approx(4e-3)
+    assert energy_tolerance(1e-3) == pytest.approx(1e-5)  # README, CLI help: 1e-5 at 1 ms ...
+    assert config.abs_tolerance == config.rel_tolerance == pytest.approx(4e-5)   # ... times (h / 1 ms)^2
     assert algorithm_for("energy", 2e-3, 3e-6).abs_tolerance == 3e-6
 
 
@@ -101,6 +104,7 @@ def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
                  "--out", str(out), "--json", str(target), "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "Observed order of x_rel" in printed and "| gauss-seidel | 2 ms |" in printed
+    assert "mean h" not in printed                       # --quiet: no line per run
     study = json.loads(target.read_text())
     assert [(r["algorithm"], r["step_s"]) for r in study["runs"]] == [
         ("gauss-seidel", 2e-3), ("gauss-seidel", 1e-3), ("energy", 2e-3), ("energy", 1e-3)]
@@ -108,10 +112,22 @@ def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
     assert all((out / name).stat().st_size > 0 for name in ("convergence.png", "convergence.md", "convergence.json"))
 
 
+def test_convergence_exits_1_when_an_algorithm_has_no_stable_runs_to_fit(tmp_path, capsys):
+    # Jacobi goes unstable from 2 ms on (README): the study reports the runs, and draws them, but has no order
+    assert main(["convergence", "--algorithms", "jacobi", "--steps", "4e-3,3e-3", "--stop-time", "0.3",
+                 "--out", str(tmp_path), "--quiet"]) == 1
+    captured = capsys.readouterr()
+    assert "| jacobi unstable | 4 ms |" in captured.out and "| jacobi unstable | 3 ms |" in captured.out
+    assert "no observed order for jacobi (fewer than two stable runs)" in captured.err
+    assert (tmp_path / "convergence.png").stat().st_size > 0
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--steps", "1e-3,5e-4", "--tolerances", "1e-5"], "tolerances needs one value per step (2), got 1"),
     (["--steps", "1e-3"], "steps needs >= 2 values"),
     (["--algorithms", "jacobi,newton"], "algorithms must be among jacobi, gauss-seidel, energy, iterative"),
+    (["--algorithms", "jacobi", "--steps", "1e-3,5e-4", "--tolerances", "1e-5,1e-6"],
+     "tolerances apply to the energy algorithm only"),
 ])
 def test_convergence_bad_input_exits_2(argv, message, tmp_path, capsys):
     assert main(["convergence", "--out", str(tmp_path)] + argv) == 2
