@@ -22,11 +22,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.compare import compare  # noqa: E402
-from cosim.cosim_roll import (DEFAULT_ALGORITHM, DEFAULT_STEP, ensure_fmus, energy_tolerance, run_cosim,  # noqa: E402
-                               run_libcosim)
-from cosim.roll import run_reference  # noqa: E402
-from cosim.scenarios import RollConfig  # noqa: E402
+from softroll.build import ensure_fmus  # noqa: E402
+from softroll.compare import compare  # noqa: E402
+from softroll.run_cosim import energy_tolerance, run_cosim  # noqa: E402
+from softroll.run_libcosim import run_libcosim  # noqa: E402
+from softroll.run_reference import run_reference  # noqa: E402
+from softroll.scenarios import COSIM_STEP, DEFAULT_ALGORITHM, RollConfig  # noqa: E402
 
 JACOBI_STEPS = (1e-3, 5e-4, 2.5e-4)          # [s], for the Jacobi error line x_rel(h)
 ENERGY_STEPS = (4e-3, 2e-3, 1e-3, 5e-4)     # [s], nominal steps of the energy algorithm (default tolerances)
@@ -82,18 +83,18 @@ def main(argv=None) -> int:
           f"{ref_total:6.2f} s in all")
     for name, run, total in ((f"{DEFAULT_ALGORITHM} (default)", default, cosim_total), ("jacobi", jacobi_run, jacobi_total)):
         err = compare(run, reference)
-        print(f"    co-simulation {name:22s} {run.extra['macro_step_s'] * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
-              f"(setup {run.extra['setup_s']:.2f} s), {total:6.2f} s in all; {run.wall_s / reference.wall_s:4.2f} x "
+        print(f"    co-simulation {name:22s} {run.cosim.macro_step_s * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
+              f"(setup {run.cosim.setup_s:.2f} s), {total:6.2f} s in all; {run.wall_s / reference.wall_s:4.2f} x "
               f"the reference; x {err['x_rel'] * 100:.3f} %, sinkage {err['sinkage_rel'] * 100:.3f} %, "
               f"Lz {err['Lz_rel'] * 100:.3f} %, Fn {err['contact_force_rel'] * 100:.2f} %")
         out[f"cosim_{name.split()[0]}"] = {"wall_s": run.wall_s, "total_s": total, "errors": err,
-                                "macro_step_s": run.extra["macro_step_s"]}
+                                "macro_step_s": run.cosim.macro_step_s}
     out["reference"] = {"wall_s": reference.wall_s, "total_s": ref_total}
     print(f"    target: default co-simulation <= 4 s -> {default.wall_s:.2f} s "
           f"({'met' if default.wall_s <= 4.0 else 'NOT met'})")
 
     # (b) the master against libcosim, same FMUs, same fixed step
-    step = DEFAULT_STEP["jacobi"]
+    step = COSIM_STEP["jacobi"]
     plain = RollConfig(stop_time=args.stop_time, snapshot_times=())
     lib, lib_total = timed(run_libcosim, plain, step, "fixedStep")
     ours, ours_total = timed(run_cosim, plain, "jacobi", step)
@@ -122,10 +123,10 @@ def main(argv=None) -> int:
         run = run_cosim(config, "energy", h, tol)
         x = compare(run, reference)["x_rel"]
         n_jac = steps_for_error(fit, config.stop_time, x)
-        energy.append((tol, run.steps, x, run.extra["rejected_steps"], h))
-        tried = run.steps + run.extra["rejected_steps"]
-        print(f"    energy {h * 1e3:4.2g} ms, tol {tol:.2g}: {run.steps:6d} steps ({run.extra['rejected_steps']} "
-              f"rejected, mean {run.extra['macro_step_s'] * 1e3:.3f} ms), x_rel {x * 100:.4f} %; jacobi needs "
+        energy.append((tol, run.steps, x, run.cosim.rejected_steps, h))
+        tried = run.steps + run.cosim.rejected_steps
+        print(f"    energy {h * 1e3:4.2g} ms, tol {tol:.2g}: {run.steps:6d} steps ({run.cosim.rejected_steps} "
+              f"rejected, mean {run.cosim.macro_step_s * 1e3:.3f} ms), x_rel {x * 100:.4f} %; jacobi needs "
               f"{n_jac:7.0f} steps -> ratio {run.steps / n_jac:.3f} (with rejections {tried / n_jac:.3f}); "
               f"target <= 0.333")
     out["energy_vs_jacobi"] = {"jacobi": jac, "jacobi_fit": fit, "energy": energy}

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.roll import run_reference
-from cosim.scenarios import RollConfig
+from softroll.run_reference import run_reference
+from softroll.scenarios import RollConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ivp_model import IvpRollModel, integrate  # noqa: E402  (benchmarks/ is not a package)

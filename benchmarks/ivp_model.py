@@ -37,8 +37,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.integrate import BDF, solve_ivp
 
-from cosim.scenarios import RollConfig
-from softlayer import ContactState, LayerModel, evaluate_contact, solve_static
+from softlayer import (ContactModes, ContactState, DiscMotion, LayerModel, NodeMotion, evaluate_contact,
+                       solve_static)
+from softroll.scenarios import RollConfig
 
 __all__ = ["IvpRollModel", "IvpResult", "MassMatrixBDF", "integrate"]
 
@@ -161,8 +162,9 @@ class IvpRollModel:
         ones = np.ones(idx.size, bool)
         slide = self.sliding[idx]
         previous = ContactState(ones, slide, s[idx])
-        frozen = (ones, ~slide, self.sign[idx] * slide, np.full(idx.size, self.contact.mu_kinetic))
-        res = evaluate_contact(self.contact, self.radius, X, V, X, q, qd, q, previous, frozen, derivatives)
+        modes = ContactModes(ones, ~slide, self.sign[idx] * slide, np.full(idx.size, self.contact.mu_kinetic))
+        res = evaluate_contact(self.contact, self.radius, NodeMotion(X, V, X), DiscMotion(q, qd, q), previous,
+                               modes=modes, derivatives=derivatives)
         return idx, res
 
     # -- right-hand side -----------------------------------------------------------------------------
@@ -220,7 +222,7 @@ class IvpRollModel:
         fX = res.dfdX + inc                                              # (k, 2, 2)
         fV = res.dfdV
         fc = np.concatenate([-fX, np.zeros((k, 2, 1))], axis=2)          # d f / d pose (no theta dependence)
-        ftw = res.dfdtwist                                               # (k, 2, 3)
+        ftw = res.force_jacobian(np.zeros((3, 3)), np.eye(3))            # (k, 2, 3): z = twist
         fs = c.k_tangential * stick[:, None] * tan                       # (k, 2)
         f = res.force
 

@@ -38,8 +38,8 @@ class PDGains:
         Derivative gain, resistance of ``R: R40`` [N s/m]; finite, >= 0.
     """
 
-    kp: float = 5000.0
-    kd: float = 300.0
+    kp: float
+    kd: float
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", _finite("kp", self.kp, "N/m", nonnegative=True))

@@ -75,9 +75,9 @@ class RestToRestTrajectory:
         Time at which the move begins [s]; finite.
     """
 
-    start: float = 0.075
-    travel: float = 0.1
-    duration: float = 1.0
+    start: float
+    travel: float
+    duration: float
     t_start: float = 0.0
 
     def __post_init__(self) -> None:

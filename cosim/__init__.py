@@ -1,4 +1,6 @@
-"""softroll co-simulation: FMU choke point, systems (Python / SSP / OSP), master algorithms."""
+"""A generic FMI 2.0 co-simulation master: FMU choke point, systems (Python, SSP, OSP-IS: readers and
+writers), master algorithms and ``simulate``. It knows no physics and imports nothing of softroll's
+application, so it can co-simulate any FMUs."""
 from .algorithms import (
     ALGORITHMS,
     EnergyConfig,
@@ -9,8 +11,8 @@ from .algorithms import (
 )
 from .fmu import FmuCallError, FmuInstance
 from .master import AlgorithmConfig, BondReport, CosimResult, Experiment, algorithm_config, simulate
-from .osp import read_osp
-from .ssp import read_ssp
+from .osp import GroupConnection, VariableGroup, port, read_osp, read_osp_model_description, write_osp, write_osp_model_description
+from .ssp import read_ssp, read_ssv, write_ssp, write_ssv
 from .system import (
     CausalityError,
     Component,
@@ -36,6 +38,7 @@ __all__ = [
     "Experiment",
     "FmuCallError",
     "FmuInstance",
+    "GroupConnection",
     "GaussSeidelConfig",
     "IterativeConfig",
     "JacobiConfig",
@@ -44,9 +47,17 @@ __all__ = [
     "System",
     "SystemDefinitionError",
     "UnitMismatchError",
+    "VariableGroup",
     "VariableRef",
     "algorithm_config",
+    "port",
     "read_osp",
+    "read_osp_model_description",
     "read_ssp",
+    "read_ssv",
     "simulate",
+    "write_osp",
+    "write_osp_model_description",
+    "write_ssp",
+    "write_ssv",
 ]

@@ -1,4 +1,5 @@
-"""Read a :class:`~cosim.system.System` from an OSP-IS ``OspSystemStructure.xml`` (libcosim's format).
+"""Read and write OSP-IS files (libcosim's format): ``OspSystemStructure.xml`` as a
+:class:`~cosim.system.System`, and each FMU's ``OspModelDescription.xml`` as its variable groups.
 
 Read like libcosim does: ``<Simulator name source>`` with ``<InitialValues>``, ``<VariableConnection>``
 (two variables, oriented output -> input by their causality) and ``<VariableGroupConnection>`` (two variable
@@ -14,17 +15,31 @@ told apart by their units).
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping, Sequence
+from xml.etree import ElementTree
+from xml.etree.ElementTree import Element, SubElement
 
-from .ssp import _child, _children, _local, _parse, _resolve, _value
+from .ssp import _child, _children, _local, _parse, _resolve, _typed, _value, xml_bytes
 from .system import Connection, DefaultExperiment, System, SystemDefinitionError, VariableRef, bond_role
 
-__all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "VariableGroup", "read_osp", "read_osp_model_description"]
+__all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "GroupConnection", "VariableGroup", "port", "read_osp",
+           "read_osp_model_description", "write_osp", "write_osp_model_description"]
 
 _log = logging.getLogger("cosim.osp")
 EFFORT_GROUPS = frozenset({"Force", "Torque", "Voltage", "Pressure"})
 FLOW_GROUPS = frozenset({"LinearVelocity", "AngularVelocity", "Current", "VolumeFlowRate"})
+OSP_MD_NS = "https://open-simulation-platform.com/OspModelDescription/1.0.0"
+OSP_SS_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+#: OSP-IS port and quasi-port types: (effort group, flow or displacement group, name suffixes)
+PORT_TYPES = {
+    "LinearMechanicalPort": ("Force", "LinearVelocity", "force", "velocity"),
+    "AngularMechanicalPort": ("Torque", "AngularVelocity", "torque", "velocity"),
+    "LinearMechanicalQuasiPort": ("Force", "LinearDisplacement", "force", "displacement"),
+    "AngularMechanicalQuasiPort": ("Torque", "AngularDisplacement", "torque", "displacement"),
+}
 
 
 @dataclass
@@ -47,6 +62,16 @@ class VariableGroup:
         return None
 
 
+def port(kind: str, name: str, effort: Sequence[str], flow: Sequence[str]) -> VariableGroup:
+    """An OSP-IS port or quasi-port ``kind`` (a key of PORT_TYPES) named ``name``: an effort group
+    ``<name>_force``/``_torque`` of the ``effort`` variables and a flow or displacement group of ``flow``."""
+    if kind not in PORT_TYPES:
+        raise ValueError(f"port kind must be one of {', '.join(PORT_TYPES)}, got {kind!r}")
+    effort_type, flow_type, effort_suffix, flow_suffix = PORT_TYPES[kind]
+    return VariableGroup(kind, name, groups=[VariableGroup(effort_type, f"{name}_{effort_suffix}", list(effort)),
+                                             VariableGroup(flow_type, f"{name}_{flow_suffix}", list(flow))])
+
+
 def _group(element) -> VariableGroup:
     group = VariableGroup(_local(element.tag), element.get("name", ""))
     for child in element:
@@ -61,6 +86,22 @@ def read_osp_model_description(path: str | Path) -> list[VariableGroup]:
     """Top-level variable groups of an ``OspModelDescription.xml``."""
     groups = _child(_parse(Path(path)), "VariableGroups")
     return [] if groups is None else [_group(g) for g in groups if isinstance(g.tag, str)]
+
+
+def _group_element(group: VariableGroup) -> Element:
+    element = Element(group.type, name=group.name)
+    element.extend(_group_element(g) for g in group.groups)
+    for variable in group.variables:
+        SubElement(element, "Variable", ref=variable)
+    return element
+
+
+def write_osp_model_description(groups: Sequence[VariableGroup]) -> bytes:
+    """``OspModelDescription.xml`` (OSP-IS 1.0) holding ``groups``; :func:`read_osp_model_description` reads
+    it back."""
+    root = Element("OspModelDescription", xmlns=OSP_MD_NS, version="1.0")
+    SubElement(root, "VariableGroups").extend(_group_element(g) for g in groups)
+    return xml_bytes(root)
 
 
 def _find_group(groups: list[VariableGroup], name: str, simulator: str) -> VariableGroup:
@@ -202,3 +243,71 @@ def read_osp(path: str | Path) -> System:
         raise SystemDefinitionError("OSP functions are not supported")
     _log.debug("read %s: %s", config, system)
     return system
+
+
+@dataclass(frozen=True)
+class GroupConnection:
+    """A ``VariableGroupConnection`` between group ``group_a`` of simulator ``a`` and ``group_b`` of ``b``."""
+
+    a: str
+    group_a: str
+    b: str
+    group_b: str
+
+
+def _leaf_pairs(ga: VariableGroup, gb: VariableGroup):
+    """(variable of a, variable of b) for every variable pair a group connection makes, as libcosim pairs them."""
+    for sub_a, sub_b in zip(ga.groups, gb.groups):
+        yield from _leaf_pairs(sub_a, sub_b)
+    yield from zip(ga.variables, gb.variables)
+
+
+def write_osp(system: System, path: str | Path, groups: Mapping[str, Sequence[VariableGroup]] | None = None,
+              group_connections: Sequence[GroupConnection] = (), algorithm: str = "fixedStep",
+              comment: str | None = None) -> Path:
+    """Write ``system`` as ``OspSystemStructure.xml`` at ``path`` and return the path.
+
+    Simulators carry their component's parameter values as ``InitialValues`` and an FMU source relative to
+    the file; ``system.experiment`` gives StartTime, EndTime and BaseStepSize [s]. Each of
+    ``group_connections`` (groups of ``groups[simulator]``, the FMUs' OSP model descriptions) is written as
+    a ``VariableGroupConnection``; every system connection that they do not make is written as a plain
+    ``VariableConnection``. ``comment`` goes at the top of ``<Connections>``.
+    """
+    path = Path(path)
+    groups = groups or {}
+    ElementTree.register_namespace("", OSP_SS_NS)
+    o = f"{{{OSP_SS_NS}}}"
+    root = Element(f"{o}OspSystemStructure", version="0.1")
+    experiment = system.experiment or DefaultExperiment()
+    SubElement(root, f"{o}StartTime").text = repr(float(experiment.start_time))
+    if experiment.stop_time is not None:
+        SubElement(root, f"{o}EndTime").text = repr(float(experiment.stop_time))
+    if experiment.step_size is not None:
+        SubElement(root, f"{o}BaseStepSize").text = repr(float(experiment.step_size))
+    SubElement(root, f"{o}Algorithm").text = algorithm
+    simulators = SubElement(root, f"{o}Simulators")
+    for name, component in system.components.items():
+        source = Path(os.path.relpath(component.fmu.resolve(), path.resolve().parent)).as_posix()
+        simulator = SubElement(simulators, f"{o}Simulator", name=name, source=source)
+        initial = SubElement(simulator, f"{o}InitialValues")
+        for variable, value in component.parameters.items():
+            _typed(SubElement(initial, f"{o}InitialValue", variable=variable), o, value)
+    connections = SubElement(root, f"{o}Connections")
+    if comment:
+        connections.append(ElementTree.Comment(f" {comment} "))
+    covered = set()
+    for gc in group_connections:
+        ga = _find_group(list(groups.get(gc.a, ())), gc.group_a, gc.a)
+        gb = _find_group(list(groups.get(gc.b, ())), gc.group_b, gc.b)
+        for va, vb in _leaf_pairs(ga, gb):
+            covered |= {(VariableRef(gc.a, va), VariableRef(gc.b, vb)), (VariableRef(gc.b, vb), VariableRef(gc.a, va))}
+        element = SubElement(connections, f"{o}VariableGroupConnection")
+        SubElement(element, f"{o}VariableGroup", simulator=gc.a, name=gc.group_a)
+        SubElement(element, f"{o}VariableGroup", simulator=gc.b, name=gc.group_b)
+    for c in system.connections:
+        if (c.source, c.target) not in covered:
+            element = SubElement(connections, f"{o}VariableConnection")
+            SubElement(element, f"{o}Variable", simulator=c.source.instance, name=c.source.variable)
+            SubElement(element, f"{o}Variable", simulator=c.target.instance, name=c.target.variable)
+    path.write_bytes(xml_bytes(root))
+    return path

@@ -12,6 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: standard gravitational acceleration g [m/s2]
+STANDARD_GRAVITY = 9.81
+
 
 def _check(name: str, value: float, unit: str, *, strict: bool) -> float:
     """Return ``value`` as float; raise ValueError unless finite and > 0 (strict) or >= 0."""
@@ -39,9 +42,9 @@ class DiscParameters:
         Gravitational acceleration g, acting along -y [m/s2]; must be >= 0.
     """
 
-    mass: float = 5.0
-    radius: float = 0.05
-    gravity: float = 9.81
+    mass: float
+    radius: float
+    gravity: float = STANDARD_GRAVITY
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mass", _check("mass", self.mass, "kg", strict=True))

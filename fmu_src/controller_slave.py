@@ -44,11 +44,10 @@ class Controller(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(controller)
-        trajectory = RestToRestTrajectory()
-        self.trajectory_group = self.add_parameters(trajectory, prefix="trajectory.", meta=TRAJECTORY_META)
-        self.gains_group = self.add_parameters(PDGains(), meta=GAINS_META)
-        self.measured = self.add_inputs(INPUTS, start=(trajectory.start, 0.0))
-        self.law = TrajectoryController(trajectory, PDGains())
+        self.trajectory_group = self.add_parameters(RestToRestTrajectory, prefix="trajectory.", meta=TRAJECTORY_META)
+        self.gains_group = self.add_parameters(PDGains, meta=GAINS_META)
+        self.measured = self.add_inputs(INPUTS)
+        self.law = TrajectoryController(self.trajectory_group.build(), self.gains_group.build())
         self.out = self.add_outputs(OUTPUTS, refresh=self._evaluate)
 
     def initialize(self) -> None:

@@ -20,15 +20,14 @@ from fmu_src.fmi_support import SoftrollSlave, Var
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial pose and twist of the disc; the default rests it on an undeformed 5 mm layer at the
-    trajectory start, y0 = 0.005 m + 0.05 m."""
+    """Initial pose (x0 [m], y0 [m], theta0 [rad]) and twist (v_x0, v_y0 [m/s], omega0 [rad/s]) of the disc."""
 
-    x0: float = 0.075
-    y0: float = 0.055
-    theta0: float = 0.0
-    v_x0: float = 0.0
-    v_y0: float = 0.0
-    omega0: float = 0.0
+    x0: float
+    y0: float
+    theta0: float
+    v_x0: float
+    v_y0: float
+    omega0: float
 
 
 DISC_META = {
@@ -74,13 +73,13 @@ class Disc(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(disc)
-        self.disc_group = self.add_parameters(DiscParameters(), meta=DISC_META)
-        self.initial_group = self.add_parameters(InitialState(), meta=INITIAL_META)
+        self.disc_group = self.add_parameters(DiscParameters, meta=DISC_META)
+        self.initial_group = self.add_parameters(InitialState, meta=INITIAL_META)
         self.efforts = self.add_inputs(INPUTS)
         self.out = self.add_outputs(OUTPUTS)
-        self.params = DiscParameters()
-        self.state = self._initial_state(InitialState())
-        self._publish()   # the outputs' start values are the default initial state
+        self.params = self.disc_group.build()
+        self.state = self._initial_state(self.initial_group.build())
+        self._publish()   # the outputs' start values are those of the start parameters
 
     @staticmethod
     def _initial_state(init: InitialState) -> DiscState:

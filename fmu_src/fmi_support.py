@@ -22,11 +22,14 @@ What pythonfmu 0.7.0 does with the FMI calls (checked against its binary) and wh
   Serialisation uses pickle (the default JSON cannot hold numpy arrays).
 * pythonfmu's ``Real`` has no unit and its writer no ``<UnitDefinitions>``; ``UnitReal`` and
   ``SoftrollSlave.to_xml`` add both, and the output dependencies on inputs (``Var.depends``).
+* Start values: the builder writes ``resources/start_values.json`` (the default experiment and the start
+  value of every parameter and input, from softroll's scenarios); the slave declares them.
 """
 from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 import pickle
 import traceback
@@ -39,7 +42,7 @@ import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["UNITS", "UnitReal", "Var", "ParameterError", "ParameterGroup", "SoftrollSlave", "DEFAULT_EXPERIMENT"]
+__all__ = ["START_VALUES", "UNITS", "UnitReal", "Var", "ParameterError", "ParameterGroup", "SoftrollSlave"]
 
 #: Exponents of the SI base units (FMI 2.0 ``<BaseUnit>``) of every unit softroll writes.
 UNITS: dict[str, dict[str, int]] = {
@@ -65,8 +68,20 @@ UNITS: dict[str, dict[str, int]] = {
     "Pa": {"kg": 1, "m": -1, "s": -2},
 }
 
-#: Default experiment of the softroll FMUs: Case 1 of the paper runs 2 s; 0.1 ms communication step.
-DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-4)
+#: File in the FMU's resources with the default experiment and the start values, written by the builder.
+START_VALUES = "start_values.json"
+
+
+def load_start_values(resources: Optional[str]) -> tuple[DefaultExperiment, dict[str, Any]]:
+    """(default experiment, start value by FMI variable name) from ``resources/start_values.json``."""
+    path = Path(resources or "") / START_VALUES
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        experiment = DefaultExperiment(**data["experiment"])
+        values = dict(data["values"])
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        raise RuntimeError(f"cannot read the FMU's start values from {path}: {exc}") from exc
+    return experiment, values
 
 
 def _describe(text: str, unit: str) -> str:
@@ -85,7 +100,10 @@ class UnitReal(Real):
 
     def to_xml(self) -> Element:
         node = super().to_xml()
-        node.find("Real").set("unit", self.unit)
+        real = node.find("Real")
+        real.set("unit", self.unit)
+        if self.start is not None:          # pythonfmu writes 16 digits; repr round-trips exactly
+            real.set("start", repr(float(self.start)))
         return node
 
 
@@ -108,21 +126,43 @@ class ParameterError(ValueError):
 
 
 class ParameterGroup:
-    """The fields of one frozen parameter dataclass, published as FMI parameters ``<prefix><field>``.
+    """The fields of one frozen parameter dataclass ``cls``, published as FMI parameters ``<prefix><field>``.
 
-    ``values`` holds the current values (set through FMI before initialisation); ``build()`` constructs
-    the dataclass, whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI
-    name of the offending field.
+    ``values`` holds the current values: the start values (``start[<prefix><field>]``, else the field's
+    default), then what is set through FMI before initialisation; ``build()`` constructs the dataclass,
+    whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name of the
+    offending field.
     """
 
-    def __init__(self, defaults: Any, prefix: str = ""):
-        self.cls = type(defaults)
+    def __init__(self, cls: type, prefix: str, start: Mapping[str, Any]):
+        self.cls = cls
         self.prefix = prefix
-        self.values: dict[str, Any] = {f.name: getattr(defaults, f.name) for f in dataclasses.fields(defaults)}
+        self.values: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
+            if self.fmi_name(f.name) in start:
+                self.values[f.name] = start[self.fmi_name(f.name)]
+            elif f.default is not dataclasses.MISSING:
+                self.values[f.name] = f.default
+            else:
+                raise ValueError(f"parameter {self.fmi_name(f.name)} has no start value in {START_VALUES} "
+                                 f"and {cls.__name__}.{f.name} no default")
 
     def fmi_name(self, field: str) -> str:
         """FMI variable name of a dataclass field."""
         return self.prefix + field
+
+    def allowed(self, field: str) -> str:
+        """The allowed values of ``field`` in words, as the dataclass's own check states them (it is probed
+        with NaN); "any finite number" where it checks nothing else."""
+        probe = {**self.values, field: float("nan")}
+        try:
+            self.cls(**probe)
+        except (ValueError, TypeError) as exc:
+            message = str(exc)
+            start = message.find(" must be ")
+            if start >= 0:
+                return message[start + len(" must be "):].split(", got", 1)[0]
+        return "true or false" if isinstance(self.values[field], bool) else "any finite number"
 
     def build(self) -> Any:
         """The validated dataclass instance; ``ParameterError`` naming the FMI variable otherwise."""
@@ -166,10 +206,10 @@ class SoftrollSlave(Fmi2Slave):
     author = "softroll"
     license = "MIT"
     version = "0.1.0"
-    default_experiment = DEFAULT_EXPERIMENT
 
     def __init__(self, **kwargs: Any):
         super().__init__(**kwargs)
+        self.default_experiment, self.start_values = load_start_values(self.resources)
         self._groups: list[ParameterGroup] = []
         self._inputs: list[_Ports] = []
         self._outputs: list[_Ports] = []
@@ -185,19 +225,20 @@ class SoftrollSlave(Fmi2Slave):
         return self._time
 
     # ------------------------------------------------------------------ registration
-    def add_parameters(self, defaults: Any, prefix: str = "",
+    def add_parameters(self, cls: type, prefix: str = "",
                        meta: Optional[Mapping[str, tuple[str, str]]] = None) -> ParameterGroup:
-        """Publish every field of the dataclass instance ``defaults`` as an FMI parameter.
+        """Publish every field of the parameter dataclass ``cls`` as an FMI parameter ``<prefix><field>``.
 
         Unit and description come from ``meta[field] = (unit, description)`` if given, else from the field
         metadata ``{"unit", "description"}``. float -> Real (with unit), int -> Integer, bool -> Boolean,
-        all with causality parameter, variability fixed and the default as start value.
+        all with causality parameter, variability fixed and the start value of :data:`START_VALUES` (else
+        the field's default) as start value.
         """
-        group = ParameterGroup(defaults, prefix)
-        for field in dataclasses.fields(defaults):
+        group = ParameterGroup(cls, prefix, self.start_values)
+        for field in dataclasses.fields(cls):
             unit, text = (meta or {}).get(field.name, (field.metadata.get("unit"), field.metadata.get("description")))
             if unit is None or text is None:
-                raise ValueError(f"parameter {field.name} of {type(defaults).__name__} needs a unit and a "
+                raise ValueError(f"parameter {field.name} of {cls.__name__} needs a unit and a "
                                  "description (field metadata or the slave's mapping)")
             name = group.fmi_name(field.name)
             value = group.values[field.name]
@@ -210,9 +251,13 @@ class SoftrollSlave(Fmi2Slave):
         self._groups.append(group)
         return group
 
-    def add_inputs(self, specs: Sequence[Var], start: Optional[Sequence[float]] = None) -> np.ndarray:
-        """Real inputs (continuous); returns the float array the FMI variables read and write."""
-        values = np.zeros(len(specs)) if start is None else np.array(start, dtype=float)
+    def add_inputs(self, specs: Sequence[Var]) -> np.ndarray:
+        """Real inputs (continuous) starting at their :data:`START_VALUES`; returns the float array the FMI
+        variables read and write."""
+        missing = [spec.name for spec in specs if spec.name not in self.start_values]
+        if missing:
+            raise ValueError(f"inputs {', '.join(missing)} have no start value in {START_VALUES}")
+        values = np.array([self.start_values[spec.name] for spec in specs], dtype=float)
         for i, spec in enumerate(specs):
             self.register_variable(UnitReal(
                 spec.name, spec.unit, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
@@ -223,7 +268,7 @@ class SoftrollSlave(Fmi2Slave):
 
     def add_outputs(self, specs: Sequence[Var], integer: bool = False,
                     refresh: Optional[Callable[[], None]] = None) -> np.ndarray:
-        """Outputs with initial=exact; Real continuous, or Integer discrete if ``integer``.
+        """Outputs (initial=calculated, see ``to_xml``); Real continuous, or Integer discrete if ``integer``.
 
         ``refresh`` (optional) recomputes the array from the current inputs before every read: direct
         feedthrough. An exception in it is logged and the outputs become NaN (never a fatal).
@@ -234,11 +279,12 @@ class SoftrollSlave(Fmi2Slave):
             getter = self._output_getter(ports, i, int if integer else float)
             if integer:
                 var = Integer(spec.name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                              initial=Fmi2Initial.exact, description=_describe(spec.text, spec.unit), getter=getter,
+                              initial=Fmi2Initial.calculated, description=_describe(spec.text, spec.unit),
+                              getter=getter,
                               setter=self._output_setter(spec.name))
             else:
                 var = UnitReal(spec.name, spec.unit, causality=Fmi2Causality.output,
-                               variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
+                               variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
                                description=_describe(spec.text, spec.unit), getter=getter,
                                setter=self._output_setter(spec.name))
             self.register_variable(var)
@@ -297,6 +343,10 @@ class SoftrollSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: package {package.__name__} was imported from {host}, whose "
                      f"{', '.join(differ)} differ from the copy bundled in this FMU; the host's code runs",
                      Fmi2Status.warning)
+
+    def parameter_ranges(self) -> dict[str, str]:
+        """FMI parameter name -> its allowed values in words (for the FMU's documentation)."""
+        return {group.fmi_name(f): group.allowed(f) for group in self._groups for f in group.values}
 
     # ------------------------------------------------------------------ hooks
     def initialize(self) -> None:
@@ -397,7 +447,13 @@ class SoftrollSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Mapping[str, str] = {}) -> Element:  # noqa: B006 - pythonfmu signature
-        """pythonfmu's modelDescription plus ``<UnitDefinitions>`` and output ``dependencies``."""
+        """pythonfmu's modelDescription plus ``<UnitDefinitions>``, the output ``dependencies`` and
+        ``<InitialUnknowns>``.
+
+        Every output is ``initial="calculated"`` (its value at initialisation follows from the parameters and,
+        with direct feedthrough, the inputs), so it has no start value; as an initial unknown it depends on
+        every parameter and on the inputs it depends on directly (``Var.depends``; all inputs if unknown).
+        """
         root = super().to_xml(dict(model_options))
         units = sorted({v.unit for v in self.vars.values() if isinstance(v, UnitReal)})
         if units:
@@ -408,11 +464,18 @@ class SoftrollSlave(Fmi2Slave):
                     SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
             root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
         index = {v.name: vr + 1 for vr, v in self.vars.items()}  # ModelVariables are written in vr order
-        outputs = root.find("ModelStructure/Outputs")
-        for unknown in [] if outputs is None else outputs:
+        parameters = [index[v.name] for v in self.vars.values() if v.causality == Fmi2Causality.parameter]
+        inputs = [v.name for v in self.vars.values() if v.causality == Fmi2Causality.input]
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        initial = SubElement(structure, "InitialUnknowns") if outputs is not None else None
+        for unknown in [] if outputs is None else list(outputs):
             depends = self._depends.get(self.vars[int(unknown.get("index")) - 1].name)
             if depends is not None:
                 unknown.set("dependencies", " ".join(str(index[name]) for name in depends))
+            on_inputs = inputs if depends is None else depends
+            SubElement(initial, "Unknown", index=unknown.get("index"),
+                       dependencies=" ".join(str(i) for i in sorted(parameters + [index[n] for n in on_inputs])))
         return root
 
 

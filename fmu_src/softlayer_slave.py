@@ -13,18 +13,20 @@ layer starts in the static equilibrium of a disc at initial.x under initial.weig
 (``LayerStepper.set_equilibrium``), otherwise undeformed and at rest.
 
 ``layer.nx`` is structural: n_top, hence the length of the surface arrays, is fixed when the FMU is built
-from the default of ``LayerParameters.nx``. The parameter stays visible (variability fixed), but a value
+from the start value of ``layer.nx``. The parameter stays visible (variability fixed), but a value
 other than the build-time default is refused at initialisation; rebuild the FMU to change it.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+
+import numpy as np
 
 import softlayer
 from fmu_src.fmi_support import ParameterError, SoftrollSlave, Var
 from softlayer.dynamics import LayerStepper
+from softlayer.mesh import QuadMesh
 from softlayer.parameters import ContactParameters, LayerParameters
 
 
@@ -32,7 +34,7 @@ from softlayer.parameters import ContactParameters, LayerParameters
 class DiscGeometry:
     """The disc as the layer sees it: its radius [m], > 0."""
 
-    disc_radius: float = 0.05
+    disc_radius: float
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.disc_radius) and self.disc_radius > 0.0):
@@ -43,9 +45,9 @@ class DiscGeometry:
 class InitialEquilibrium:
     """Initial layer state: static equilibrium of a disc at x [m] under weight [N] >= 0, if enabled."""
 
-    equilibrium: bool = False
-    x: float = 0.075
-    weight: float = 49.05
+    equilibrium: bool
+    x: float
+    weight: float
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.weight) and self.weight >= 0.0):
@@ -57,7 +59,7 @@ class SolverSettings:
     """The layer's integrator: largest internal BDF2 step max_step [s], > 0 (a communication step is split
     into equal steps no longer than this)."""
 
-    max_step: float = 1.25e-3
+    max_step: float
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_step) and self.max_step > 0.0):
@@ -82,7 +84,6 @@ INPUTS = (
     Var("contact.v_y", "m/s", "velocity of the disc centre along y (flow in)"),
     Var("contact.omega", "rad/s", "angular velocity of the disc, counter-clockwise (flow in)"),
 )
-INPUT_START = (0.075, 0.055, 0.0, 0.0, 0.0, 0.0)   # the Disc FMU's default initial state
 WRENCH = (
     Var("contact.F_x", "N", "contact force on the disc along x (effort out)"),
     Var("contact.F_y", "N", "contact force on the disc along y (effort out)"),
@@ -97,11 +98,10 @@ OBSERVABLES = (
 )
 
 
-@lru_cache(maxsize=1)
-def surface_nodes() -> tuple[float, ...]:
-    """Undeformed x [m] of the top-surface nodes for the default parameters (fixes n_top at build time)."""
-    stepper = LayerStepper(LayerParameters(), ContactParameters(), DiscGeometry().disc_radius)
-    return tuple(float(x) for x in stepper.top_x)
+def surface_nodes(layer: LayerParameters) -> np.ndarray:
+    """Undeformed x [m] of the top-surface nodes of ``layer`` (fixes n_top when the FMU is built)."""
+    mesh = QuadMesh(layer.length, layer.thickness, layer.nx, layer.ny)
+    return mesh.nodes[mesh.top_nodes, 0]
 
 
 def _surface(symbol: str, unit: str, text: str, xs: tuple[float, ...]) -> tuple[Var, ...]:
@@ -118,13 +118,14 @@ class SoftLayer(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(softlayer)
-        self.layer_group = self.add_parameters(LayerParameters(), prefix="layer.", meta=LAYER_META)
-        self.interface_group = self.add_parameters(ContactParameters(), prefix="interface.")
-        self.geometry_group = self.add_parameters(DiscGeometry(), meta=GEOMETRY_META)
-        self.initial_group = self.add_parameters(InitialEquilibrium(), prefix="initial.", meta=INITIAL_META)
-        self.solver_group = self.add_parameters(SolverSettings(), prefix="solver.", meta=SOLVER_META)
-        self.motion = self.add_inputs(INPUTS, start=INPUT_START)
-        xs = surface_nodes()
+        self.layer_group = self.add_parameters(LayerParameters, prefix="layer.", meta=LAYER_META)
+        self.interface_group = self.add_parameters(ContactParameters, prefix="interface.")
+        self.geometry_group = self.add_parameters(DiscGeometry, meta=GEOMETRY_META)
+        self.initial_group = self.add_parameters(InitialEquilibrium, prefix="initial.", meta=INITIAL_META)
+        self.solver_group = self.add_parameters(SolverSettings, prefix="solver.", meta=SOLVER_META)
+        self.motion = self.add_inputs(INPUTS)
+        self.built_layer = self.layer_group.build()
+        xs = surface_nodes(self.built_layer)
         self.wrench = self.add_outputs(WRENCH)
         self.count = self.add_outputs(COUNT, integer=True)
         self.observables = self.add_outputs(OBSERVABLES)
@@ -135,7 +136,7 @@ class SoftLayer(SoftrollSlave):
 
     def initialize(self) -> None:
         layer = self.layer_group.build()
-        n_top, built_nx = len(self.uy), LayerParameters().nx
+        n_top, built_nx = len(self.uy), self.built_layer.nx
         if layer.nx != built_nx:
             raise ParameterError(f"layer.nx is structural: this FMU was built with layer.nx = {built_nx} "
                                  f"(surface arrays of {n_top} nodes), got {layer.nx}; rebuild the FMU to change it")

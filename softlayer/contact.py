@@ -13,19 +13,24 @@ relative velocity of eq. (3) and Delta w_i its increment over the step.
 The force on node S_i is f_i = F_N n_i + F_t t_i (eqs. 7-8); the disc receives -f_i at P_i (eq. 9), giving the
 resultant force and moment about its centre, eqs. (10)-(11).
 
-The result carries the derivatives of the node forces and of the disc wrench with respect to the node
-positions X and velocities V and to the disc pose (x, y, theta) and twist (v_x, v_y, omega), so that the same
-code serves a layer stepper (disc motion given) and a monolithic solver (disc motion unknown).
+``relative_motion`` holds the kinematics (r, n, w, delta_dot, t . w). The result carries the derivatives of the
+node forces with respect to the node positions X and velocities V, plus the compact terms from which
+``force_jacobian`` and ``wrench_jacobians`` give those with respect to any affine parametrisation of the disc
+pose (x, y, theta) and twist (v_x, v_y, omega), so that the same code serves a layer stepper (disc motion
+given) and a monolithic solver (disc motion unknown).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple, Optional
 
 import numpy as np
 
 from .parameters import ContactParameters
 
-__all__ = ["ContactState", "ContactResult", "evaluate_contact"]
+__all__ = ["ContactModes", "ContactResult", "ContactState", "DiscMotion", "NodeMotion", "RelativeMotion",
+           "evaluate_contact", "relative_motion"]
+
 
 @dataclass
 class ContactState:
@@ -49,19 +54,83 @@ class ContactState:
         self.active[idx], self.sliding[idx], self.elongation[idx] = other.active, other.sliding, other.elongation
 
 
-@dataclass
+class ContactModes(NamedTuple):
+    """The discrete branch of the contact law at each of m nodes, (m,) arrays.
+
+    touching : bool, in contact (penetrating, normal spring-damper in compression, eq. 5)
+    sticking : bool, the tangential spring-damper holds (|trial F_t| <= mu F_N); only where touching
+    slip_sign : float, direction of the slip force along t (-1, 0 or +1); only where slipping
+    slip_mu : float, friction coefficient of the slip force [-] (mu_k by the law; mu_s for a node that
+        ``solve_interface`` holds at its static bound)
+    """
+
+    touching: np.ndarray
+    sticking: np.ndarray
+    slip_sign: np.ndarray
+    slip_mu: np.ndarray
+
+
+class NodeMotion(NamedTuple):
+    """The m candidate nodes over a step: positions ``X`` (m, 2) [m] and velocities ``V`` (m, 2) [m/s] at
+    the step end, positions ``X_prev`` (m, 2) [m] at the step start (for the tangential spring increment)."""
+
+    X: np.ndarray
+    V: np.ndarray
+    X_prev: np.ndarray
+
+
+class DiscMotion(NamedTuple):
+    """The disc over a step: ``pose`` (x [m], y [m], theta [rad]) and ``twist`` (v_x [m/s], v_y [m/s],
+    omega [rad/s]) at the step end, ``pose_prev`` at the step start."""
+
+    pose: np.ndarray
+    twist: np.ndarray
+    pose_prev: np.ndarray
+
+
+class RelativeMotion(NamedTuple):
+    """Geometry and relative velocity of m nodes and the disc (eqs. 1, 3, 4), (m,) arrays: rx, ry : r = X - c
+    [m]; distance : |r| [m]; nx, ny : n = r / |r|; wx, wy : w = v_c + omega z x r - V [m/s];
+    normal_rate : delta_dot = n . w [m/s]; slip_velocity : t . w [m/s] with t = z x n."""
+
+    rx: np.ndarray
+    ry: np.ndarray
+    distance: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    wx: np.ndarray
+    wy: np.ndarray
+    normal_rate: np.ndarray
+    slip_velocity: np.ndarray
+
+
+def relative_motion(X: np.ndarray, V: np.ndarray, pose, twist) -> RelativeMotion:
+    """Nodes at X (m, 2) [m] moving at V (m, 2) [m/s] against the disc at ``pose`` with ``twist``."""
+    cx, cy, _ = pose
+    vcx, vcy, omega = twist
+    rx, ry = X[:, 0] - cx, X[:, 1] - cy
+    dist = np.sqrt(rx * rx + ry * ry)
+    inv_d = 1.0 / dist
+    nx, ny = rx * inv_d, ry * inv_d                 # n; t = z x n = (-ny, nx); z x r = (-ry, rx)
+    wx = vcx - omega * ry - V[:, 0]                 # w = v_c + omega z x r - V
+    wy = vcy + omega * rx - V[:, 1]
+    return RelativeMotion(rx, ry, dist, nx, ny, wx, wy, nx * wx + ny * wy, nx * wy - ny * wx)
+
+
+@dataclass(frozen=True)
 class ContactResult:
     """Interface forces for m candidate nodes and their derivatives.
 
-    force : (m, 2) force on each node [N]; normal, tangential : (m,) F_N and F_t [N]; penetration (m,) [m];
+    force : (m, 2) force on each node [N]; normal, tangential : (m,) F_N and F_t [N];
+    penetration : (m,) delta [m], zero out of contact;
     state : the updated ContactState; wrench : (3,) (F_x [N], F_y [N], tau [N m]) on the disc about its centre;
     spring_energy : potential energy of the penalty springs [J];
+    natural : the ContactModes by the laws themselves, whatever modes were imposed;
+    within_bound : (m,) |trial F_t| <= mu F_N, mu = mu_s from stick and mu_k from slip;
     dfdX, dfdV : (m, 2, 2) d force_i / d X_i [N/m], d V_i [N s/m];
-    natural : (touching, sticking, slip sign, slip mu, |trial| within the friction bound) by the laws
-    themselves, whatever was frozen.
-    The derivatives with respect to the disc follow from three (m, 2) arrays, ``d_theta`` = d force_i / d theta,
-    ``d_omega`` = d force_i / d omega and ``arm`` = z x r_i (the lever of node i): ``dfdpose``, ``dfdtwist``
-    (m, 2, 3), ``dWdX``, ``dWdV`` (m, 3, 2), ``dWdpose`` and ``dWdtwist`` (3, 3) are built from them on demand.
+    d_theta, d_omega : (m, 2) d force_i / d theta [N/rad], d omega [N s/rad] (through the disc point's motion);
+    arm : (m, 2) z x r_i, the lever of node i [m].
+    The derivatives are None unless requested.
     """
 
     force: np.ndarray
@@ -71,81 +140,54 @@ class ContactResult:
     state: ContactState
     wrench: np.ndarray
     spring_energy: float
-    dfdX: np.ndarray = None
-    dfdV: np.ndarray = None
-    natural: tuple = ()
-    d_theta: np.ndarray = None
-    d_omega: np.ndarray = None
-    arm: np.ndarray = None
+    natural: ContactModes
+    within_bound: np.ndarray
+    dfdX: Optional[np.ndarray] = None
+    dfdV: Optional[np.ndarray] = None
+    d_theta: Optional[np.ndarray] = None
+    d_omega: Optional[np.ndarray] = None
+    arm: Optional[np.ndarray] = None
 
-    @property
-    def dfdpose(self) -> np.ndarray:
-        return np.concatenate([-self.dfdX, self.d_theta[:, :, None]], axis=2)
+    def force_jacobian(self, P: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """d force_i / dz (m, 2, k) for a disc with pose = pose0 + P z and twist = twist0 + T z (P, T: (3, k)),
+        the nodes held."""
+        return (-np.matmul(self.dfdX, P[:2]) - np.matmul(self.dfdV, T[:2])
+                + self.d_theta[:, :, None] * P[2] + self.d_omega[:, :, None] * T[2])
 
-    @property
-    def dfdtwist(self) -> np.ndarray:
-        return np.concatenate([-self.dfdV, self.d_omega[:, :, None]], axis=2)
-
-    def _moment_rows(self, d: np.ndarray) -> np.ndarray:
-        """d(r x f)/d(.) for per-node force derivatives d (m, 2, j), the lever held fixed."""
-        return np.einsum("mi,mij->mj", self.arm, d)
-
-    @property
-    def dWdX(self) -> np.ndarray:
-        lever = np.column_stack([self.force[:, 1], -self.force[:, 0]])       # d(r x f)/dr at fixed f
-        return -np.concatenate([self.dfdX, (lever + self._moment_rows(self.dfdX))[:, None, :]], axis=1)
-
-    @property
-    def dWdV(self) -> np.ndarray:
-        return -np.concatenate([self.dfdV, self._moment_rows(self.dfdV)[:, None, :]], axis=1)
-
-    @property
-    def dWdpose(self) -> np.ndarray:
-        lever = np.column_stack([self.force[:, 1], -self.force[:, 0]])
-        moment = self._moment_rows(self.dfdpose).sum(axis=0)
-        moment[:2] -= lever.sum(axis=0)                                       # r = X - c
-        return -np.vstack([self.dfdpose.sum(axis=0), moment])
-
-    @property
-    def dWdtwist(self) -> np.ndarray:
-        return -np.vstack([self.dfdtwist.sum(axis=0), self._moment_rows(self.dfdtwist).sum(axis=0)])
+    def wrench_jacobians(self, d_u: np.ndarray, d_z: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d wrench / du (3, 2m) and d wrench / dz (3, k) for node displacements u (X = X0 + u) with
+        d force_i / d u_i = ``d_u`` (m, 2, 2), and the disc unknowns z of ``d_z = force_jacobian(P, T)``."""
+        arm, f = self.arm, self.force
+        lever = np.column_stack([f[:, 1], -f[:, 0]])                       # d(r x f)/dr at fixed f
+        moment_u = lever + np.einsum("mi,mij->mj", arm, d_u)
+        dW_du = -np.concatenate([d_u.transpose(1, 0, 2).reshape(2, -1), moment_u.reshape(1, -1)], axis=0)
+        moment_z = np.einsum("mi,mij->j", arm, d_z) - lever.sum(axis=0) @ P[:2]     # r = X - c
+        return dW_du, -np.vstack([d_z.sum(axis=0), moment_z])
 
 
-def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V: np.ndarray, X_prev: np.ndarray,
-                     pose, twist, pose_prev, previous: ContactState,
-                     frozen: tuple | None = None,
+def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion, disc: DiscMotion,
+                     previous: ContactState, *, modes: ContactModes | None = None,
                      derivatives: bool = True, disc_derivatives: bool = True) -> ContactResult:
     """Evaluate the interface at the end of a step.
 
-    Parameters
-    ----------
-    params : ContactParameters — penalty gains and friction coefficients
-    radius : float — disc radius R [m]
-    X, V : (m, 2) deformed positions [m] and velocities [m/s] of the candidate nodes at the step end
-    X_prev : (m, 2) their positions at the step start [m] (for the tangential spring increment)
-    pose, pose_prev : (x [m], y [m], theta [rad]) of the disc at the step end and start
-    twist : (v_x [m/s], v_y [m/s], omega [rad/s]) of the disc at the step end
-    previous : ContactState of these nodes at the step start
-    frozen : optional per-node modes (touching, sticking, slip sign, slip friction coefficient) that override
-        detection and the friction test, so that each node keeps one smooth branch within a Newton solve
-    derivatives : compute the Jacobians (else they are None)
-    disc_derivatives : also those with respect to the disc pose and twist, and the wrench's (else None)
+    params : penalty gains and friction coefficients; radius : disc radius R [m];
+    nodes, disc : motion of the m candidate nodes and of the disc over the step;
+    previous : ContactState of these nodes at the step start;
+    modes : optional ContactModes that override detection and the friction test, so that each node keeps one
+        smooth branch within a Newton solve;
+    derivatives : compute dfdX, dfdV (else None); disc_derivatives : also d_theta, d_omega and arm (else None).
     """
     p = params
-    cx, cy, theta = pose
-    vcx, vcy, omega = twist
-    rx, ry = X[:, 0] - cx, X[:, 1] - cy
-    dist = np.sqrt(rx * rx + ry * ry)
+    X, V, X_prev = nodes
+    pose_prev = disc.pose_prev
+    cx, cy, theta = disc.pose
+    omega = disc.twist[2]
+    rx, ry, dist, nx, ny, wx, wy, rate, v_t = relative_motion(X, V, disc.pose, disc.twist)
     inv_d = 1.0 / dist
-    nx, ny = rx * inv_d, ry * inv_d                 # n; t = z x n = (-ny, nx); z x r = (-ry, rx)
     penetration = radius - dist
-    wx = vcx - omega * ry - V[:, 0]                 # w = v_c + omega z x r - V
-    wy = vcy + omega * rx - V[:, 1]
-    d_theta = theta - pose_prev[2]
-    dwx = (cx - pose_prev[0]) - d_theta * ry - (X[:, 0] - X_prev[:, 0])
-    dwy = (cy - pose_prev[1]) + d_theta * rx - (X[:, 1] - X_prev[:, 1])
-    rate = nx * wx + ny * wy                        # delta_dot [m/s]
-    v_t = nx * wy - ny * wx
+    turn = theta - pose_prev[2]                     # Delta theta over the step [rad]
+    dwx = (cx - pose_prev[0]) - turn * ry - (X[:, 0] - X_prev[:, 0])
+    dwy = (cy - pose_prev[1]) + turn * rx - (X[:, 1] - X_prev[:, 1])
     # the tangential spring is born relaxed when the node comes into contact: a node that was not in
     # contact at the step start counts no relative tangential motion in this step
     was_active = previous.active.astype(float)
@@ -161,8 +203,8 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     within_bound = np.abs(f_trial) <= mu * np.maximum(f_lin, 0.0)
     nat_stick = nat_touch & within_bound
     nat_sign = np.sign(f_trial)
-    nat_mu = np.full(len(X), p.mu_kinetic)
-    touching, stick, sign, mu_slip = (nat_touch, nat_stick, nat_sign, nat_mu) if frozen is None else frozen
+    natural = ContactModes(nat_touch, nat_stick, nat_sign, np.full(len(X), p.mu_kinetic))
+    touching, stick, sign, mu_slip = natural if modes is None else modes
     stick = stick & touching
     slip = touching & ~stick
     tf, sf, lf = touching.astype(float), stick.astype(float), slip.astype(float)
@@ -177,9 +219,10 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     wrench = -np.array([fx.sum(), fy.sum(), moment.sum()])
     pen_in = penetration * tf
     energy = 0.5 * p.k_normal * float(pen_in @ pen_in) + 0.5 * p.k_tangential * float(elongation @ elongation)
-    natural = (nat_touch, nat_stick, nat_sign, nat_mu, within_bound)
+    result = dict(force=force, normal=f_n, tangential=f_t, penetration=pen_in, state=state, wrench=wrench,
+                  spring_energy=energy, natural=natural, within_bound=within_bound)
     if not derivatives:
-        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, natural=natural)
+        return ContactResult(**result)
 
     # gradients of F_N and F_t wrt r (w, Delta w held), w and Delta w
     kr = p.r_normal * v_t * inv_d
@@ -202,17 +245,17 @@ def evaluate_contact(params: ContactParameters, radius: float, X: np.ndarray, V:
     d00, d01, d10, d11 = -ny * gtd_x, -ny * gtd_y, nx * gtd_x, nx * gtd_y
     # chain rule: r = X - c, w = v_c + omega J r - V, Delta w = Delta c + Delta theta J r - Delta X;
     # (A J) = [A_01, -A_00; A_11, -A_10]
-    x00 = r00 + omega * w01 + d_theta * d01 - d00
-    x01 = r01 - omega * w00 - d_theta * d00 - d01
-    x10 = r10 + omega * w11 + d_theta * d11 - d10
-    x11 = r11 - omega * w10 - d_theta * d10 - d11
+    x00 = r00 + omega * w01 + turn * d01 - d00
+    x01 = r01 - omega * w00 - turn * d00 - d01
+    x10 = r10 + omega * w11 + turn * d11 - d10
+    x11 = r11 - omega * w10 - turn * d10 - d11
     m = len(X)
     dfdX = np.stack([x00, x01, x10, x11], axis=1).reshape(m, 2, 2)
     dfdV = -np.stack([w00, w01, w10, w11], axis=1).reshape(m, 2, 2)
     if not disc_derivatives:
-        return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, natural)
+        return ContactResult(**result, dfdX=dfdX, dfdV=dfdV)
     jrx, jry = -ry, rx                              # J r = z x r
     d_theta = np.stack([d00 * jrx + d01 * jry, d10 * jrx + d11 * jry], axis=1)
     d_omega = np.stack([w00 * jrx + w01 * jry, w10 * jrx + w11 * jry], axis=1)
-    return ContactResult(force, f_n, f_t, pen_in, state, wrench, energy, dfdX, dfdV, natural, d_theta, d_omega,
-                         np.stack([jrx, jry], axis=1))
+    return ContactResult(**result, dfdX=dfdX, dfdV=dfdV, d_theta=d_theta, d_omega=d_omega,
+                         arm=np.stack([jrx, jry], axis=1))

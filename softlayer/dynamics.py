@@ -16,13 +16,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import ContactState
-from .interface import DiscUnknowns, InterfaceSolution, solve_surface, within
+from .contact import ContactState, relative_motion
+from .interface import DiscUnknowns, InterfaceSolution, SurfaceStep, solve_surface, within
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
 
-__all__ = ["LayerIntegrator", "LayerStepper", "Bdf2Coefficients"]
+__all__ = ["MAX_INDENTATION", "Bdf2Coefficients", "IndentationError", "LayerIntegrator", "LayerStepper",
+           "check_indentation"]
+
+#: deepest indentation of the undeformed surface by the disc that the layer accepts, as a fraction of its
+#: thickness. The model is linear (small strain); Table I's largest load, 98.1 N, indents 12 % of it.
+MAX_INDENTATION = 0.25
+
+
+class IndentationError(ValueError):
+    """The disc pose indents the layer beyond the range of the small-strain model: a modelling error."""
+
+
+def check_indentation(layer: LayerParameters, radius: float, pose) -> float:
+    """Indentation (H + R) - y [m] of the undeformed surface by a disc of ``radius`` [m] at ``pose``; raises
+    IndentationError beyond MAX_INDENTATION of the thickness H."""
+    depth = layer.thickness + radius - float(pose[1])
+    limit = MAX_INDENTATION * layer.thickness
+    if depth > limit:
+        raise IndentationError(
+            f"disc pose x = {pose[0]:.6g} m, y = {pose[1]:.6g} m indents the layer surface by {depth * 1e3:.4g} mm, "
+            f"beyond {MAX_INDENTATION:.0%} of its {layer.thickness * 1e3:g} mm thickness ({limit * 1e3:.4g} mm), "
+            f"the range of the small-strain model")
+    return depth
 
 
 @dataclass(frozen=True)
@@ -47,7 +69,7 @@ class LayerIntegrator:
     """BDF2 state of the layer and its contact interface.
 
     State: displacement ``u`` and velocity ``v`` of the free DOFs [m, m/s] and their previous values, the
-    previous step ``h_prev`` [s], the ``ContactState`` of every top node, and the energy accounts [J].
+    previous step ``h_prev`` [s], the ``ContactState`` of every top node, and the dissipated energies [J].
     """
 
     margin = 2e-4          # candidate nodes: within R + margin [m] of the disc centre
@@ -72,8 +94,7 @@ class LayerIntegrator:
         self.tangential = np.zeros(self.model.n_top)
         self.spring_energy = 0.0
         self.dissipated = {"material": 0.0, "contact_dampers": 0.0, "friction": 0.0}
-        self.work_in = 0.0          # work done on the layer through the contact bond [J]
-        self._power = {"material": 0.0, "contact_dampers": 0.0, "work_in": 0.0}   # rates at the step start [W]
+        self._power = {"material": 0.0, "contact_dampers": 0.0}      # dissipation rates at the step start [W]
 
     def start_at_equilibrium(self, x: float, weight: float):
         """Start at rest in the static equilibrium of the disc at x [m] under weight [N] (same contact
@@ -117,13 +138,13 @@ class LayerIntegrator:
         u_free = op.solve(rhs)
         top = m.top_dofs
         X0 = m.top_positions
-        X_prev = X0 + self.u[top]
-        guess = disc.pose0 + disc.P @ disc.z0
-        near = self.state.active | within(X0 + u_free[top], guess, self.radius + self.margin)
+        step = SurfaceStep(u_free=u_free[top], X0=X0, X_prev=X0 + self.u[top], velocity_gain=co.gain,
+                           velocity_offset=bv[top], state=self.state, pose_prev=pose_prev)
+        near = self.state.active | within(X0 + u_free[top], disc.pose(disc.z0), self.radius + self.margin)
         ratio = h / (self.h_prev or h)
         u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
-        sol, cand, _ = solve_surface(self.contact, self.radius, op, u_free[top], X0, X_prev, co.gain, bv[top],
-                                     self.state, pose_prev, disc, u_guess, near, self.tolerance)
+        sol, cand, _ = solve_surface(self.contact, self.radius, op, step, disc, u_guess=u_guess, near=near,
+                                     tol=self.tolerance)
         u_new = u_free + op.phi[:, op.columns(cand)] @ sol.contact.force.ravel()
         v_new = co.gain * u_new + bv
         self._account(h, sol, cand, u_new, v_new, disc)
@@ -138,29 +159,23 @@ class LayerIntegrator:
         return sol
 
     def _account(self, h, sol, cand, u_new, v_new, disc) -> None:
-        """Energy flows over the step [J]: the dissipation rates and the power entering through the contact
-        bond by quadrature of their rates, friction from the slip increments."""
+        """Dissipation over the step [J]: material and contact dampers by quadrature of their rates, friction
+        from the slip increments. The dampers' rates use the committed node velocities v_new (they differ
+        from those of Newton's last iterate by the solver tolerance)."""
         c, d = self.contact, self.dissipated
         res = sol.contact
-        twist = disc.twist0 + disc.T @ sol.z
-        pose = disc.pose0 + disc.P @ sol.z
-        V = v_new[self.model.top_dofs[cand]]
-        r = self.model.top_positions[cand] + sol.u - pose[:2]
-        n = r / np.hypot(r[:, 0], r[:, 1])[:, None]
-        w = twist[:2] + twist[2] * np.column_stack([-r[:, 1], r[:, 0]]) - V
-        rate = n[:, 0] * w[:, 0] + n[:, 1] * w[:, 1]
-        v_t = n[:, 0] * w[:, 1] - n[:, 1] * w[:, 0]
+        rel = relative_motion(self.model.top_positions[cand] + sol.u, v_new[self.model.top_dofs[cand]],
+                              disc.pose(sol.z), disc.twist(sol.z))
+        rate, v_t = rel.normal_rate, rel.slip_velocity
         stick = res.state.active & ~res.state.sliding
         power = {"material": float(v_new @ (self.model.damping @ v_new)),
                  "contact_dampers": float(c.r_normal * rate[res.state.active] @ rate[res.state.active]
-                                          + c.r_tangential * v_t[stick] @ v_t[stick]),
-                 "work_in": -float(res.wrench @ twist)}    # into the layer: -(wrench on the disc) . twist
+                                          + c.r_tangential * v_t[stick] @ v_t[stick])}
         # Simpson's rule for the material damping, with the mid-step velocity (u_new - u) / h
         v_mid = (u_new - self.u) / h
         d["material"] += h / 6.0 * (self._power["material"] + power["material"]) \
             + 2.0 * h / 3.0 * float(v_mid @ (self.model.damping @ v_mid))
         d["contact_dampers"] += 0.5 * h * (self._power["contact_dampers"] + power["contact_dampers"])
-        self.work_in += 0.5 * h * (self._power["work_in"] + power["work_in"])
         self._power = power
         s0 = np.where(self.state.active[cand], self.state.elongation[cand], 0.0)
         slip = res.state.sliding
@@ -199,7 +214,7 @@ class LayerIntegrator:
 
 
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
-               "dissipated", "work_in", "_power")
+               "dissipated", "_power")
 
 
 class LayerStepper:
@@ -211,8 +226,7 @@ class LayerStepper:
     max_substep : float — largest internal BDF2 step [s]; a step of dt is split into ceil(dt / max_substep)
     """
 
-    def __init__(self, layer: LayerParameters = LayerParameters(), contact: ContactParameters = ContactParameters(),
-                 disc_radius: float = 0.05, max_substep: float = 1.25e-3):
+    def __init__(self, layer: LayerParameters, contact: ContactParameters, disc_radius: float, max_substep: float):
         check_range("max_substep", max_substep, "s", gt=0)
         self.model = LayerModel(layer)
         self.integrator = LayerIntegrator(self.model, contact, disc_radius)
@@ -239,20 +253,21 @@ class LayerStepper:
 
     def step(self, dt: float, pose, twist) -> np.ndarray:
         """Advance by dt [s]; the disc moves from ``pose`` (x [m], y [m], theta [rad]) with constant ``twist``
-        (v_x [m/s], v_y [m/s], omega [rad/s]). Returns the wrench (F_x [N], F_y [N], tau [N m]) on the disc."""
+        (v_x [m/s], v_y [m/s], omega [rad/s]). Returns the wrench (F_x [N], F_y [N], tau [N m]) on the disc.
+        A pose that indents the layer beyond MAX_INDENTATION of its thickness raises IndentationError."""
         check_range("dt", dt, "s", gt=0)
         pose, twist = np.asarray(pose, float), np.asarray(twist, float)
         for name, arr in (("pose", pose), ("twist", twist)):
             if arr.shape != (3,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be 3 finite numbers, got {arr!r}")
+        for end in (pose, pose + twist * dt):
+            check_indentation(self.model.params, self.integrator.radius, end)
         n_sub = max(1, int(np.ceil(dt / self.max_substep - 1e-9)))
         h = dt / n_sub
-        none = np.zeros((3, 0))
         for k in range(n_sub):
             start = pose + twist * (k * h)
             end = pose + twist * ((k + 1) * h)
-            disc = DiscUnknowns(end, twist, none, none, None, np.zeros(0))
-            sol = self.integrator.advance(h, disc, start)
+            sol = self.integrator.advance(h, DiscUnknowns.given(end, twist), start)
         self.wrench = sol.contact.wrench.copy()
         return self.wrench.copy()
 

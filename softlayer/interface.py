@@ -14,36 +14,78 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .contact import ContactResult, ContactState, evaluate_contact
+from .contact import ContactModes, ContactResult, ContactState, DiscMotion, NodeMotion, evaluate_contact
 from .parameters import ContactParameters
 
-__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "solve_interface", "solve_surface", "within"]
+__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "SurfaceStep", "solve_interface",
+           "solve_surface", "within"]
 
 
 class ConvergenceError(RuntimeError):
     """Newton's method on the contact interface did not converge."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class DiscUnknowns:
-    """Disc pose and twist as affine functions of k unknowns z: pose = pose0 + P z, twist = twist0 + T z.
+    """The disc at the step end as affine functions of k unknowns z: pose = pose0 + P z, twist = twist0 + T z.
 
-    ``residual(z, wrench, dW_du, dW_dz)`` returns the disc equations' residual (k,) and their Jacobians
-    with respect to the node displacements (k, 2m) and to z (k, k).
+    pose0 : (3,) [m, m, rad]; twist0 : (3,) [m/s, m/s, rad/s]; P, T : (3, k); z0 : (k,) initial guess;
+    residual : ``residual(z, wrench, dW_du, dW_dz)`` returns the disc equations' residual (k,) and their
+    Jacobians with respect to the node displacements (k, 2m) and to z (k, k); None when k = 0.
     """
 
     pose0: np.ndarray
     twist0: np.ndarray
     P: np.ndarray
     T: np.ndarray
-    residual: Callable
+    residual: Optional[Callable]
     z0: np.ndarray
 
+    @classmethod
+    def given(cls, pose, twist) -> "DiscUnknowns":
+        """A disc whose pose and twist at the step end are prescribed (k = 0)."""
+        none = np.zeros((3, 0))
+        return cls(pose, twist, none, none, None, np.zeros(0))
 
-@dataclass
+    def pose(self, z: np.ndarray) -> np.ndarray:
+        return self.pose0 + self.P @ z
+
+    def twist(self, z: np.ndarray) -> np.ndarray:
+        return self.twist0 + self.T @ z
+
+
+@dataclass(frozen=True)
+class SurfaceStep:
+    """One implicit step of n top-surface nodes (the whole top surface, or the candidates near the disc).
+
+    u_free : (n, 2) free response, the displacement without contact forces [m];
+    X0 : (n, 2) undeformed positions [m]; X_prev : (n, 2) positions at the step start [m];
+    velocity_gain [1/s], velocity_offset (n, 2) [m/s]: node velocities V = velocity_gain u + velocity_offset
+    (both zero in statics); state : ContactState at the step start;
+    pose_prev : disc pose at the step start (x [m], y [m], theta [rad]).
+    """
+
+    u_free: np.ndarray
+    X0: np.ndarray
+    X_prev: np.ndarray
+    velocity_gain: float
+    velocity_offset: np.ndarray
+    state: ContactState
+    pose_prev: np.ndarray
+
+    def take(self, idx) -> "SurfaceStep":
+        """The same step restricted to the nodes idx."""
+        return SurfaceStep(self.u_free[idx], self.X0[idx], self.X_prev[idx], self.velocity_gain,
+                           self.velocity_offset[idx], self.state.take(idx), self.pose_prev)
+
+
+@dataclass(frozen=True)
 class InterfaceSolution:
-    u: np.ndarray            # (m, 2) displacement of the candidate nodes [m]
-    z: np.ndarray            # (k,) disc unknowns
+    """u : (m, 2) displacement of the candidate nodes [m]; z : (k,) disc unknowns; contact : the interface at
+    (u, z); iterations : Newton iterations in all."""
+
+    u: np.ndarray
+    z: np.ndarray
     contact: ContactResult
     iterations: int
 
@@ -54,68 +96,65 @@ def within(positions: np.ndarray, centre, distance: float) -> np.ndarray:
     return dx * dx + dy * dy < distance * distance
 
 
-def solve_surface(contact: ContactParameters, radius: float, operator, u_free: np.ndarray, X0: np.ndarray,
-                  X_prev: np.ndarray, velocity_gain: float, velocity_offset: np.ndarray, state: ContactState,
-                  pose_prev, disc: DiscUnknowns, u_guess: np.ndarray, near: np.ndarray,
+def solve_surface(contact: ContactParameters, radius: float, operator, step: SurfaceStep, disc: DiscUnknowns, *,
+                  u_guess: np.ndarray, near: np.ndarray,
                   tol: float) -> tuple[InterfaceSolution, np.ndarray, np.ndarray]:
     """Solve the interface over the whole top surface, on a candidate set that grows as needed.
 
-    All arrays are over the n_top top nodes: free response ``u_free``, undeformed ``X0`` and start-of-step
-    ``X_prev`` positions, ``velocity_offset`` (all (n_top, 2) [m, m/s]), ``state``, the guess ``u_guess``, and
-    the initial candidate mask ``near``. ``operator`` is the condensed step operator (a ``CondensedOperator``).
-    A node outside the candidate set that ends up inside the disc joins it, and the solve is redone.
-    Returns (solution on the candidates, their indices, the top-surface displacement (n_top, 2) [m]).
+    ``step`` covers all n_top top nodes, as do the guess ``u_guess`` (n_top, 2) [m] and the initial candidate
+    mask ``near``; ``operator`` is the condensed step operator (a ``CondensedOperator``); radius R [m];
+    tol : Newton tolerance [m]. A node outside the candidate set that ends up inside the disc joins it, and
+    the solve is redone. Returns (solution on the candidates, their indices, the top-surface displacement
+    (n_top, 2) [m]).
     """
     near = near.copy()
     while True:
         cand = np.flatnonzero(near)
         cols = operator.columns(cand)
-        sol = solve_interface(contact, radius, operator.compliance[np.ix_(cols, cols)], u_free[cand], X0[cand],
-                              X_prev[cand], velocity_gain, velocity_offset[cand], state.take(cand), pose_prev, disc,
-                              u_guess[cand], tol=tol)
-        u_top = u_free + (operator.compliance[:, cols] @ sol.contact.force.ravel()).reshape(-1, 2)
-        inside = within(X0 + u_top, disc.pose0 + disc.P @ sol.z, radius) & ~near
+        sol = solve_interface(contact, radius, operator.compliance[np.ix_(cols, cols)], step.take(cand), disc,
+                              u_guess=u_guess[cand], tol=tol)
+        u_top = step.u_free + (operator.compliance[:, cols] @ sol.contact.force.ravel()).reshape(-1, 2)
+        inside = within(step.X0 + u_top, disc.pose(sol.z), radius) & ~near
         if not inside.any():
             return sol, cand, u_top
         near |= inside
 
 
-def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, u_free: np.ndarray,
-                    X0: np.ndarray, X_prev: np.ndarray, velocity_gain: float, velocity_offset: np.ndarray,
-                    state: ContactState, pose_prev, disc: DiscUnknowns, u_guess: Optional[np.ndarray] = None,
-                    tol: float = 1e-12, max_iter: int = 40, max_rounds: int = 8) -> InterfaceSolution:
-    """Solve ``u = u_free + G f(u, z)`` and the disc equations for m candidate nodes.
+def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, step: SurfaceStep,
+                    disc: DiscUnknowns, *, u_guess: Optional[np.ndarray] = None, tol: float = 1e-12,
+                    max_iter: int = 40, max_rounds: int = 8) -> InterfaceSolution:
+    """Solve ``u = u_free + G f(u, z)`` and the disc equations for the m nodes of ``step``.
 
-    compliance : (2m, 2m) G [m/N]; u_free : (m, 2) [m]; X0 : (m, 2) undeformed positions [m];
-    X_prev : (m, 2) positions at the step start [m]; node velocities are V = velocity_gain u + velocity_offset
-    (velocity_gain [1/s], offset (m, 2) [m/s], both zero in statics); state : ContactState at the step start;
-    pose_prev : disc pose at the step start; tol : step-size tolerance on u [m] and z.
+    compliance : (2m, 2m) G [m/N]; radius R [m]; u_guess : (m, 2) [m] (default u_free);
+    tol : step-size tolerance on u [m] and z.
 
     An active-set method: Newton's method with each node's contact, stick/slip mode and slip direction
     frozen (a smooth problem), starting from the modes at the initial guess; then the modes are updated
     from the solution, at most ``max_rounds`` times, until they agree with the contact and friction laws.
     A node that still toggles is left in contact as frozen, slipping at its friction bound (see below).
     """
-    args = (contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev, disc)
-    u = (u_free if u_guess is None else u_guess).copy()
+    args = (contact, radius, compliance, step, disc)
+    state = step.state
+    u = (step.u_free if u_guess is None else u_guess).copy()
     z = np.array(disc.z0, float)
+    m = len(step.X0)
     iterations = 0
     # start from the modes of the step start (they rarely change within a step), plus the nodes that
     # penetrate at the initial guess, which start sticking
-    pose = disc.pose0 + disc.P @ z
-    touching = state.active | (np.hypot(*(X0 + u - pose[:2]).T) < radius)
-    frozen = (touching, touching & ~(state.active & state.sliding),
-              np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
-              np.full(len(X0), contact.mu_kinetic))
-    toggled = np.zeros(len(X0), bool)
+    touching = state.active | (np.hypot(*(step.X0 + u - disc.pose(z)[:2]).T) < radius)
+    modes = ContactModes(touching, touching & ~(state.active & state.sliding),
+                         np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
+                         np.full(m, contact.mu_kinetic))
+    toggled = np.zeros(m, bool)
     for _ in range(max_rounds):
-        u, z, res, converged, its = _newton(*args, u, z, frozen, tol, max_iter)
+        u, z, res, converged, its = _newton(*args, u, z, modes, tol, max_iter)
         iterations += its
         if not converged:
             break
-        natural = tuple(a.copy() for a in res.natural[:4])
-        slipping = natural[0] & ~natural[1]
-        changed = (natural[0] != frozen[0]) | (natural[1] != frozen[1]) | (slipping & (natural[2] != frozen[2]))
+        natural = ContactModes(*(a.copy() for a in res.natural))
+        slipping = natural.touching & ~natural.sticking
+        changed = ((natural.touching != modes.touching) | (natural.sticking != modes.sticking)
+                   | (slipping & (natural.slip_sign != modes.slip_sign)))
         if not changed.any():
             return InterfaceSolution(u, z, res, iterations)
         if np.all(toggled[changed]):
@@ -124,43 +163,45 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
             # keep friction within its bound without weakening: stick if the trial force is within
             # mu F_N (mu = mu_s from stick, mu_k from slip), else slip at mu F_N along the trial force.
             # Never above the friction bound, and with mu = 0 no tangential force at all.
-            natural[0][changed] = frozen[0][changed]
-            natural[1][changed] = res.natural[4][changed] & frozen[0][changed]
+            natural.touching[changed] = modes.touching[changed]
+            natural.sticking[changed] = res.within_bound[changed] & modes.touching[changed]
             was_sliding = state.active & state.sliding
-            natural[3][changed] = np.where(was_sliding[changed], contact.mu_kinetic, contact.mu_static)
+            natural.slip_mu[changed] = np.where(was_sliding[changed], contact.mu_kinetic, contact.mu_static)
             u, z, res, converged, its = _newton(*args, u, z, natural, tol, max_iter)
             iterations += its
             if converged:
                 return InterfaceSolution(u, z, res, iterations)
             break
         toggled |= changed
-        frozen = natural
+        modes = natural
     raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations, "
-                           f"{len(X0)} candidate nodes, {int(res.state.active.sum())} in contact)")
+                           f"{m} candidate nodes, {int(res.state.active.sum())} in contact)")
 
 
-def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velocity_offset, state, pose_prev,
-            disc, u, z, frozen, tol, max_iter):
+def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z, modes: ContactModes, tol,
+            max_iter):
     """Newton's method with the modes frozen (a smooth problem); returns (u, z, result, converged, iterations).
 
     Convergence: a correction below ``tol``, or one whose square over the length scale of the nonlinearity
     (the error it leaves) is below ``tol``; the final evaluation then skips the Jacobians.
     """
-    m, k = len(X0), len(disc.z0)
+    m, k = len(step.X0), len(disc.z0)
+    gain = step.velocity_gain
     eye = np.eye(2 * m)
     size_prev, final = None, False
     for iteration in range(1, max_iter + 1):
-        res = evaluate_contact(contact, radius, X0 + u, velocity_gain * u + velocity_offset, X_prev,
-                               disc.pose0 + disc.P @ z, disc.twist0 + disc.T @ z, pose_prev, state, frozen,
-                               derivatives=not final, disc_derivatives=k > 0)
+        nodes = NodeMotion(step.X0 + u, gain * u + step.velocity_offset, step.X_prev)
+        res = evaluate_contact(contact, radius, nodes, DiscMotion(disc.pose(z), disc.twist(z), step.pose_prev),
+                               step.state, modes=modes, derivatives=not final, disc_derivatives=k > 0)
         if final:
             return u, z, res, True, iteration
-        r_u = u.ravel() - u_free.ravel() - compliance @ res.force.ravel()
-        d_u = res.dfdX + velocity_gain * res.dfdV                          # (m, 2, 2) diagonal blocks
+        r_u = u.ravel() - step.u_free.ravel() - compliance @ res.force.ravel()
+        d_u = res.dfdX + gain * res.dfdV                                   # (m, 2, 2) diagonal blocks
         jac = np.empty((2 * m + k, 2 * m + k))
         jac[:2 * m, :2 * m] = eye - np.matmul(compliance.reshape(2 * m, m, 1, 2), d_u).reshape(2 * m, 2 * m)
         if k:
-            d_z, dW_du, dW_dz = _disc_jacobians(res, d_u, disc)
+            d_z = res.force_jacobian(disc.P, disc.T)
+            dW_du, dW_dz = res.wrench_jacobians(d_u, d_z, disc.P)
             r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
             jac[:2 * m, 2 * m:] = -compliance @ d_z.reshape(2 * m, k)
             jac[2 * m:, :2 * m] = j_zu
@@ -168,13 +209,13 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
         else:
             r_z = np.zeros(0)
         try:
-            step = np.linalg.solve(jac, -np.concatenate([r_u, r_z]))
+            delta = np.linalg.solve(jac, -np.concatenate([r_u, r_z]))
         except np.linalg.LinAlgError:
             raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
                                    f"({int(res.state.active.sum())} of {m} candidate nodes in contact)") from None
-        u = u + step[:2 * m].reshape(m, 2)
-        z = z + step[2 * m:]
-        size = float(np.max(np.abs(step), initial=0.0))
+        u = u + delta[:2 * m].reshape(m, 2)
+        z = z + delta[2 * m:]
+        size = float(np.max(np.abs(delta), initial=0.0))
         # Newton's error after a step of this size is about size^2 / (length scale of the nonlinearity):
         # the previous step in the quadratic regime, or at least the disc radius (the contact geometry)
         scale = radius if size_prev is None else min(radius, size_prev)
@@ -182,17 +223,3 @@ def _newton(contact, radius, compliance, u_free, X0, X_prev, velocity_gain, velo
         size_prev = size
     return u, z, res, False, max_iter
 
-
-def _disc_jacobians(res: ContactResult, d_u: np.ndarray, disc: DiscUnknowns):
-    """Derivatives with respect to the disc unknowns z, from the compact terms of ``res``:
-    d force_i / dz (m, 2, k), d wrench / d u (3, 2m) and d wrench / dz (3, k); ``d_u`` = d force_i / d u_i."""
-    P, T = disc.P, disc.T
-    d_z = (-np.matmul(res.dfdX, P[:2]) - np.matmul(res.dfdV, T[:2])
-           + res.d_theta[:, :, None] * P[2] + res.d_omega[:, :, None] * T[2])
-    arm, f = res.arm, res.force
-    lever = np.column_stack([f[:, 1], -f[:, 0]])                       # d(r x f)/dr at fixed f
-    moment_u = lever + np.einsum("mi,mij->mj", arm, d_u)
-    dW_du = -np.concatenate([d_u.transpose(1, 0, 2).reshape(2, -1), moment_u.reshape(1, -1)], axis=0)
-    moment_z = np.einsum("mi,mij->j", arm, d_z) - lever.sum(axis=0) @ P[:2]
-    dW_dz = -np.vstack([d_z.sum(axis=0), moment_z])
-    return d_z, dW_du, dW_dz

@@ -87,7 +87,3 @@ class LayerModel:
     def kinetic_energy(self, v: np.ndarray) -> float:
         """Kinetic energy v^T M v / 2 [J] of the free velocity vector v [m/s]."""
         return 0.5 * float(v @ (self.mass @ v))
-
-    def top_displacement(self, u: np.ndarray) -> np.ndarray:
-        """(n_top, 2) displacement of the top nodes [m] from the free vector u."""
-        return u[self.top_dofs]

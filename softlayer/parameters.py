@@ -7,9 +7,9 @@ that the FMU adapters can publish the same parameters with the same units.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
-__all__ = ["LayerParameters", "ContactParameters", "describe", "check_range"]
+__all__ = ["LayerParameters", "ContactParameters", "check_range"]
 
 # Out-of-plane width b fitted to Table I for R = 0.05 m by `softroll calibrate --radius 0.05`
 # (least squares on the ten non-zero rows, default mesh and penalty, see softlayer/calibration.py).
@@ -34,12 +34,6 @@ def check_range(name: str, value: float, unit: str = "", *, gt: float | None = N
     if not ok:
         rng = " and ".join(bounds) if bounds else "finite"
         raise ValueError(f"{name} must be {rng}{' ' + unit if unit else ''}, got {value!r}")
-
-
-def describe(params) -> list[tuple[str, object, str, str, str]]:
-    """Rows (name, value, unit, description, source) of a parameter dataclass, for tables and FMUs."""
-    return [(f.name, getattr(params, f.name), f.metadata.get("unit", ""), f.metadata.get("description", ""),
-             f.metadata.get("source", "")) for f in fields(params)]
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import ContactState
-from .interface import ConvergenceError, DiscUnknowns, solve_surface, within
+from .interface import ConvergenceError, DiscUnknowns, SurfaceStep, solve_surface, within
 from .model import LayerModel
 from .parameters import ContactParameters, check_range
 
@@ -83,11 +83,13 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         if step_no > 1:   # thin-layer scaling: sinkage ~ load^(2/3)
             sink_guess = (p.thickness + radius - y) * ((step_no / (step_no - 1)) ** (2.0 / 3.0) - 1.0)
         y -= sink_guess
-        disc = DiscUnknowns(pose0, twist0, P, np.zeros((3, 1)), vertical_balance(load), np.array([y]))
+        disc = DiscUnknowns(pose0=pose0, twist0=twist0, P=P, T=np.zeros((3, 1)), residual=vertical_balance(load),
+                            z0=np.array([y]))
         near = state.active | within(top0 + u_top, (x, y), radius + margin)
         # u = K^-1 E f: with every loaded node among the candidates, the free response is zero
-        sol, cand, u_top = solve_surface(contact, radius, op, np.zeros((n_top, 2)), top0, X_prev, 0.0,
-                                         np.zeros((n_top, 2)), state, pose_prev, disc, u_top, near, 1e-15)
+        step = SurfaceStep(u_free=np.zeros((n_top, 2)), X0=top0, X_prev=X_prev, velocity_gain=0.0,
+                           velocity_offset=np.zeros((n_top, 2)), state=state, pose_prev=pose_prev)
+        sol, cand, u_top = solve_surface(contact, radius, op, step, disc, u_guess=u_top, near=near, tol=1e-15)
         y = sol.z[0]
         f_top = np.zeros((n_top, 2))
         f_top[cand] = sol.contact.force

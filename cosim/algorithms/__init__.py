@@ -1,6 +1,6 @@
 """Master algorithms: configs (dataclasses), algorithm classes and the name registry."""
 from .base import Algorithm, FixedStepAlgorithm, RejectedStep, StepLog
-from .coupling import NS_PER_S, Coupling, to_ns, to_seconds
+from .coupling import NS_PER_S, Coupling, to_ns
 from .energy import EnergyConfig, EnergyConserving
 from .gauss_seidel import GaussSeidel, GaussSeidelConfig
 from .iterative import Iterative, IterativeConfig
@@ -31,5 +31,4 @@ __all__ = [
     "RejectedStep",
     "StepLog",
     "to_ns",
-    "to_seconds",
 ]

@@ -14,7 +14,7 @@ import numpy as np
 from ..fmu import FmuInstance
 from ..system import System, VariableRef
 
-__all__ = ["NS_PER_S", "Coupling", "to_ns", "to_seconds"]
+__all__ = ["NS_PER_S", "Coupling", "to_ns"]
 
 NS_PER_S = 1_000_000_000
 
@@ -22,11 +22,6 @@ NS_PER_S = 1_000_000_000
 def to_ns(seconds: float) -> int:
     """Seconds -> integer nanoseconds (rounded)."""
     return int(round(seconds * NS_PER_S))
-
-
-def to_seconds(ns: int) -> float:
-    """Integer nanoseconds -> seconds."""
-    return ns / NS_PER_S
 
 
 class Coupling:

@@ -12,6 +12,11 @@ from controller import (
     TrajectoryController,
     pd_force,
 )
+from softroll.scenarios import RollConfig
+
+CASE2 = RollConfig()
+#: the Case 2 trajectory and gains (the components themselves have no scenario defaults)
+TRAJECTORY, GAINS = CASE2.trajectory(), PDGains(kp=CASE2.kp, kd=CASE2.kd)
 
 
 def test_pd_force_hand_computation():
@@ -25,8 +30,11 @@ def test_pd_force_hand_computation():
     assert (out.x_d, out.v_d) == (0.10, 0.2)
 
 
-def test_default_gains():
-    assert (PDGains().kp, PDGains().kd) == (5000.0, 300.0)
+def test_gains_are_required_and_case2_sets_them():
+    with pytest.raises(TypeError):
+        PDGains()  # no scenario default in the component: the gains come from the scenario
+    assert (CASE2.kp, CASE2.kd) == (5000.0, 300.0)
+    assert CASE2.controller().gains == PDGains(kp=5000.0, kd=300.0)
 
 
 def test_sign_conventions():
@@ -57,14 +65,14 @@ def test_controller_tracks_trajectory():
 
 
 def test_controller_at_rest_before_and_after_move():
-    traj = RestToRestTrajectory()
-    ctrl = TrajectoryController(traj, PDGains())
+    traj = TRAJECTORY
+    ctrl = TrajectoryController(traj, GAINS)
     assert ctrl(-1.0, traj.start, 0.0).force == 0.0
     assert ctrl(5.0, traj.start + traj.travel, 0.0).force == pytest.approx(0.0, abs=1e-10)
 
 
 def test_force_derivatives_by_finite_differences():
-    ctrl = TrajectoryController(RestToRestTrajectory(), PDGains(kp=1234.0, kd=56.0))
+    ctrl = TrajectoryController(TRAJECTORY, PDGains(kp=1234.0, kd=56.0))
     dfdx, dfdv = ctrl.force_derivatives()
     assert (dfdx, dfdv) == (-1234.0, -56.0)
     t, x, v, h = 0.4, 0.1, 0.02, 1e-4
@@ -85,18 +93,18 @@ def test_force_derivatives_by_finite_differences():
 )
 def test_invalid_gains_raise(kwargs, name):
     with pytest.raises(ValueError, match=rf"{name} must be .*>= 0"):
-        PDGains(**kwargs)
+        PDGains(**{"kp": CASE2.kp, "kd": CASE2.kd, **kwargs})
 
 
 def test_non_finite_signals_raise():
     with pytest.raises(ValueError, match="x must be"):
-        pd_force(PDGains(), 0.0, 0.0, np.nan, 0.0)
+        pd_force(GAINS, 0.0, 0.0, np.nan, 0.0)
     with pytest.raises(ValueError, match="t must be"):
-        TrajectoryController(RestToRestTrajectory(), PDGains())(np.inf, 0.0, 0.0)
+        TrajectoryController(TRAJECTORY, GAINS)(np.inf, 0.0, 0.0)
 
 
 def test_controller_rejects_wrong_types():
     with pytest.raises(TypeError, match="trajectory"):
-        TrajectoryController(None, PDGains())
+        TrajectoryController(None, GAINS)
     with pytest.raises(TypeError, match="gains"):
-        TrajectoryController(RestToRestTrajectory(), (1.0, 2.0))
+        TrajectoryController(TRAJECTORY, (1.0, 2.0))

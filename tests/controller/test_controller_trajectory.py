@@ -7,9 +7,12 @@ import pytest
 from numpy.polynomial import polynomial as P
 
 from controller import RestToRestTrajectory
+from softroll.scenarios import RollConfig
 
+#: the Case 2 move (the trajectory itself has no scenario defaults)
+CASE2 = RollConfig().trajectory()
 CASES = [
-    RestToRestTrajectory(),
+    CASE2,
     RestToRestTrajectory(start=0.1, travel=0.3, duration=2.0, t_start=0.5),
     RestToRestTrajectory(start=-0.2, travel=-0.15, duration=0.4, t_start=-1.0),
 ]
@@ -121,7 +124,7 @@ def test_derivatives_match_finite_differences(traj):
 
 
 def test_scalar_returns_float_and_array_returns_array():
-    traj = RestToRestTrajectory()
+    traj = CASE2
     for f in (traj.position, traj.velocity, traj.acceleration, traj.jerk):
         assert type(f(0.3)) is float
         assert type(f(np.float64(0.3))) is float
@@ -131,9 +134,12 @@ def test_scalar_returns_float_and_array_returns_array():
 
 
 def test_coefficients_is_a_copy():
-    traj = RestToRestTrajectory()
+    traj = CASE2
     traj.coefficients[:] = 0.0
     assert traj.position(0.5) == pytest.approx(traj.start + traj.travel / 2)
+
+
+ARGS = {"start": CASE2.start, "travel": CASE2.travel, "duration": CASE2.duration}
 
 
 @pytest.mark.parametrize(
@@ -151,9 +157,15 @@ def test_coefficients_is_a_copy():
 )
 def test_invalid_parameters_raise(kwargs, name):
     with pytest.raises(ValueError, match=name):
-        RestToRestTrajectory(**kwargs)
+        RestToRestTrajectory(**{**ARGS, **kwargs})
 
 
 def test_duration_message_names_range():
     with pytest.raises(ValueError, match=r"duration must be .*> 0 s"):
-        RestToRestTrajectory(duration=-2.0)
+        RestToRestTrajectory(**{**ARGS, "duration": -2.0})
+
+
+def test_start_travel_and_duration_are_required():
+    with pytest.raises(TypeError):
+        RestToRestTrajectory()  # no scenario default in the component: the move comes from the scenario
+    assert RestToRestTrajectory(0.075, 0.1, 1.0) == CASE2 and CASE2.t_start == 0.0

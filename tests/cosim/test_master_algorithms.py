@@ -13,7 +13,7 @@ from cosim import (
     simulate,
 )
 from cosim.algorithms import Coupling, to_ns
-from fmus.oscillators import K, M, X0, fmus, oscillator, oscillator_exact, two_body, two_body_exact  # noqa: F401
+from fmus.oscillators import K, M, X0, oscillator, oscillator_exact, two_body, two_body_exact
 
 T = 1.0  # s
 OUT = Experiment(stop_time=T, output_interval=0.1, observe=("mass.x", "mass.v"))

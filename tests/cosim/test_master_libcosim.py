@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from cosim import Experiment, JacobiConfig, read_osp, simulate
-from fmus.oscillators import TWO, fmus, two_body, two_body_exact  # noqa: F401  (fmus is a fixture)
+from fmus.oscillators import TWO, two_body, two_body_exact
 
 libcosim = pytest.importorskip("libcosimpy")
 from libcosimpy.CosimEnums import CosimVariableType  # noqa: E402

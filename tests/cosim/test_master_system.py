@@ -1,4 +1,4 @@
-"""System building and checking, SSP / OSP reading, and the FMU choke point's typed errors."""
+"""System building and checking, SSP / OSP reading and writing, and the FMU choke point's typed errors."""
 import logging
 import zipfile
 
@@ -6,18 +6,26 @@ import pytest
 
 from cosim import (
     CausalityError,
+    DefaultExperiment,
     Experiment,
     FmuCallError,
     FmuInstance,
+    GroupConnection,
     JacobiConfig,
     System,
     SystemDefinitionError,
     UnitMismatchError,
+    port,
     read_osp,
+    read_osp_model_description,
     read_ssp,
+    read_ssv,
     simulate,
+    write_osp,
+    write_osp_model_description,
+    write_ssp,
 )
-from fmus.oscillators import fmus, oscillator, two_body  # noqa: F401  (fmus is a fixture)
+from fmus.oscillators import oscillator, two_body
 
 
 def test_valid_systems_pass(fmus):
@@ -232,3 +240,61 @@ def test_read_osp_bond_from_powerbond_pair_and_group_names(fmus, tmp_path):
     assert str(system.bonds["left"].effort) == "spring.F_a -> mass1.F"
     assert str(system.bonds["end_b"].flow) == "mass2.v -> spring.v_b"
     system.validate()
+
+
+def _described(system):
+    return ({n: (c.fmu.name, dict(c.parameters)) for n, c in system.components.items()},
+            sorted(str(c) for c in system.connections),
+            {n: (str(b.effort), str(b.flow)) for n, b in system.bonds.items()}, system.experiment)
+
+
+def test_write_ssp_then_read_ssp_gives_the_same_system(fmus, tmp_path):
+    system = oscillator(fmus)
+    system.set_parameter("spring", "k", 250)              # an Integer value stays an Integer
+    system.experiment = DefaultExperiment(0.0, 1.5, 2e-3)
+    path = write_ssp(system, tmp_path / "oscillator.ssp", description="a mass on a spring-damper")
+    back = read_ssp(path, extract_dir=tmp_path / "unpacked")
+    assert _described(back) == _described(system)
+    assert [str(c) for c in back.connections] == [str(c) for c in system.connections]
+    assert type(back.components["spring"].parameters["k"]) is int
+    with zipfile.ZipFile(path) as archive:                 # each component's values bound on the component
+        assert {f"resources/{n}.ssv" for n in system.components} <= set(archive.namelist())
+    assert read_ssv(tmp_path / "unpacked" / "resources" / "mass.ssv") == system.components["mass"].parameters
+    back.validate()
+    ours = simulate(system, JacobiConfig(2e-3), Experiment(stop_time=0.1, observe=("mass.x",)))
+    theirs = simulate(back, JacobiConfig(2e-3), Experiment(stop_time=0.1, observe=("mass.x",)))
+    assert list(theirs["mass.x"]) == list(ours["mass.x"])
+    # two instances of one FMU share one archive entry and keep their own parameters
+    two = read_ssp(write_ssp(two_body(fmus), tmp_path / "two_body.ssp"), extract_dir=tmp_path / "two")
+    with zipfile.ZipFile(tmp_path / "two_body.ssp") as archive:
+        assert sum(n.endswith(".fmu") for n in archive.namelist()) == 2
+    assert two.components["mass1"].fmu == two.components["mass2"].fmu
+    assert two.components["mass2"].parameters == two_body(fmus).components["mass2"].parameters
+    # two different FMU files of one name cannot share resources/<name>.fmu: refused with the reason
+    other = tmp_path / "elsewhere" / fmus["PointMass"].name
+    other.parent.mkdir()
+    other.write_bytes(fmus["SpringDamper"].read_bytes())
+    clash = two_body(fmus)
+    clash.add_component("mass3", other)
+    with pytest.raises(SystemDefinitionError, match="two different FMU files are named"):
+        write_ssp(clash, tmp_path / "clash.ssp")
+
+
+def test_write_osp_then_read_osp_gives_the_same_system(fmus, tmp_path):
+    system = two_body(fmus)
+    system.experiment = DefaultExperiment(0.0, 1.0, 1e-3)
+    groups = {"mass1": [port("LinearMechanicalPort", "a", ("F",), ("v",))],
+              "spring": [port("LinearMechanicalPort", "a", ("F_a",), ("v_a",))]}
+    for model, ports in (("PointMass", groups["mass1"]), ("SpringDamper", groups["spring"])):
+        (tmp_path / f"{model}_OspModelDescription.xml").write_bytes(write_osp_model_description(ports))
+    assert read_osp_model_description(tmp_path / "PointMass_OspModelDescription.xml") == groups["mass1"]
+    path = write_osp(system, tmp_path / "OspSystemStructure.xml", groups, [GroupConnection("spring", "a", "mass1", "a")],
+                     comment="bond a as a port connection, bond b as two plain connections")
+    text = path.read_text()
+    assert text.count("<VariableGroupConnection>") == 1 and text.count("<VariableConnection>") == 2
+    back = read_osp(path)
+    components, connections, bonds, experiment = _described(back)
+    assert (components, connections, experiment) == _described(system)[:2] + (system.experiment,)
+    # the port connection is a bond again; the plain pair of bond b is two connections, as the file says
+    assert bonds == {"a": ("spring.F_a -> mass1.F", "mass1.v -> spring.v_a")}
+    back.validate()

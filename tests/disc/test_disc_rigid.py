@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from disc import DiscParameters, DiscState, kinetic_energy, momenta, rim_velocity, step
+from disc import STANDARD_GRAVITY, DiscParameters, DiscState, kinetic_energy, momenta, rim_velocity, step
+from softroll.scenarios import RollConfig
 
 PARAMS = DiscParameters(mass=2.0, radius=0.1, gravity=9.81)
 
@@ -23,7 +24,10 @@ def disc_quadrature(radius: float, mass: float):
 
 
 def test_parameters_defaults_inertia_weight():
-    p = DiscParameters()
+    with pytest.raises(TypeError):
+        DiscParameters()  # no scenario default in the component: mass and radius come from the scenario
+    assert DiscParameters(mass=5.0, radius=0.05).gravity == STANDARD_GRAVITY == 9.81
+    p = RollConfig().disc  # Case 2
     assert (p.mass, p.radius, p.gravity) == (5.0, 0.05, 9.81)
     assert p.inertia == pytest.approx(5.0 * 0.05**2 / 2, rel=1e-15)
     assert p.weight == pytest.approx(49.05, rel=1e-15)
@@ -169,11 +173,11 @@ def test_step_does_not_modify_input_and_zero_dt():
 )
 def test_invalid_parameters_raise(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
-        DiscParameters(**kwargs)
+        DiscParameters(**{"mass": 5.0, "radius": 0.05, **kwargs})
 
 
 def test_zero_gravity_allowed():
-    assert DiscParameters(gravity=0.0).weight == 0.0
+    assert DiscParameters(mass=5.0, radius=0.05, gravity=0.0).weight == 0.0
 
 
 def test_invalid_inputs_raise():

@@ -1,8 +1,5 @@
-"""Fixtures of the FMU tests: the FMUs are built once per session into a temporary folder.
-
-SoftLayer.fmu and the system files (SSP, OspSystemStructure.xml) need ``softlayer.dynamics``; without it
-only Disc.fmu and Controller.fmu are built and the tests that need the layer are skipped.
-"""
+"""Fixtures of the FMU tests: each FMU of the session's ``fmu_dir`` (tests/conftest.py) extracted once, and
+a factory of instances addressed by variable names."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,16 +7,7 @@ from pathlib import Path
 import pytest
 from fmpy import extract
 
-from build_fmu import build_all
-from fmu_helpers import HAS_DYNAMICS, Slave
-
-
-@pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory) -> Path:
-    """Folder holding the freshly built FMUs (and, with softlayer.dynamics, the system files)."""
-    out = tmp_path_factory.mktemp("fmu")
-    build_all(out, models=None if HAS_DYNAMICS else ("Disc", "Controller"), log=None)
-    return out
+from fmu_helpers import Slave
 
 
 @pytest.fixture(scope="session")
@@ -35,8 +23,6 @@ def open_slave(unzipped):
     opened: list[Slave] = []
 
     def factory(model: str, instance: str | None = None) -> Slave:
-        if model not in unzipped:
-            pytest.skip(f"{model}.fmu was not built (softlayer.dynamics missing)")
         slave = Slave(unzipped[model], instance or f"{model.lower()}{len(opened)}")
         opened.append(slave)
         return slave

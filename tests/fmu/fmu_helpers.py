@@ -1,19 +1,14 @@
 """Helpers of the FMU tests: an FMU instance addressed by variable names with its log captured."""
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
-import pytest
 from fmpy import calloc, free, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE)
 
-HAS_DYNAMICS = importlib.util.find_spec("softlayer.dynamics") is not None
-needs_layer = pytest.mark.skipif(not HAS_DYNAMICS, reason="softlayer.dynamics (LayerStepper) is not in the "
-                                                          "repository: SoftLayer.fmu and the system files are not built")
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 

@@ -10,16 +10,15 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-import build_fmu
-from fmu_helpers import HAS_DYNAMICS
+from softroll import build
+from softroll.fmus import FMUS
 
 MODELS = ["Disc", "Controller", "SoftLayer"]
 
 
 def _fmu(fmu_dir, model):
     path = fmu_dir / f"{model}.fmu"
-    if not path.is_file():
-        pytest.skip(f"{model}.fmu was not built (softlayer.dynamics missing)")
+    assert path.is_file(), f"{model}.fmu was not built"
     return path
 
 
@@ -39,8 +38,15 @@ def test_every_variable_has_unit_and_description_ending_with_it(fmu_dir, model):
         assert bracket, f"{v.name}: description {v.description!r} does not end with [unit]"
         if v.type == "Real":
             assert v.unit in units and bracket.group(1) == v.unit, v.name
-        if v.causality == "output":
-            assert v.initial == "exact", v.name
+        if v.causality == "output":     # its value at initialisation follows from the parameters (and inputs)
+            assert v.initial == "calculated" and v.start is None, v.name
+    # every output is an initial unknown depending on every parameter and on the inputs it feeds through
+    parameters = [v.name for v in md.modelVariables if v.causality == "parameter"]
+    unknowns = {u.variable.name: [d.name for d in u.dependencies] for u in md.initialUnknowns}
+    outputs = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert list(unknowns) == list(outputs) == [v.name for v in md.modelVariables if v.causality == "output"]
+    for name, depends in outputs.items():
+        assert sorted(unknowns[name]) == sorted(parameters + depends), name
 
 
 def test_port_convention_names(fmu_dir):
@@ -70,11 +76,10 @@ def _code_names(fmu) -> dict[str, dict[str, bytes]]:
 
 def test_fmus_bundle_distinct_code_under_distinct_names(fmu_dir):
     fmus = sorted(fmu_dir.glob("*.fmu"))
-    assert len(fmus) >= 2
+    assert sorted(f.stem for f in fmus) == sorted(spec.model for spec in FMUS)
     codes = {fmu.stem: _code_names(fmu) for fmu in fmus}
-    for spec in build_fmu.FMUS:
-        if spec.model in codes:     # exactly: pythonfmu, the slave, its own helper copy and its package
-            assert set(codes[spec.model]) == {"pythonfmu", spec.script[:-3], spec.support_module, spec.package}
+    for spec in FMUS:               # exactly: pythonfmu, the slave, its own helper copy and its package
+        assert set(codes[spec.model]) == {"pythonfmu", spec.script[:-3], spec.support_module, spec.package}
     for a in codes:
         for b in codes:
             if a < b:
@@ -83,7 +88,7 @@ def test_fmus_bundle_distinct_code_under_distinct_names(fmu_dir):
 
 
 def test_osp_model_descriptions_beside_and_inside(fmu_dir):
-    for fmu in fmu_dir.glob("*.fmu"):
+    for fmu in sorted(fmu_dir.glob("*.fmu")):
         beside = fmu_dir / f"{fmu.stem}_OspModelDescription.xml"
         with zipfile.ZipFile(fmu) as archive:
             inside = archive.read("resources/OspModelDescription.xml")
@@ -96,17 +101,14 @@ def test_osp_model_descriptions_beside_and_inside(fmu_dir):
 def test_rebuilds_only_what_changed(fmu_dir, tmp_path):
     out = tmp_path / "fmu"
     shutil.copytree(fmu_dir, out)
-    models = None if HAS_DYNAMICS else ("Disc", "Controller")
     lines: list[str] = []
-    if HAS_DYNAMICS:
-        assert not build_fmu.is_stale(out)
-    build_fmu.build_all(out, models=models, log=lines.append)
+    assert not build.is_stale(out)
+    build.build_all(out, log=lines.append)
     assert lines == []                                  # everything up to date
-    manifest = (out / build_fmu.MANIFEST).read_text().replace('"Controller": "', '"Controller": "0')
-    (out / build_fmu.MANIFEST).write_text(manifest)     # as if the controller sources had changed
-    assert build_fmu.is_stale(out)
-    build_fmu.build_all(out, models=models, log=lines.append)
+    manifest = (out / build.MANIFEST).read_text().replace('"Controller": "', '"Controller": "0')
+    (out / build.MANIFEST).write_text(manifest)         # as if the controller sources had changed
+    assert build.is_stale(out)
+    build.build_all(out, log=lines.append)
     assert lines[0] == f"built {out / 'Controller.fmu'}"
     assert not any("Disc" in line or "SoftLayer" in line for line in lines)
-    if HAS_DYNAMICS:
-        assert not build_fmu.is_stale(out)
+    assert not build.is_stale(out)

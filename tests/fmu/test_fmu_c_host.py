@@ -4,7 +4,8 @@ environment a pythonfmu FMU needs in a C process (docs/using-fmus.md, "C host").
 pythonfmu 0.7.0's binary is not linked against libpython: the host preloads it (LD_PRELOAD, found through
 sysconfig LIBDIR/INSTSONAME). PYTHONHOME pins the embedded interpreter to this Python's standard library
 (without it, the prefix is guessed from the first ``python3`` on PATH), PYTHONPATH adds the site-packages
-holding numpy and scipy.
+holding numpy and scipy. Where a C compiler is found, the build swaps in softroll's native loader
+(``fmu_src.native``, tested in tests/fmu/native_host/), which needs none of these; they do it no harm.
 """
 from __future__ import annotations
 
@@ -18,8 +19,6 @@ from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
-
-from fmu_helpers import needs_layer
 
 HOST_SOURCE = Path(__file__).with_name("c_host") / "host.c"
 G = 9.81            # default gravity of Disc.fmu [m/s2]
@@ -128,7 +127,6 @@ def test_controller_follows_pd_law_in_c_host(host, unzipped):
         assert force == pytest.approx(kp * (x_ref - x) + kd * (v_ref - v), rel=1e-10, abs=1e-9)
 
 
-@needs_layer
 def test_layer_carries_disc_weight_in_c_host(host, unzipped):
     weight = 5.0 * G
     run, rows = run_host(host, unzipped["SoftLayer"], 1e-4, 0, ("contact.F_x", "contact.F_y", "contact.tau"),
@@ -147,7 +145,15 @@ def test_c_host_exits_nonzero_and_logs_the_cause(host, unzipped):
     assert len(rows) == 1                                          # the initial point only
 
 
-def test_c_host_cannot_load_fmu_without_libpython(host, unzipped):
+def test_c_host_without_libpython_preloaded(host, unzipped):
+    """pythonfmu 0.7.0's binary is not linked against libpython and cannot be loaded without the preload; the
+    build replaces it with softroll's native loader where a C compiler is found (``fmu_src.native``, which
+    records its interpreter in resources/softroll_python.txt), and that one loads libpython itself."""
+    native = (unzipped["Disc"] / "resources" / "softroll_python.txt").is_file()
     run, rows = run_host(host, unzipped["Disc"], 0.01, 1, preload=False)
-    assert run.returncode == 2 and rows == []
-    assert "undefined symbol: " in run.stderr and "Py" in run.stderr.split("undefined symbol: ")[1], run.stderr
+    if native:
+        assert run.returncode == 0, run.stderr
+        assert rows == [[0.0], [0.01]]
+    else:
+        assert run.returncode == 2 and rows == []
+        assert "undefined symbol: " in run.stderr and "Py" in run.stderr.split("undefined symbol: ")[1], run.stderr

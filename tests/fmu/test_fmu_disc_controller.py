@@ -152,7 +152,8 @@ def test_instances_are_independent(open_slave):
     for i, (m, f) in enumerate(cases):
         d = open_slave("Disc", f"disc{i}")
         d.initialize(mass=m)
-        d.set_many({"actuator.F": f, "contact.F_y": m * 9.81})   # weight carried: pure x motion
+        # weight carried, no other contact effort (the input start values are Case 2's): pure x motion
+        d.set_many({"actuator.F": f, "contact.F_x": 0.0, "contact.F_y": m * 9.81, "contact.tau": 0.0})
         discs.append(d)
     for _ in range(10):                                      # interleaved stepping
         for d in discs:

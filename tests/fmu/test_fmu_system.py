@@ -1,5 +1,6 @@
 """SoftLayer.fmu and the system files: the layer's own refusals, the three FMUs in one process without
-shared code, the SSP (schema-valid, bonds, Case 2 parameter set) and libcosim loading OspSystemStructure.xml."""
+shared code, the SSP (schema-valid, bonds, the Case 2 parameter set of each component) and libcosim loading
+OspSystemStructure.xml."""
 from __future__ import annotations
 
 import subprocess
@@ -11,10 +12,9 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from build_fmu import BONDS, FMUS, OSP_FILE, SSP_FILE, SSV_FILE
-from fmu_helpers import OK, needs_layer
+from fmu_helpers import OK
+from softroll.fmus import BONDS, FMUS, OSP_FILE, SSP_FILE
 
-pytestmark = needs_layer
 SR = "{urn:softroll:powerbonds:1}"
 
 
@@ -34,7 +34,7 @@ def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):
     layer, disc, controller = open_slave("SoftLayer"), open_slave("Disc"), open_slave("Controller")
     for s in (layer, disc, controller):
         s.initialize()
-    for _ in range(5):                     # a few coupled Jacobi steps: the disc drops onto the layer
+    for _ in range(5):                     # a few coupled Jacobi steps: the disc rests on the layer
         pose = disc.get("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega")
         layer.set_many(dict(zip(("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y",
                                  "contact.omega"), pose)))
@@ -56,7 +56,7 @@ def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):
     assert len(folders) == len(bases) == 3
 
 
-def test_ssp_is_valid_with_connections_bonds_and_parameter_set(fmu_dir):
+def test_ssp_is_valid_with_connections_bonds_and_parameter_sets(fmu_dir):
     from fmpy.ssp.ssd import read_ssd
     ssd = read_ssd(str(fmu_dir / SSP_FILE), validate=True)          # SSP 1.0 schema
     assert [e.name for e in ssd.system.elements] == [s.instance for s in FMUS]
@@ -67,21 +67,32 @@ def test_ssp_is_valid_with_connections_bonds_and_parameter_set(fmu_dir):
     assert ("disc", "actuator.x", "controller", "actuator.x") in edges and len(edges) == 12
     with zipfile.ZipFile(fmu_dir / SSP_FILE) as archive:
         root = ET.fromstring(archive.read("SystemStructure.ssd"))
-        assert {f"resources/{s.model}.fmu" for s in FMUS} | {f"resources/{SSV_FILE}"} <= set(archive.namelist())
+        assert {f"resources/{s.model}.fmu" for s in FMUS} | {f"resources/{s.instance}.ssv" for s in FMUS} \
+            <= set(archive.namelist())
+    sources = {e.name: [b.source for b in e.parameterBindings] for e in ssd.system.elements}
+    assert sources == {s.instance: [f"resources/{s.instance}.ssv"] for s in FMUS}   # bound on each component
+    assert not ssd.system.parameterBindings                                      # none at system level
     bonds = {b.get("name"): (b.find(f"{SR}Effort").attrib, b.find(f"{SR}Flow").attrib)
              for b in root.iter(f"{SR}Bond")}
     assert bonds == {b.name: ({"element": b.effort_side, "connector": b.effort},
                               {"element": b.flow_side, "connector": b.flow}) for b in BONDS}
 
 
-def test_case2_parameter_set_is_the_layer_equilibrium(fmu_dir, open_slave):
+def test_case2_parameter_set_is_the_layer_equilibrium(fmu_dir, open_slave, tmp_path):
     from fmpy.ssp.ssd import read_ssv
-    values = {p.name: p.value for p in read_ssv(str(fmu_dir / SSV_FILE), validate=True).parameters}
-    assert values.pop("layer.initial.equilibrium") == "true"
-    values = {name: float(value) for name, value in values.items()}
-    weight, y0 = values["layer.initial.weight"], values["disc.y0"]
-    assert weight == pytest.approx(5.0 * 9.81) and values["disc.x0"] == values["layer.initial.x"] == 0.075
+    with zipfile.ZipFile(fmu_dir / SSP_FILE) as archive:
+        archive.extractall(tmp_path)
+    layer_values, disc_values = ({p.name: p.value for p in read_ssv(str(tmp_path / "resources" / f"{name}.ssv"),
+                                                                      validate=True).parameters}
+                                 for name in ("layer", "disc"))
+    assert layer_values.pop("initial.equilibrium") == "true"
+    weight, x_layer = float(layer_values["initial.weight"]), float(layer_values["initial.x"])
+    x0, y0 = float(disc_values["x0"]), float(disc_values["y0"])
+    assert weight == pytest.approx(5.0 * 9.81) and x0 == x_layer == 0.075
     assert 0.0546 < y0 < 0.0549                        # sunk into the 5 mm layer, ~0.4 mm (paper, Table I)
+    default = open_slave("SoftLayer")                  # the FMU's own defaults are Case 2: it carries m g
+    default.initialize()
+    assert default.get("contact.F_y")[0] == pytest.approx(weight, rel=1e-6)
     layer = open_slave("SoftLayer")
     layer.initialize(**{"initial.equilibrium": True, "initial.x": 0.075, "initial.weight": weight})
     assert layer.get("contact.F_y")[0] == pytest.approx(weight, rel=1e-6)
@@ -112,9 +123,11 @@ def test_libcosim_loads_and_steps_osp_system_structure(fmu_dir):
 
 
 def test_layer_pressed_step_by_step_in_fmpy_matches_the_static_solver(fmu_dir):
-    """SoftLayer.fmu alone in fmpy.simulate_fmu, its disc motion from an input file: the disc is lowered from
-    first touch to the static equilibrium of 49.05 N at the layer centre, then held. The layer's contact force
-    and its deformation match the static solver within 1 %."""
+    """SoftLayer.fmu alone in fmpy.simulate_fmu, its disc motion from an input file: the layer starts
+    undeformed (``initial.equilibrium`` off; its default is the Case 2 equilibrium), the disc is lowered from
+    first touch to the static equilibrium of 49.05 N at the layer centre, then held. The force rises from zero
+    through the ramp; the layer's contact force and its deformation at the end match the static solver
+    within 1 %."""
     import numpy as np
     from fmpy import simulate_fmu
 
@@ -124,14 +137,16 @@ def test_layer_pressed_step_by_step_in_fmpy_matches_the_static_solver(fmu_dir):
     static = solve_static(LayerModel(layer), ContactParameters(), 0.05, x, weight)
     y_touch, y_eq = layer.thickness + 0.05, static.pose[1]
     ramp, hold = 0.2, 0.1
-    t = np.array([0.0, ramp, ramp + 1e-9, ramp + hold])
     v_y = (y_eq - y_touch) / ramp
     names = ["contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega"]
     rows = [(0.0, x, y_touch, 0.0, 0.0, v_y, 0.0), (ramp, x, y_eq, 0.0, 0.0, v_y, 0.0),
             (ramp + 1e-9, x, y_eq, 0.0, 0.0, 0.0, 0.0), (ramp + hold, x, y_eq, 0.0, 0.0, 0.0, 0.0)]
     signals = np.array(rows, dtype=[("time", float)] + [(n, float) for n in names])
-    assert len(t) == len(signals)
     result = simulate_fmu(str(fmu_dir / "SoftLayer.fmu"), stop_time=ramp + hold, output_interval=1e-3,
-                          input=signals, output=["contact.F_y", "max_deformation"])
+                          start_values={"initial.equilibrium": False}, input=signals,
+                          output=["contact.F_y", "max_deformation"])
+    assert result["contact.F_y"][0] == 0.0 and result["max_deformation"][0] == 0.0   # first touch: undeformed
+    pressing = result["time"] <= ramp
+    assert np.all(np.diff(result["contact.F_y"][pressing]) >= 0.0)                   # the force rises as it sinks
     assert result["contact.F_y"][-1] == pytest.approx(weight, rel=0.01)
     assert result["max_deformation"][-1] == pytest.approx(static.max_deformation, rel=0.01)

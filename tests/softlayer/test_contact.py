@@ -3,19 +3,21 @@ the disc wrench of eqs. (10)-(11), and its derivatives against finite difference
 import numpy as np
 import pytest
 
-from softlayer import ContactParameters, ContactState, evaluate_contact
+from softlayer import ContactModes, ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
 
 R = 0.05
 P = ContactParameters(k_normal=1e6, r_normal=2.0, k_tangential=5e5, r_tangential=1.5, mu_static=0.8,
                       mu_kinetic=0.6)
 
 
-def _eval(X, V=None, pose=(0.0, R, 0.0), twist=(0, 0, 0), X_prev=None, pose_prev=None, state=None, params=P):
+def _eval(X, V=None, pose=(0.0, R, 0.0), twist=(0, 0, 0), X_prev=None, pose_prev=None, state=None, params=P,
+          modes=None):
     X = np.atleast_2d(np.asarray(X, float))
     V = np.zeros_like(X) if V is None else np.atleast_2d(V)
-    return evaluate_contact(params, R, X, V, X if X_prev is None else X_prev, pose, twist,
-                            pose if pose_prev is None else pose_prev,
-                            ContactState.empty(len(X)) if state is None else state)
+    nodes = NodeMotion(X, V, X if X_prev is None else X_prev)
+    disc = DiscMotion(pose, twist, pose if pose_prev is None else pose_prev)
+    return evaluate_contact(params, R, nodes, disc, ContactState.empty(len(X)) if state is None else state,
+                            modes=modes)
 
 
 def test_detection_at_the_edge_of_the_disc():
@@ -81,6 +83,16 @@ def test_new_contact_starts_with_a_relaxed_tangential_spring():
     assert res.tangential[0] == 0.0
 
 
+def test_imposed_modes_override_the_laws_which_natural_still_reports():
+    X = [[0.0, 1e-4]]
+    one = np.ones(1, bool)
+    slipping = _eval(X, twist=(0.1, 0.0, 0.0), modes=ContactModes(one, ~one, np.array([-1.0]), np.array([0.5])))
+    assert slipping.natural.touching[0] and slipping.natural.sticking[0] and slipping.within_bound[0]
+    assert slipping.state.sliding[0] and slipping.tangential[0] == pytest.approx(-0.5 * slipping.normal[0])
+    apart = _eval(X, modes=ContactModes(~one, ~one, np.zeros(1), np.array([0.6])))
+    assert apart.normal[0] == 0.0 and not apart.state.active[0] and apart.natural.touching[0]
+
+
 def test_wrench_rolling_sign_and_moment_arm():
     # disc moving +x without turning drags the node under it forward; the reaction turns the disc clockwise
     X = np.array([[0.0, 1e-4]])
@@ -103,25 +115,27 @@ def test_derivatives_match_finite_differences(elongation):
     res = _eval(X, V, pose, twist, X_prev, pose_prev, state)
     assert res.state.sliding.any() == (elongation > 1e-4)
 
-    def flat(**kw):
-        args = dict(X=X, V=V, pose=pose, twist=twist)
-        args.update(kw)
-        r = _eval(args["X"], args["V"], args["pose"], args["twist"], X_prev, pose_prev, state)
+    def flat(X=X, V=V, pose=pose, twist=twist):
+        r = _eval(X, V, pose, twist, X_prev, pose_prev, state)
         return np.concatenate([r.force.ravel(), r.wrench])
 
-    def check(name, base, k, h, analytic):
-        up, down = base.copy(), base.copy()
-        up[..., k] += h
-        down[..., k] -= h
-        numeric = (flat(**{name: up}) - flat(**{name: down})) / (2 * h)
+    def check(perturb, h, analytic):
+        numeric = (flat(**perturb(h)) - flat(**perturb(-h))) / (2 * h)
         assert np.abs(numeric - analytic).max() <= 1e-5 * np.abs(analytic).max()
 
-    for k in range(2):   # a common shift of all nodes: per-node Jacobians summed for the wrench
-        check("X", X, k, 1e-9, np.concatenate([res.dfdX[:, :, k].ravel(), res.dWdX[:, :, k].sum(0)]))
-        check("V", V, k, 1e-7, np.concatenate([res.dfdV[:, :, k].ravel(), res.dWdV[:, :, k].sum(0)]))
-    for k in range(3):
-        check("pose", pose, k, 1e-9, np.concatenate([res.dfdpose[:, :, k].ravel(), res.dWdpose[:, k]]))
-        check("twist", twist, k, 1e-7, np.concatenate([res.dfdtwist[:, :, k].ravel(), res.dWdtwist[:, k]]))
+    eye, zero = np.eye(3), np.zeros((3, 3))
+    for gain in (0.0, 2e3):   # node displacements u: X = X0 + u, V = V0 + gain u
+        d_u = res.dfdX + gain * res.dfdV
+        dW_du = res.wrench_jacobians(d_u, res.force_jacobian(eye, zero), eye)[0].reshape(3, m, 2)
+        for k in range(2):    # a common shift of all nodes: per-node Jacobians summed for the wrench
+            e = np.eye(2)[k]
+            check(lambda h: dict(X=X + h * e, V=V + gain * h * e), 1e-9,
+                  np.concatenate([d_u[:, :, k].ravel(), dW_du[:, :, k].sum(1)]))
+    for name, base, P_, T_, h in (("pose", pose, eye, zero, 1e-9), ("twist", twist, zero, eye, 1e-7)):
+        d_z = res.force_jacobian(P_, T_)              # z = the pose, or the twist
+        dW_dz = res.wrench_jacobians(res.dfdX, d_z, P_)[1]
+        for k in range(3):
+            check(lambda h: {name: base + h * eye[k]}, h, np.concatenate([d_z[:, :, k].ravel(), dW_dz[:, k]]))
 
 
 def test_parameter_errors_name_the_parameter():

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from softlayer import ContactParameters, ContactState, evaluate_contact
-from softlayer.interface import DiscUnknowns, _disc_jacobians, solve_interface
+from softlayer import ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
+from softlayer.interface import DiscUnknowns, SurfaceStep, solve_interface
 
 R = 0.05
 P = ContactParameters(r_normal=3.0, r_tangential=2.0)
@@ -17,18 +17,44 @@ def _case(m=7, seed=3):
     return X0, u, state
 
 
-def test_disc_jacobians_match_the_full_derivatives():
+def test_disc_jacobians_match_finite_differences():
+    """The Newton Jacobian's disc blocks for affine disc unknowns z, pose = pose0 + P z and, as in BDF2,
+    twist = twist0 + gain P z, with node velocities V = gain u + offset: d force / dz, d wrench / du and
+    d wrench / dz."""
     X0, u, state = _case()
-    gain = 1500.0
-    pose, twist = np.array([1e-4, R - 3e-4, 0.2]), np.array([0.1, -0.02, -2.0])
-    res = evaluate_contact(P, R, X0 + u, gain * u, X0 + u - 1e-7, pose, twist, pose - 1e-6, state)
-    disc = DiscUnknowns(np.zeros(3), twist - gain * pose, np.eye(3), gain * np.eye(3), None, pose)
+    m, k = len(X0), 2
+    rng = np.random.default_rng(5)
+    gain, offset = 1500.0, rng.normal(0.0, 1e-3, (m, 2))
+    pose0, twist0 = np.array([1e-4, R - 3e-4, 0.2]), np.array([0.1, -0.02, -2.0])
+    Pz = rng.normal(0.0, 1.0, (3, k))
+    Tz = gain * Pz
+    disc = DiscUnknowns(pose0, twist0, Pz, Tz, None, np.zeros(k))
+    X_prev, pose_prev = X0 + u - 1e-7, pose0 - 1e-6
+
+    def evaluate(u, z, derivatives=False):
+        nodes = NodeMotion(X0 + u, gain * u + offset, X_prev)
+        return evaluate_contact(P, R, nodes, DiscMotion(disc.pose(z), disc.twist(z), pose_prev), state,
+                                derivatives=derivatives)
+
+    def flat(u, z):
+        res = evaluate(u, z)
+        return np.concatenate([res.force.ravel(), res.wrench])
+
+    z = np.zeros(k)
+    res = evaluate(u, z, derivatives=True)
     d_u = res.dfdX + gain * res.dfdV
-    d_z, dW_du, dW_dz = _disc_jacobians(res, d_u, disc)
-    np.testing.assert_allclose(d_z, res.dfdpose + gain * res.dfdtwist, rtol=1e-12, atol=1e-6)
-    np.testing.assert_allclose(dW_du, (res.dWdX + gain * res.dWdV).transpose(1, 0, 2).reshape(3, -1),
-                               rtol=1e-12, atol=1e-6)
-    np.testing.assert_allclose(dW_dz, res.dWdpose + gain * res.dWdtwist, rtol=1e-12, atol=1e-6)
+    d_z = res.force_jacobian(Pz, Tz)
+    dW_du, dW_dz = res.wrench_jacobians(d_u, d_z, Pz)
+    h = 1e-9
+    for j in range(k):
+        e = h * np.eye(k)[j]
+        numeric = (flat(u, z + e) - flat(u, z - e)) / (2 * h)
+        analytic = np.concatenate([d_z[:, :, j].ravel(), dW_dz[:, j]])
+        np.testing.assert_allclose(numeric, analytic, atol=1e-5 * np.abs(analytic).max())
+    for j in range(2 * m):    # one node displacement at a time: the wrench part
+        e = h * np.eye(2 * m)[j].reshape(m, 2)
+        numeric = (flat(u + e, z) - flat(u - e, z))[2 * m:] / (2 * h)
+        np.testing.assert_allclose(numeric, dW_du[:, j], atol=1e-5 * np.abs(dW_du).max())
 
 
 def test_solution_satisfies_the_condensed_equations_and_disc_balance():
@@ -41,10 +67,11 @@ def test_solution_satisfies_the_condensed_equations_and_disc_balance():
     def balance(z, wrench, dW_du, dW_dz):
         return np.array([wrench[1] - weight]), dW_du[1:2], dW_dz[1:2]
 
-    disc = DiscUnknowns(np.zeros(3), np.zeros(3), np.array([[0.0], [1.0], [0.0]]), np.zeros((3, 1)), balance,
-                        np.array([R - 1e-4]))
-    sol = solve_interface(P, R, compliance, np.zeros((m, 2)), X0, X0, 0.0, np.zeros((m, 2)),
-                          ContactState.empty(m), np.array([0.0, R, 0.0]), disc, tol=1e-15)
+    disc = DiscUnknowns(pose0=np.zeros(3), twist0=np.zeros(3), P=np.array([[0.0], [1.0], [0.0]]),
+                        T=np.zeros((3, 1)), residual=balance, z0=np.array([R - 1e-4]))
+    step = SurfaceStep(u_free=np.zeros((m, 2)), X0=X0, X_prev=X0, velocity_gain=0.0, velocity_offset=np.zeros((m, 2)),
+                       state=ContactState.empty(m), pose_prev=np.array([0.0, R, 0.0]))
+    sol = solve_interface(P, R, compliance, step, disc, tol=1e-15)
     res = sol.contact
     np.testing.assert_allclose(sol.u.ravel(), compliance @ res.force.ravel(), atol=1e-14)
     assert res.wrench[1] == pytest.approx(weight, rel=1e-10)

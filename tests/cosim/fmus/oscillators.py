@@ -1,4 +1,5 @@
-"""Test FMUs (built from the sources next to this file), the oscillator systems and their exact solutions.
+"""The oscillator systems of the test FMUs next to this file and their exact solutions. The FMUs themselves
+are built once per session by the ``fmus`` fixture of ``tests/conftest.py``.
 
 The exact solutions come from the matrix exponential of the linear ODE of the monolithic model, so they are
 independent of the FMUs and of the master.
@@ -8,27 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
-from pythonfmu.builder import FmuBuilder
 from scipy.linalg import expm
 
 from cosim import System
-
-HERE = Path(__file__).parent
-SOURCES = {"PointMass": "point_mass.py", "SpringDamper": "spring_damper.py", "KinematicNode": "kinematic_node.py"}
-
-
-def build_fmus(dest: Path) -> dict[str, Path]:
-    """Build the test FMUs (with canGetAndSetFMUstate) into ``dest``; returns model name -> .fmu path."""
-    return {name: FmuBuilder.build_FMU(HERE / script, dest=dest, project_files=[HERE / "fmi_units.py"],
-                                       canGetAndSetFMUstate=True)
-            for name, script in SOURCES.items()}
-
-
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory) -> dict[str, Path]:
-    return build_fmus(tmp_path_factory.mktemp("fmus"))
-
 
 # -- one mass on a spring-damper to ground: m x'' = -k x - d x' ------------------------------------------
 M, K, D, X0 = 1.0, 100.0, 0.5, 0.1  # kg, N/m, N s/m, m

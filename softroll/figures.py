@@ -20,32 +20,33 @@ def _save(fig, path: Path, dpi: int) -> Path:
     return Path(path)
 
 
-def plot_fig5(result: dict, path: Path) -> Path:
-    """Fig. 5: force against maximum deformation, model curve with the paper's points."""
-    rows = result["rows"]
+def plot_fig5(result, path: Path) -> Path:
+    """Fig. 5: force against maximum deformation (a ``Table1Result``), model curve with the paper's points."""
+    rows = result.rows
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
-    ax.plot([r["model_mm"] for r in rows], [r["force_N"] for r in rows], "-", lw=2,
-            label=f"softroll (n = {result['exponent']:.2f})")
-    ax.plot([r["paper_mm"] for r in rows], [r["force_N"] for r in rows], "o", mfc="none", label="paper, Table I")
+    ax.plot([r.model_mm for r in rows], [r.force_N for r in rows], "-", lw=2,
+            label=f"softroll (n = {result.exponent:.2f})")
+    ax.plot([r.paper_mm for r in rows], [r.force_N for r in rows], "o", mfc="none", label="paper, Table I")
     ax.set_xlabel("maximum deformation at the centre of contact [mm]")
     ax.set_ylabel("force [N]")
-    ax.set_title(f"Fig. 5: disc R = {result['parameters']['radius_m']*1e3:.0f} mm on the layer")
+    ax.set_title(f"Fig. 5: disc R = {result.parameters['radius_m']*1e3:.0f} mm on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, path, dpi=120)
 
 
-def plot_settle(result: dict, path: Path) -> Path:
-    """Case 1 dynamics: the disc's sinkage and the layer's deformation against time, with the static solution."""
-    s = result["series"]
+def plot_settle(result, path: Path) -> Path:
+    """Case 1 dynamics (a ``SettleResult``): the disc's sinkage and the layer's deformation against time,
+    with the static solution."""
+    s = result.series
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     sinkage = s["y"][0] - s["y"]          # released touching the undeformed layer: y[0] = H + R
     ax.plot(s["t"], sinkage * 1e3, lw=1.2, color="#7f7f7f", label="sinkage of the disc centre")
     ax.plot(s["t"], s["max_deformation"] * 1e3, lw=1.5, label="max. deformation of the layer")
-    ax.axhline(result["static_mm"], color="k", ls="--", lw=1, label=f"static solver: {result['static_mm']:.4f} mm")
+    ax.axhline(result.static_mm, color="k", ls="--", lw=1, label=f"static solver: {result.static_mm:.4f} mm")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("sinkage / deformation [mm]")
-    ax.set_title(f"Case 1: disc of {result['weight_N']:.2f} N released on the layer")
+    ax.set_title(f"Case 1: disc of {result.weight_N:.2f} N released on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, path, dpi=120)

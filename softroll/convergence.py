@@ -1,8 +1,8 @@
 """Convergence of the Case 2 co-simulation to the monolithic reference as the macro step shrinks.
 
 ``convergence_study(config, algorithms, steps)`` co-simulates Case 2 with each algorithm at each macro step
-(for ``energy``: at each nominal step H with the tolerance :func:`cosim.cosim_roll.energy_tolerance` of H, so
-that its steps halve with H), compares every run with the reference (:func:`cosim.compare.compare`) and fits
+(for ``energy``: at each nominal step H with the tolerance :func:`softroll.run_cosim.energy_tolerance` of H,
+so that its steps halve with H), compares every run with the reference (:func:`softroll.compare.compare`) and fits
 the observed order p of ``x_rel ~ h^p`` in the mean macro step h by least squares in log-log.
 :func:`write_report` draws the log-log PNG and writes the Markdown table.
 
@@ -12,23 +12,27 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .compare import ERROR_KEYS, cached_reference, compare
-from .cosim_roll import ALGORITHM_NAMES, energy_tolerance, run_cosim
-from .roll import run_reference
+from cosim import ALGORITHMS
+
+from .cache import cached_reference
+from .compare import ERROR_KEYS, compare
+from .output import to_json
+from .run_cosim import energy_tolerance, run_cosim
+from .run_reference import run_reference
+from .scenarios import CONVERGENCE_STEPS as DEFAULT_STEPS
+from .scenarios import CONVERGENCE_STOP_TIME as STUDY_STOP_TIME
 from .scenarios import RollConfig
 
-__all__ = ["DEFAULT_STEPS", "STUDY_STOP_TIME", "convergence_study", "observed_order",
-           "run_convergence_cli", "write_report"]
+__all__ = ["ALGORITHM_NAMES", "DEFAULT_STEPS", "STUDY_STOP_TIME", "convergence_study", "markdown_table",
+           "missing_orders", "observed_order", "write_report"]
 
-STUDY_STOP_TIME = 1.2                                     # [s]
-DEFAULT_STEPS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)           # [s], halving
+ALGORITHM_NAMES = tuple(ALGORITHMS)
 Log = Optional[Callable[[str], None]]
 
 
@@ -51,8 +55,8 @@ def _run(config: RollConfig, algorithm: str, step: float, tolerance: float | Non
     errors = compare(result, reference)
     if not all(np.isfinite(result.series[c]).all() for c in ("x", "y")):
         errors = {k: float("inf") for k in ERROR_KEYS}
-    return {**row, "macro_step_s": result.extra["macro_step_s"], "macro_steps": result.extra["macro_steps"],
-            "rejected_steps": result.extra["rejected_steps"], "wall_s": result.wall_s, **errors, "failed": None,
+    return {**row, "macro_step_s": result.cosim.macro_step_s, "macro_steps": result.cosim.macro_steps,
+            "rejected_steps": result.cosim.rejected_steps, "wall_s": result.wall_s, **errors, "failed": None,
             "unstable": _unstable(errors)}
 
 
@@ -151,35 +155,10 @@ def write_report(study: dict, out_dir: str | Path) -> dict[str, Path]:
     paths = {"png": plot_convergence(study, out_dir / "convergence.png"), "md": out_dir / "convergence.md",
              "json": out_dir / "convergence.json"}
     paths["md"].write_text("# Case 2 co-simulation: convergence to the reference\n\n" + markdown_table(study))
-    paths["json"].write_text(json.dumps(study, indent=2, default=float) + "\n")
+    paths["json"].write_text(json.dumps(to_json(study), indent=2, default=float) + "\n")
     return paths
 
 
-def run_convergence_cli(args) -> int:
-    """``softroll convergence``: options read from ``args`` when present (``algorithms``, ``steps``,
-    ``tolerances``, ``stop_time``, ``out``, ``json``). Exit 0 when every algorithm has an observed order; 1 when
-    one has fewer than two stable runs to fit. A run that fails or goes unstable is a data point of the study
-    (marked in the table), not a failure of it."""
-    from .report import cache_dir
-
-    algorithms = getattr(args, "algorithms", None) or ALGORITHM_NAMES
-    if isinstance(algorithms, str):
-        algorithms = tuple(a.strip() for a in algorithms.split(",") if a.strip())
-    steps = getattr(args, "steps", None) or DEFAULT_STEPS
-    tolerances = getattr(args, "tolerances", None) or None
-    stop = getattr(args, "stop_time", None) or STUDY_STOP_TIME
-    quiet = bool(getattr(args, "quiet", False)) or getattr(args, "json", None) == "-"
-    study = convergence_study(RollConfig(stop_time=stop), algorithms, steps, tolerances, cache_dir(),
-                              log=None if quiet else print)
-    paths = write_report(study, getattr(args, "out", None) or "out")
-    if getattr(args, "json", None) != "-":
-        print(markdown_table(study))
-        print(f"figure: {paths['png']}\ntable: {paths['md']}")
-    if getattr(args, "json", None):
-        from .output import write_json
-        write_json(study, args.json)
-    missing = [a for a, p in study["order"].items() if not np.isfinite(p)]
-    if missing:
-        print(f"softroll convergence: no observed order for {', '.join(missing)} (fewer than two stable runs)",
-              file=sys.stderr)
-    return 1 if missing else 0
+def missing_orders(study: dict) -> list[str]:
+    """The algorithms of ``study`` with no observed order (fewer than two stable runs to fit)."""
+    return [a for a, p in study["order"].items() if not np.isfinite(p)]

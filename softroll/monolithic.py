@@ -3,7 +3,9 @@
 The layer's free DOFs, the disc pose (x, y, theta) and the contact interface are advanced together: the
 disc equations m q'' = wrench + weight + F_c join the contact Newton solve of ``softlayer`` as three more
 unknowns, with the same BDF2 coefficients as the layer. The physics code is the same as in the FMUs
-(``softlayer``, ``disc``, ``controller``); only the coupling differs.
+(``softlayer``, ``disc``, ``controller``); only the coupling differs. It sits in the application, beside
+the co-simulation it checks, because it is the one place that couples the three physics packages
+directly, as the master couples their FMUs.
 """
 from __future__ import annotations
 
@@ -16,11 +18,10 @@ from softlayer.dynamics import LayerIntegrator
 from softlayer.interface import DiscUnknowns
 from softlayer.parameters import check_range
 
-__all__ = ["MonolithicReference", "SERIES_COLUMNS"]
+from .results import EnergyAccount
+from .series import RECORDED
 
-# columns recorded at every step (units in cosim/scenarios.py)
-SERIES_COLUMNS = ("t", "x", "y", "theta", "vx", "vy", "omega", "p_x", "p_y", "L_z", "F_c", "x_d", "contact_nodes",
-                  "contact_width", "max_deformation", "F_x", "F_y", "tau")
+__all__ = ["MonolithicReference"]
 
 
 class MonolithicReference:
@@ -32,8 +33,8 @@ class MonolithicReference:
     controller : TrajectoryController or None (None: no actuator force, as in Case 1)
     """
 
-    def __init__(self, layer: LayerParameters = LayerParameters(), contact: ContactParameters = ContactParameters(),
-                 disc: DiscParameters = DiscParameters(), controller: TrajectoryController | None = None):
+    def __init__(self, layer: LayerParameters, contact: ContactParameters, disc: DiscParameters,
+                 controller: TrajectoryController | None = None):
         self.disc = disc
         self.controller = controller
         self.model = LayerModel(layer)
@@ -102,8 +103,9 @@ class MonolithicReference:
             j_zz[0, 0] += kp + kd * co.gain
             return r, -dW_du, j_zz
 
-        guess = self.q + h * self.qd
-        disc = DiscUnknowns(np.zeros(3), bq, np.eye(3), co.gain * np.eye(3), residual, guess)
+        # z = the pose at the step end; its twist is co.gain z + bq (BDF2)
+        disc = DiscUnknowns(pose0=np.zeros(3), twist0=bq, P=np.eye(3), T=co.gain * np.eye(3), residual=residual,
+                            z0=self.q + h * self.qd)
         sol = self.layer.advance(h, disc, self.q)
         q_new = sol.z
         qd_new = co.gain * q_new + bq
@@ -119,15 +121,16 @@ class MonolithicReference:
         self.actuator_force = force
 
     # -- records -------------------------------------------------------------------------------------
-    def record(self) -> tuple:
-        """One row of SERIES_COLUMNS (SI units)."""
+    def record(self) -> dict[str, float]:
+        """The recorded columns of :mod:`softroll.series` now (SI units)."""
         p = momenta(self.disc, self.qd)
         x_d = np.nan if self.controller is None else self.controller.trajectory.position(self.t)
         lay = self.layer
-        return (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
-                lay.max_deformation, *self.wrench)
+        values = (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
+                  lay.max_deformation, *self.wrench)
+        return dict(zip(RECORDED, values))
 
-    def energy(self) -> dict:
+    def energy(self) -> EnergyAccount:
         """Energy account since the start [J]: the work of the controller and of gravity equals the change in
         kinetic energy (disc and layer) plus the change in stored energy (layer strain and penalty springs)
         plus what was dissipated (material, contact dampers, friction); the residual is what is left."""
@@ -137,7 +140,8 @@ class MonolithicReference:
         work = self.work["controller"] + self.work["gravity"]
         dissipated = lay.dissipated_energy
         residual = work - kinetic - stored - dissipated
-        return {"input_work_J": work, "controller_work_J": self.work["controller"],
-                "gravity_work_J": self.work["gravity"], "kinetic_J": kinetic, "elastic_J": stored,
-                "dissipated_J": dissipated, **{f"dissipated_{k}_J": v for k, v in lay.dissipated.items()},
-                "residual_J": residual, "residual_rel": residual / abs(work) if work else 0.0}
+        return EnergyAccount(input_work_J=work, controller_work_J=self.work["controller"],
+                             gravity_work_J=self.work["gravity"], kinetic_J=kinetic, elastic_J=stored,
+                             dissipated_J=dissipated, residual_J=residual,
+                             residual_rel=residual / abs(work) if work else 0.0,
+                             dissipated_by={f"{k}_J": v for k, v in lay.dissipated.items()})

@@ -2,27 +2,23 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Callable, Optional
 
-from .compare import cached_reference, compare
+from .build import ensure_fmus
+from .cache import cache_dir, cached_reference
+from .compare import compare
 from .figures import plot_fig5, plot_overlay
-from .output import roll_summary, write_roll_outputs
-from .scenarios import RollConfig
+from .output import roll_summary, to_json, write_roll_outputs
+from .results import Table1Result
+from .run_cosim import algorithm_for, run_cosim
+from .scenarios import DEFAULT_ALGORITHM, RollConfig
 from .table1 import format_table1, run_table1
 
-__all__ = ["cache_dir", "run_cosim_against_reference", "run_demo"]
+__all__ = ["run_cosim_against_reference", "run_demo"]
 
 ProgressFactory = Callable[[float, str], Callable]
-
-
-def cache_dir() -> Path:
-    """Where the reference runs are cached: $SOFTROLL_CACHE, else $XDG_CACHE_HOME/softroll or ~/.cache/softroll."""
-    if os.environ.get("SOFTROLL_CACHE"):
-        return Path(os.environ["SOFTROLL_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softroll"
 
 
 def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float, tolerance: Optional[float],
@@ -31,8 +27,6 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
 
     Returns (cosim RollResult, reference RollResult, the JSON keys the co-simulation adds to a roll summary).
     """
-    from .cosim_roll import algorithm_for, run_cosim
-
     algorithm_for(algorithm, step, tolerance)          # bad options fail here, before the reference runs
     bar = progress(config.stop_time, "reference") if progress else None
     reference = cached_reference(config, cache_dir(), bar)
@@ -48,19 +42,18 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     overlay = plot_overlay(result.series, reference.series, Path(out_dir) / f"roll_cosim_{algorithm}_vs_reference.png",
                            label=f"co-simulation ({algorithm})")
-    extra = result.extra
-    keys = {"macro_step_s": extra["macro_step_s"], "macro_steps": extra["macro_steps"],
-            "rejected_steps": extra["rejected_steps"], "bonds": extra["bonds"], "vs_reference": errors,
-            "reference": {"wall_s": reference.wall_s, "steps": reference.steps,
-                          "cached": bool(reference.extra.get("cached"))},
+    stats = result.cosim
+    keys = {"macro_step_s": stats.macro_step_s, "macro_steps": stats.macro_steps,
+            "rejected_steps": stats.rejected_steps, "bonds": to_json(stats.bonds), "vs_reference": errors,
+            "reference": {"wall_s": reference.wall_s, "steps": reference.steps, "cached": reference.cached},
             "overlay_png": str(overlay)}
     return result, reference, keys
 
 
-def _markdown(table1: dict, summary: dict, figures: dict) -> str:
+def _markdown(table1: Table1Result, summary: dict, figures: dict) -> str:
     err = summary["vs_reference"]
-    rows = "\n".join(f"| {r['force_N']:.2f} | {r['paper_mm']:.2f} | {r['model_mm']:.4f} | {r['rel_err']*100:+.2f} % |"
-                     for r in table1["rows"][1:])
+    rows = "\n".join(f"| {r.force_N:.2f} | {r.paper_mm:.2f} | {r.model_mm:.4f} | {r.rel_err*100:+.2f} % |"
+                     for r in table1.rows[1:])
     bonds = "\n".join(f"| `{b['name']}` | {b['energy_J']:.6f} | {b['residual_J']:.3e} |" for b in summary["bonds"])
     figs = "\n\n".join(f"![{name}]({Path(path).name})" for name, path in figures.items() if str(path).endswith("png"))
     return f"""# softroll demo report
@@ -71,7 +64,7 @@ def _markdown(table1: dict, summary: dict, figures: dict) -> str:
 |---:|---:|---:|---:|
 {rows}
 
-Max |error| {table1['max_rel_err']*100:.2f} %, RMS {table1['rms_rel_err']*100:.2f} %, exponent n = {table1['exponent']:.3f}
+Max |error| {table1.max_rel_err*100:.2f} %, RMS {table1.rms_rel_err*100:.2f} %, exponent n = {table1.exponent:.3f}
 (F ∝ δ^n).
 
 ## Case 2: co-simulation of the three FMUs against the monolithic reference
@@ -102,20 +95,16 @@ Final x = {summary['final']['x_m']:.6f} m, theta = {summary['final']['theta_rad'
 """
 
 
-def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorithm: str = "gauss-seidel",
+def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorithm: str = DEFAULT_ALGORITHM,
              step: Optional[float] = None, log: Callable[[str], None] = print) -> dict:
     """The main job: build the FMUs if stale, Table I, Case 2 co-simulated against the reference, report."""
-    import build_fmu
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    if build_fmu.is_stale():
-        log("building the FMUs ...")
-        build_fmu.build_all(log=log)
+    ensure_fmus(log=log)
     table1 = run_table1()
     figures = {"fig5": plot_fig5(table1, out_dir / "fig5_force_deformation.png")}
-    (out_dir / "table1.json").write_text(json.dumps(table1, indent=2) + "\n")
+    (out_dir / "table1.json").write_text(json.dumps(to_json(table1), indent=2) + "\n")
     log(format_table1(table1))
     config = RollConfig()
     result, reference, keys = run_cosim_against_reference(config, algorithm, step, None, out_dir, progress)
@@ -127,7 +116,6 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(keys)
     summary["demo_wall_s"] = time.perf_counter() - start
-    (out_dir / "summary.json").write_text(json.dumps({"table1": table1, "case2": summary}, indent=2,
-                                                     default=float) + "\n")
+    (out_dir / "summary.json").write_text(json.dumps(to_json({"table1": table1, "case2": summary}), indent=2) + "\n")
     (out_dir / "README.md").write_text(_markdown(table1, summary, figures))
-    return {"table1": table1, "case2": summary, "report": str(out_dir / "README.md")}
+    return {"table1": to_json(table1), "case2": summary, "report": str(out_dir / "README.md")}

@@ -1,52 +1,29 @@
-"""Case 2 with the monolithic reference: time series, Fig. 7 snapshots and the energy account."""
+"""Case 2 with the monolithic reference: time series, Fig. 7 snapshots, animation frames, energy account."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
-from .reference import SERIES_COLUMNS, MonolithicReference
+from .monolithic import MonolithicReference
+from .results import RollResult, Snapshot
 from .scenarios import RollConfig
+from .series import RECORDED
 
-__all__ = ["RollResult", "Snapshot", "run_reference", "sinkage"]
+__all__ = ["run_reference", "series_from_rows", "sinkage"]
 
 Progress = Optional[Callable[[float, float], None]]
-
-
-@dataclass
-class Snapshot:
-    """The top surface at time t [s]: node x [m], displacement u_x, u_y [m], normal and tangential nodal
-    forces F_N, F_t [N], and the disc pose (x [m], y [m], theta [rad])."""
-
-    t: float
-    x: np.ndarray
-    ux: np.ndarray
-    uy: np.ndarray
-    Fn: np.ndarray
-    Ft: np.ndarray
-    pose: np.ndarray
-
-
-@dataclass
-class RollResult:
-    """A Case 2 run: ``series`` maps SERIES_COLUMNS (+ "sinkage") to arrays at every step (SI units)."""
-
-    config: RollConfig
-    series: dict
-    snapshots: list
-    frames: list          # Snapshots every config.frame_interval [s], for the animation
-    energy: dict
-    wall_s: float
-    steps: int
-    engine: str = "reference"
-    extra: dict = field(default_factory=dict)
 
 
 def sinkage(config: RollConfig, y: np.ndarray) -> np.ndarray:
     """Descent of the disc centre from first touch on the undeformed layer, (H + R) - y [m]."""
     return config.layer.thickness + config.disc.radius - np.asarray(y)
+
+
+def series_from_rows(rows: list[dict[str, float]]) -> dict[str, np.ndarray]:
+    """The recorded columns as arrays, from one :meth:`MonolithicReference.record` per step."""
+    return {name: np.array([row[name] for row in rows], dtype=float) for name in RECORDED}
 
 
 def _surface(ref: MonolithicReference) -> tuple:
@@ -60,8 +37,8 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
     """Integrate Case 2 monolithically with step ``config.step`` [s] from the static equilibrium at x0.
 
     Snapshots at ``config.snapshot_times`` interpolate linearly between the two steps around each time;
-    animation frames are taken every ``config.frame_interval``.
-    ``progress(t, stop_time)`` is called every step.
+    animation frames are taken every ``config.frame_interval``. ``progress(t, stop_time)`` is called every
+    step.
     """
     ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
     ref.start_at_equilibrium(config.x0)
@@ -88,8 +65,7 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
         if progress is not None:
             progress(ref.t, config.stop_time)
     wall = time.perf_counter() - start
-    data = np.array(rows, dtype=float)
-    series = {name: data[:, i] for i, name in enumerate(SERIES_COLUMNS)}
+    series = series_from_rows(rows)
     series["sinkage"] = sinkage(config, series["y"])
     return RollResult(config, series, sorted(snapshots, key=lambda s: s.t), frames, ref.energy(), wall,
                       config.n_steps)

@@ -7,14 +7,20 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import fields, replace
 from pathlib import Path
 
+from cosim import ALGORITHMS
 from softlayer import ContactParameters, LayerParameters
 from softlayer.interface import ConvergenceError
 
-__all__ = ["main"]
+from .scenarios import (CONVERGENCE_STEPS, CONVERGENCE_STOP_TIME, COSIM_STEP, DEFAULT_ALGORITHM, DISC_RADIUS, ENERGY_MAX_STEPS, ENERGY_TOLERANCE,
+                        ITERATIVE_TOLERANCE, RollConfig, SettleConfig)
+
+__all__ = ["build_parser", "main"]
+
+_ROLL, _SETTLE = RollConfig(), SettleConfig()
+_ENERGY_TOL = f"{ENERGY_TOLERANCE:g} (step / {COSIM_STEP['energy'] * 1e3:g} ms)^2"
 
 
 def _parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -83,18 +89,17 @@ def _say(args, text: str) -> None:
 
 def cmd_table1(args) -> int:
     from .figures import plot_fig5
+    from .scenarios import Table1Config
     from .table1 import format_table1, run_table1
 
     layer, contact = _parameters(args)
-    start = time.perf_counter()
-    result = run_table1(layer, contact, args.radius)
-    result["wall_s"] = time.perf_counter() - start
+    result = run_table1(Table1Config(layer, contact, args.radius))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fig = plot_fig5(result, out / "fig5_force_deformation.png")
     _say(args, format_table1(result))
-    _say(args, f"penetration of the penalty springs at {result['rows'][-1]['force_N']:.1f} N: "
-               f"{result['penetration_mm']*1e3:.2f} um; wall time {result['wall_s']:.2f} s\nFig. 5: {fig}")
+    _say(args, f"penetration of the penalty springs at {result.rows[-1].force_N:.1f} N: "
+               f"{result.penetration_mm*1e3:.2f} um; wall time {result.wall_s:.2f} s\nFig. 5: {fig}")
     _write_json(result, args.json)
     return 0
 
@@ -117,7 +122,6 @@ def cmd_calibrate(args) -> int:
 
 def cmd_settle(args) -> int:
     from .figures import plot_settle
-    from .scenarios import SettleConfig
     from .settle import run_settle
 
     layer, contact = _parameters(args)
@@ -131,18 +135,17 @@ def cmd_settle(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fig = plot_settle(result, out / "settle_sinkage.png")
-    summary = {k: result[k] for k in ("weight_N", "settled_mm", "static_mm", "rel_diff", "wall_s")}
-    _say(args, f"disc of {result['weight_N']:.2f} N settled to {result['settled_mm']:.4f} mm after "
-               f"{config.duration:g} s; static solver {result['static_mm']:.4f} mm "
-               f"(difference {result['rel_diff']*100:+.3f} %); wall {result['wall_s']:.2f} s\nplot: {fig}")
+    summary = {"weight_N": result.weight_N, "settled_mm": result.settled_mm, "static_mm": result.static_mm,
+               "rel_diff": result.rel_diff, "wall_s": result.wall_s}
+    _say(args, f"disc of {result.weight_N:.2f} N settled to {result.settled_mm:.4f} mm after "
+               f"{config.duration:g} s; static solver {result.static_mm:.4f} mm "
+               f"(difference {result.rel_diff*100:+.3f} %); wall {result.wall_s:.2f} s\nplot: {fig}")
     _write_json(summary, args.json)
     return 0
 
 
-def _roll_config(args):
+def _roll_config(args) -> RollConfig:
     from disc import DiscParameters
-
-    from .scenarios import RollConfig
 
     layer, contact = _parameters(args)
     return RollConfig(layer=layer, contact=contact, disc=DiscParameters(mass=args.mass, radius=args.radius),
@@ -159,7 +162,7 @@ def cmd_roll(args) -> int:
     progress = _Progress(args, config.stop_time, f"roll ({args.engine})")
     try:
         if args.engine == "reference":
-            from .roll import run_reference
+            from .run_reference import run_reference
 
             result = run_reference(config, progress)
             extra_json = {}
@@ -181,7 +184,7 @@ def cmd_roll(args) -> int:
                f"final x = {f['x_m']:.6f} m, theta = {f['theta_rad']:.4f} rad, sinkage = {f['sinkage_mm']:.4f} mm; "
                f"max tracking error {summary['controller']['max_tracking_error_m']*1e3:.3f} mm\n"
                f"energy: input {summary['energy']['input_work_J']:.5f} J, residual "
-               f"{summary['energy'].get('residual_rel', float('nan'))*100:.3f} % of it")
+               f"{summary['energy']['residual_rel']*100:.3f} % of it")
     if "vs_reference" in summary:
         e = summary["vs_reference"]
         _say(args, f"against the reference: x {e['x_rel']*100:.3f} %, sinkage {e['sinkage_rel']*100:.3f} %, "
@@ -211,27 +214,45 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def cmd_convergence(args) -> int:
-    from .convergence import run_convergence_cli
+def _numbers(text: str | None) -> tuple[float, ...] | None:
+    return tuple(float(v) for v in text.split(",") if v.strip()) if text else None
 
-    for name in ("steps", "tolerances"):
-        text = getattr(args, name)
-        if text:
-            setattr(args, name, tuple(float(v) for v in text.split(",") if v.strip()))
-    return run_convergence_cli(args)
+
+def cmd_convergence(args) -> int:
+    """Exit 0 when every algorithm has an observed order; 1 when one has fewer than two stable runs to fit. A
+    run that fails or goes unstable is a data point of the study (marked in the table), not a failure of it."""
+    from .cache import cache_dir
+    from .convergence import ALGORITHM_NAMES, convergence_study, markdown_table, missing_orders, write_report
+    from .output import write_json
+
+    algorithms = tuple(a.strip() for a in args.algorithms.split(",") if a.strip()) if args.algorithms \
+        else ALGORITHM_NAMES
+    quiet = args.quiet or args.json == "-"
+    study = convergence_study(RollConfig(stop_time=args.stop_time or CONVERGENCE_STOP_TIME), algorithms,
+                              _numbers(args.steps) or CONVERGENCE_STEPS, _numbers(args.tolerances), cache_dir(),
+                              log=None if quiet else print)
+    paths = write_report(study, args.out)
+    _say(args, markdown_table(study))
+    _say(args, f"figure: {paths['png']}\ntable: {paths['md']}")
+    write_json(study, args.json)
+    missing = missing_orders(study)
+    if missing:
+        print(f"softroll convergence: no observed order for {', '.join(missing)} (fewer than two stable runs)",
+              file=sys.stderr)
+    return 1 if missing else 0
 
 
 def cmd_build(args) -> int:
-    import build_fmu
+    from .build import build_all
 
-    paths = build_fmu.build_all(Path(args.out) if args.out else None, force=args.force,
-                                log=(lambda *a, **k: None) if args.json == "-" else print)
+    paths = build_all(Path(args.out) if args.out else None, force=args.force,
+                      log=(lambda *a, **k: None) if args.json == "-" else print)
     _write_json({"files": [str(p) for p in paths]}, args.json)
     return 0
 
 
 def _add_physics_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--radius", type=float, default=0.05, help="disc radius R [m] (default 0.05)")
+    p.add_argument("--radius", type=float, default=DISC_RADIUS, help=f"disc radius R [m] (default {DISC_RADIUS:g})")
     p.add_argument("--width", type=float, default=None, help="out-of-plane width b [m] (default: Table I fit)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any layer or contact parameter, e.g. --set nx=100 --set mu_static=0.5")
@@ -253,10 +274,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)")
     _add_physics_options(p)
-    p.add_argument("--weight", type=float, default=49.05, help="disc weight W [N] (default 49.05)")
+    p.add_argument("--weight", type=float, default=_SETTLE.weight, help=f"disc weight W [N] (default {_SETTLE.weight:g})")
     p.add_argument("--x", type=float, default=None, help="position on the layer [m] (default: the centre)")
-    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default 2)")
-    p.add_argument("--step", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    p.add_argument("--duration", type=float, default=_SETTLE.duration,
+                   help=f"simulated time [s] (default {_SETTLE.duration:g})")
+    p.add_argument("--step", type=float, default=_SETTLE.step, help=f"time step [s] (default {_SETTLE.step:g})")
     p.add_argument("--out", default="out", help="folder for the plot (default out/)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_settle)
@@ -265,23 +287,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_physics_options(p)
     p.add_argument("--engine", choices=("reference", "cosim"), default="cosim",
                    help="monolithic reference or FMU co-simulation (default cosim)")
-    p.add_argument("--algorithm", default="gauss-seidel", choices=("jacobi", "gauss-seidel", "energy", "iterative"),
-                   help="co-simulation algorithm (default gauss-seidel)")
+    p.add_argument("--algorithm", default=DEFAULT_ALGORITHM, choices=tuple(ALGORITHMS),
+                   help=f"co-simulation algorithm (default {DEFAULT_ALGORITHM})")
+    steps = ", ".join(f"{name} {step:g}" for name, step in COSIM_STEP.items())
     p.add_argument("--step", type=float, default=None,
-                   help="reference time step / co-simulation macro step [s] (default 1.25e-3 / per algorithm: "
-                        "jacobi 5e-4, gauss-seidel 1.25e-3, energy 1e-3 nominal (steps up to twice it), "
-                        "iterative 1.25e-3)")
+                   help=f"reference time step / co-simulation macro step [s] (default {_ROLL.step:g} / per "
+                        f"algorithm: {steps}; energy's is its nominal step, its steps reach {ENERGY_MAX_STEPS} times it)")
     p.add_argument("--tolerance", type=float, default=None,
-                   help="energy: absolute [J] and relative energy-residual tolerance (default "
-                        "1e-5 (step / 1 ms)^2); iterative: relative convergence tolerance (default 1e-8)")
-    p.add_argument("--mass", type=float, default=5.0, help="disc mass [kg] (default 5)")
-    p.add_argument("--x0", type=float, default=0.075, help="start position [m] (default 0.075)")
-    p.add_argument("--travel", type=float, default=0.1, help="travel X_T [m] (default 0.1)")
-    p.add_argument("--move-time", type=float, default=1.0, help="trajectory duration T [s] (default 1)")
-    p.add_argument("--t-start", type=float, default=0.0, help="trajectory start t0 [s] (default 0)")
-    p.add_argument("--stop-time", type=float, default=2.0, help="simulated time [s] (default 2)")
-    p.add_argument("--kp", type=float, default=5000.0, help="K39 = Kp [N/m] (default 5000)")
-    p.add_argument("--kd", type=float, default=300.0, help="R40 = Kd [N s/m] (default 300)")
+                   help=f"energy: absolute [J] and relative energy-residual tolerance (default {_ENERGY_TOL}); "
+                        f"iterative: relative convergence tolerance (default {ITERATIVE_TOLERANCE:g})")
+    for option, name, unit, text in (("--mass", "mass", "kg", "disc mass"), ("--x0", "x0", "m", "start position"),
+                                     ("--travel", "travel", "m", "travel X_T"),
+                                     ("--move-time", "duration", "s", "trajectory duration T"),
+                                     ("--t-start", "t_start", "s", "trajectory start t0"),
+                                     ("--stop-time", "stop_time", "s", "simulated time"),
+                                     ("--kp", "kp", "N/m", "K39 = Kp"), ("--kd", "kd", "N s/m", "R40 = Kd")):
+        default = _ROLL.disc.mass if name == "mass" else getattr(_ROLL, name)
+        p.add_argument(option, type=float, default=default, help=f"{text} [{unit}] (default {default:g})")
     p.add_argument("--out", default="out", help="folder for CSV, figures and GIF (default out/)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -289,12 +311,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("convergence", help="error against the reference as the macro step halves, per algorithm")
     p.add_argument("--algorithms", default=None,
-                   help="comma-separated (default: jacobi,gauss-seidel,energy,iterative; about 4 min in all)")
-    p.add_argument("--steps", default=None, help="comma-separated macro steps [s] (default 4e-3 ... 2.5e-4)")
+                   help=f"comma-separated (default: {','.join(ALGORITHMS)}; about 4 min in all)")
+    p.add_argument("--steps", default=None, help="comma-separated macro steps [s] (default "
+                   f"{','.join(f'{h:g}' for h in CONVERGENCE_STEPS)})")
     p.add_argument("--tolerances", default=None,
-                   help="comma-separated energy tolerances (abs [J] and rel), one per step "
-                        "(default 1e-5 (h / 1 ms)^2)")
-    p.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default 1.2)")
+                   help=f"comma-separated energy tolerances (abs [J] and rel), one per step (default {_ENERGY_TOL})")
+    p.add_argument("--stop-time", type=float, default=None, help=f"simulated time [s] (default {CONVERGENCE_STOP_TIME:g})")
     p.add_argument("--out", default="out/convergence", help="folder for the plot, table and JSON")
     p.add_argument("--json", metavar="FILE", help="write the study as JSON to FILE ('-' for stdout only)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

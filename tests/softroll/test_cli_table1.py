@@ -1,9 +1,13 @@
-"""`softroll table1` and `softroll calibrate` as a user runs them: output, JSON keys, figure, exit codes."""
+"""`softroll table1` and `softroll calibrate` as a user runs them: output, JSON keys, figure, exit codes.
+
+In the environment of ``softroll_env`` (tests/conftest.py): the session's FMUs and a cache of each test's own."""
 import json
 
 import pytest
 
-from cosim.cli import main
+from softroll.cli import main
+
+pytestmark = pytest.mark.usefixtures("softroll_env")
 
 
 def test_table1_json_and_figure(tmp_path, capsys):

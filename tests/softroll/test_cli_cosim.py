@@ -1,7 +1,7 @@
 """The co-simulation commands of the CLI: ``roll --engine cosim``, ``convergence`` and the ``demo`` main job.
 
-They run on the FMUs in dist/fmu (built first where stale, as for a user) with the reference cached in a
-temporary folder ($SOFTROLL_CACHE).
+They run on the session's FMUs ($SOFTROLL_FMU_DIR, never the repository's dist/) with the reference cached in
+a folder of each test's own ($SOFTROLL_CACHE): the ``softroll_env`` fixture of tests/conftest.py.
 """
 from __future__ import annotations
 
@@ -11,21 +11,15 @@ import re
 import numpy as np
 import pytest
 
-from cosim.cli import main
-from cosim.compare import ERROR_KEYS
-from cosim.convergence import convergence_study, observed_order, write_report
-from cosim.cosim_roll import ENERGY_MAX_STEPS, algorithm_for, energy_tolerance
-from cosim.scenarios import RollConfig
+from softroll.cli import main
+from softroll.compare import ERROR_KEYS
+from softroll.convergence import convergence_study, observed_order, write_report
+from softroll.run_cosim import algorithm_for, energy_tolerance
+from softroll.scenarios import RollConfig
 
 SHORT_ARGS = ["--stop-time", "0.2", "--no-animation", "--quiet"]
 
-
-@pytest.fixture(autouse=True)
-def reference_cache(tmp_path, monkeypatch):
-    """A reference cache of each test's own."""
-    folder = tmp_path / "softroll_cache"
-    monkeypatch.setenv("SOFTROLL_CACHE", str(folder))
-    return folder
+pytestmark = pytest.mark.usefixtures("softroll_env")
 
 
 def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_path, capsys):
@@ -59,10 +53,10 @@ def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_pat
     (["--algorithm", "jacobi", "--tolerance", "1e-5"], "tolerance applies to 'energy' and 'iterative' only"),
     (["--algorithm", "energy", "--tolerance=-1"], "abs_tolerance [J] and rel_tolerance must be >= 0"),
 ])
-def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tmp_path, capsys, reference_cache):
+def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tmp_path, capsys, softroll_env):
     assert main(["roll", "--engine", "cosim", "--out", str(tmp_path)] + argv + SHORT_ARGS) == 2
     assert message in capsys.readouterr().err
-    assert not reference_cache.exists()                  # refused before the reference ran
+    assert not softroll_env.exists()                     # refused before the reference ran
 
 
 def test_observed_order_is_the_log_log_slope_of_the_valid_points():
@@ -74,13 +68,14 @@ def test_observed_order_is_the_log_log_slope_of_the_valid_points():
 
 def test_the_energy_algorithms_nominal_step_sets_its_steps_and_tolerance():
     config = algorithm_for("energy", 2e-3)
-    assert ENERGY_MAX_STEPS == 2                          # README, CLI help: the largest step is twice the nominal
+    # README, CLI help: the first step is the nominal one, the largest twice it
     assert config.step_size == 2e-3 and config.max_step_size == pytest.approx(4e-3)
     assert energy_tolerance(1e-3) == pytest.approx(1e-5)  # README, CLI help: 1e-5 at 1 ms ...
     assert config.abs_tolerance == config.rel_tolerance == pytest.approx(4e-5)   # ... times (h / 1 ms)^2
     assert algorithm_for("energy", 2e-3, 3e-6).abs_tolerance == 3e-6
 
 
+@pytest.mark.slow
 def test_energy_steps_halve_with_the_nominal_step_and_x_converges_at_first_order(tmp_path):
     # the start of Case 2's move (0.3 s); the whole study (1.2 s, every algorithm) is `softroll convergence`
     config = RollConfig(stop_time=0.3, snapshot_times=(0.0,), frame_interval=0)
@@ -98,6 +93,7 @@ def test_energy_steps_halve_with_the_nominal_step_and_x_converges_at_first_order
     assert paths["png"].stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
     out, target = tmp_path / "study", tmp_path / "study.json"
     assert main(["convergence", "--algorithms", "gauss-seidel,energy", "--steps", "2e-3,1e-3", "--stop-time", "0.05",
@@ -112,12 +108,19 @@ def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
     assert all((out / name).stat().st_size > 0 for name in ("convergence.png", "convergence.md", "convergence.json"))
 
 
+@pytest.mark.slow
 def test_convergence_exits_1_when_an_algorithm_has_no_stable_runs_to_fit(tmp_path, capsys):
-    # Jacobi goes unstable from 2 ms on (README): the study reports the runs, and draws them, but has no order
+    # Jacobi goes unstable from 2 ms on (README): the study reports the runs, and draws them, but has no order.
+    # At 4 ms the diverging disc sinks past the small-strain range of the layer, which refuses the step
+    # (softlayer.dynamics.IndentationError): a failed run, a data point of the study like the unstable one
+    target = tmp_path / "study.json"
     assert main(["convergence", "--algorithms", "jacobi", "--steps", "4e-3,3e-3", "--stop-time", "0.3",
-                 "--out", str(tmp_path), "--quiet"]) == 1
+                 "--out", str(tmp_path), "--json", str(target), "--quiet"]) == 1
     captured = capsys.readouterr()
-    assert "| jacobi unstable | 4 ms |" in captured.out and "| jacobi unstable | 3 ms |" in captured.out
+    assert "| jacobi failed | 4 ms |" in captured.out and "| jacobi unstable | 3 ms |" in captured.out
+    failed, unstable = json.loads(target.read_text())["runs"]
+    assert failed["failed"].startswith("FmuCallError") and "IndentationError" in failed["failed"]
+    assert failed["unstable"] and unstable["unstable"] and unstable["failed"] is None
     assert "no observed order for jacobi (fewer than two stable runs)" in captured.err
     assert (tmp_path / "convergence.png").stat().st_size > 0
 
@@ -134,6 +137,7 @@ def test_convergence_bad_input_exits_2(argv, message, tmp_path, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_demo_writes_the_report_folder_and_prints_the_summary(tmp_path, capsys):
     out = tmp_path / "report"
     assert main(["demo", "--out", str(out), "--quiet"]) == 0

@@ -1,31 +1,26 @@
 """Case 2 co-simulated from the three FMUs (the master and libcosim) against the monolithic reference.
 
-The reference (``cosim.reference``, one implicit BDF2 scheme for layer, disc and controller) is independent of
+The reference (``softroll.monolithic``, one implicit BDF2 scheme for layer, disc and controller) is independent of
 the master and of the FMU coupling; the co-simulation errors are checked against the issue's targets on a
 short run (0.8 s: the disc accelerates to its top speed, 0.22 m/s, and passes six of the Fig. 7 snapshots).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from build_fmu import build_all
 from cosim import CausalityError, System
-from cosim.compare import ERROR_KEYS, cached_reference, compare
-from cosim.cosim_roll import run_cosim, run_libcosim
-from cosim.roll import RollResult, Snapshot
-from cosim.scenarios import RollConfig
-from fmus.oscillators import fmus  # noqa: F401  (fixture: the test FMUs, KinematicNode among them)
+from softroll.cache import cached_reference
+from softroll.compare import ERROR_KEYS, compare
+from softroll.results import CosimStats, RollResult, Snapshot
+from softroll.run_cosim import run_cosim
+from softroll.run_libcosim import run_libcosim
+from softroll.scenarios import RollConfig
 
 SHORT = RollConfig(stop_time=0.8)
 TARGETS = {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_force_rel": 0.05}
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("softroll_fmu")
-    build_all(out, log=None)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +50,13 @@ def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
     assert result.engine == "cosim" and set(result.series) >= set(reference.series)
     assert [s.t for s in result.snapshots] == [s.t for s in reference.snapshots] == [0.0, 0.3652, 0.4441, 0.5017,
                                                                                       0.5665, 0.6451, 0.7473]
-    extra = result.extra
-    assert extra["algorithm"] == "jacobi" and extra["rejected_steps"] == 0
-    assert extra["macro_steps"] == len(extra["step_sizes"]) == len(result.series["t"]) - 1
-    assert np.sum(extra["step_sizes"]) == pytest.approx(SHORT.stop_time, abs=1e-12)
+    stats = result.cosim
+    assert isinstance(stats, CosimStats) and result.algorithm == stats.algorithm == "jacobi"
+    assert stats.rejected_steps == 0
+    assert stats.macro_steps == result.steps == len(stats.step_sizes) == len(result.series["t"]) - 1
+    assert np.sum(stats.step_sizes) == pytest.approx(SHORT.stop_time, abs=1e-12)
     assert {0.3652, 0.5665} <= set(result.series["t"])           # the master landed on the snapshot times
-    assert [b["name"] for b in extra["bonds"]] == ["contact_x", "contact_y", "contact_rz", "actuator"]
+    assert [b.name for b in stats.bonds] == ["contact_x", "contact_y", "contact_rz", "actuator"]
     nodes = result.series["contact_nodes"]                       # an Integer FMU output, recorded every step
     assert np.array_equal(nodes, np.round(nodes)) and nodes[0] == reference.series["contact_nodes"][0] >= 5
     errors = compare(result, reference)
@@ -68,6 +64,7 @@ def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
         assert errors[key] <= limit, (key, errors)
 
 
+@pytest.mark.slow
 def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, reference):
     # libcosim's fixed-step algorithm from the written OspSystemStructure.xml (BaseStepSize 1 ms), 0.8 s;
     # the master's Jacobi is libcosim's algorithm, so without snapshot landings both agree to the last bit
@@ -80,7 +77,7 @@ def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, re
         np.testing.assert_allclose(ours.series[name], lib.series[name], rtol=0, atol=1e-12, err_msg=name)
 
 
-def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):  # noqa: F811
+def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):
     # No contact compliance: the disc's velocity imposed straight on kinematically driven layer nodes, whose
     # velocity is fed back to the disc. Both ends of the bond impose flow: the derivative causality that the
     # paper removes with the penalty interface. It is refused before any FMU is loaded, and the message says
@@ -105,7 +102,7 @@ def _hand_made(t, x, y, theta, L, p, fn_list, config) -> RollResult:
               "sinkage": config.layer.thickness + config.disc.radius - y}
     zeros = np.zeros(3)
     snaps = [Snapshot(ts, zeros, zeros, zeros, np.asarray(fn, float), zeros, zeros) for ts, fn in fn_list]
-    return RollResult(config=config, series=series, snapshots=snaps, frames=[], energy={}, wall_s=0.0, steps=len(t))
+    return RollResult(config=config, series=series, snapshots=snaps, frames=[], energy=None, wall_s=0.0, steps=len(t))
 
 
 def test_compare_against_hand_made_series():
@@ -134,11 +131,15 @@ def test_reference_cache_reloads_the_same_run(tmp_path):
     config = RollConfig(stop_time=0.02, snapshot_times=(0.01,))
     first = cached_reference(config, tmp_path)
     again = cached_reference(config, tmp_path)
-    assert first.extra["cached"] is False and again.extra["cached"] is True
+    assert first.cached is False and again.cached is True
+    assert again.cache_file == first.cache_file and again.cache_file.startswith(str(tmp_path))
     for name, values in first.series.items():
         np.testing.assert_array_equal(again.series[name], values, err_msg=name)
     np.testing.assert_array_equal(again.snapshots[0].Fn, first.snapshots[0].Fn)
-    assert again.energy == pytest.approx(first.energy)
+    assert again.snapshots[0].t_ns == first.snapshots[0].t_ns == 10_000_000
+    energy, reloaded = dataclasses.asdict(first.energy), dataclasses.asdict(again.energy)
+    assert reloaded.pop("dissipated_by") == pytest.approx(energy.pop("dissipated_by"))
+    assert reloaded == pytest.approx(energy)
     other = cached_reference(RollConfig(stop_time=0.02, snapshot_times=(0.01,), kp=4000.0), tmp_path)
-    assert other.extra["cached"] is False                          # another parameter, another entry
+    assert other.cached is False                                   # another parameter, another entry
     assert len(list(tmp_path.glob("reference_*.npz"))) == 2

@@ -5,11 +5,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from cosim.roll import run_reference
-from cosim.scenarios import RollConfig, SettleConfig
-from cosim.settle import run_settle
+from softroll.run_reference import run_reference
+from softroll.scenarios import RollConfig, SettleConfig
+from softroll.settle import run_settle
 
-BASE = RollConfig(snapshot_times=())
+BASE = RollConfig(snapshot_times=())          # Case 2, 2 s: the tests that run it all are marked slow
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +22,7 @@ def roll_half_step():
     return run_reference(replace(BASE, step=BASE.step / 2))
 
 
+@pytest.mark.slow
 def test_rolls_clockwise_without_gross_slip(roll):
     s = roll.series
     moving = s["vx"] > 0.05 * s["vx"].max()
@@ -39,6 +40,7 @@ def test_frictionless_disc_slides_without_turning():
     assert np.abs(s["theta"]).max() < 1e-9 and np.abs(s["omega"]).max() < 1e-7
 
 
+@pytest.mark.slow
 def test_tracking_error_stays_bounded(roll):
     s = roll.series
     error = np.abs(s["x_d"] - s["x"])
@@ -54,14 +56,16 @@ def test_no_transient_from_static_equilibrium():
     assert np.abs(s["F_y"] - BASE.disc.weight).max() < 1e-6 * BASE.disc.weight
 
 
+@pytest.mark.slow                       # 1 s settle runs, 1000 monolithic steps each
 @pytest.mark.parametrize("weight", [9.81, 98.1])
 def test_settling_matches_static_solver(weight):
     result = run_settle(SettleConfig(weight=weight, duration=1.0))
-    assert abs(result["rel_diff"]) < 0.01
-    s = result["series"]
+    assert abs(result.rel_diff) < 0.01
+    s = result.series
     assert s["max_deformation"].max() > 1.2 * s["max_deformation"][-1]     # it did fall and overshoot
 
 
+@pytest.mark.slow
 def test_halving_the_step_changes_little(roll, roll_half_step):
     a, b = roll.series, roll_half_step.series
     t = a["t"]
@@ -71,13 +75,14 @@ def test_halving_the_step_changes_little(roll, roll_half_step):
     assert diff["L_z"] < 1e-3 * np.abs(a["L_z"]).max()
 
 
+@pytest.mark.slow
 def test_energy_account_closes(roll, roll_half_step):
     for run in (roll, roll_half_step):
         e = run.energy
-        assert e["dissipated_material_J"] > 0 and e["dissipated_friction_J"] >= 0
-        assert abs(e["residual_rel"]) <= 0.01
+        assert e.dissipated_by["material_J"] > 0 and e.dissipated_by["friction_J"] >= 0
+        assert abs(e.residual_rel) <= 0.01
     # the residual is integration error: it shrinks with the step
-    assert abs(roll_half_step.energy["residual_J"]) < abs(roll.energy["residual_J"])
+    assert abs(roll_half_step.energy.residual_J) < abs(roll.energy.residual_J)
 
 
 def test_invalid_roll_configuration_is_refused():

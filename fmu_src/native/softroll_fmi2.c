@@ -1,0 +1,987 @@
+/*
+ * softroll_fmi2.c - FMI 2.0 co-simulation binary for softroll's pythonfmu slaves.
+ *
+ * Replaces pythonfmu 0.7.0's binaries/linux64/<modelIdentifier>.so and keeps its Python slave API: the
+ * Fmi2Slave subclass of the module named in resources/slavemodule.txt, created with the keyword arguments
+ * instance_name, resources, logger, visible, and called through the same methods. Differences:
+ *
+ *  - No link to libpython, no LD_PRELOAD: the Python C API (stable ABI only, PyObject opaque, no Python
+ *    headers) is resolved with dlsym, from the process if it has Python already (a Python host, another
+ *    FMU), else from the libpython recorded in resources/softroll_python.txt (SOFTROLL_LIBPYTHON).
+ *  - One interpreter per process, shared by all FMUs in it. Started here when the process has none, with
+ *    the recorded PYTHONHOME (for the initialisation only) and site-packages; never finalised: there is
+ *    no destructor and no exit handler, and Python holds no pointer into this library (pinned anyway).
+ *  - A Python exception is logged (type, message, innermost frame) and returned as fmi2Error; a NULL
+ *    argument or a call on an instance whose re-creation failed returns fmi2Error.
+ *
+ * Build: cc -O2 -shared -fPIC -fvisibility=hidden -pthread -o <modelIdentifier>.so softroll_fmi2.c -ldl
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+#include <unistd.h>
+
+#ifndef SOFTROLL_MODEL_IDENTIFIER
+#define SOFTROLL_MODEL_IDENTIFIER "softroll"
+#endif
+#define RUNTIME_FILE "softroll_python.txt"
+#define EXPORT __attribute__((visibility("default")))
+
+/* ------------------------------------------------------------------ FMI 2.0 types (fmi2TypesPlatform.h) */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef const char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+/* ------------------------------------------------------------------ Python C API, resolved at run time */
+typedef struct _object PyObject;        /* opaque: only pointers are passed around */
+typedef ssize_t Py_ssize_t;
+#define Py_file_input 257
+
+#define PY_API(X)                                                                           \
+    X(int, Py_IsInitialized, (void))                                                        \
+    X(void, Py_InitializeEx, (int))                                                         \
+    X(void *, PyEval_SaveThread, (void))                                                    \
+    X(int, PyGILState_Ensure, (void))                                                       \
+    X(void, PyGILState_Release, (int))                                                      \
+    X(void, Py_IncRef, (PyObject *))                                                        \
+    X(void, Py_DecRef, (PyObject *))                                                        \
+    X(PyObject *, Py_BuildValue, (const char *, ...))                                       \
+    X(PyObject *, Py_CompileString, (const char *, const char *, int))                      \
+    X(PyObject *, PyEval_EvalCode, (PyObject *, PyObject *, PyObject *))                    \
+    X(PyObject *, PyEval_GetBuiltins, (void))                                               \
+    X(PyObject *, PyModule_New, (const char *))                                             \
+    X(PyObject *, PyModule_GetDict, (PyObject *))                                           \
+    X(int, PyDict_SetItemString, (PyObject *, const char *, PyObject *))                    \
+    X(PyObject *, PyObject_GetAttrString, (PyObject *, const char *))                       \
+    X(PyObject *, PyObject_Call, (PyObject *, PyObject *, PyObject *))                      \
+    X(PyObject *, PyObject_CallObject, (PyObject *, PyObject *))                            \
+    X(int, PyObject_IsTrue, (PyObject *))                                                   \
+    X(void, PyErr_Fetch, (PyObject **, PyObject **, PyObject **))                           \
+    X(void, PyErr_Restore, (PyObject *, PyObject *, PyObject *))                            \
+    X(void, PyErr_NormalizeException, (PyObject **, PyObject **, PyObject **))              \
+    X(void, PyErr_Clear, (void))                                                            \
+    X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t))                    \
+    X(char *, PyBytes_AsString, (PyObject *))                                               \
+    X(Py_ssize_t, PyBytes_Size, (PyObject *))
+
+#define PY_FIELD(ret, name, args) ret (*name) args;
+static struct { PY_API(PY_FIELD) } py;
+
+/* Python side of the loader: sys.path, the slave class, values and log records as packed bytes. */
+static const char HELPER[] =
+    "import importlib, os, struct, sys, traceback\n"
+    "CODES = {'real': 'd', 'integer': 'i', 'boolean': 'i'}\n"
+    "def enc(text):\n"
+    "    return str(text).replace(chr(0), ' ').encode('utf-8', 'replace') + bytes(1)\n"
+    "def start(resources, paths, version, own):\n"      /* own: Python was started by this loader */
+    "    here = '%d.%d' % sys.version_info[:2]\n"
+    "    site = [i for i, p in enumerate(sys.path) if own and ('site-packages' in p or 'dist-packages' in p)]\n"
+    "    at = site[0] if site else len(sys.path)\n"   /* the recorded packages before the interpreter's own */
+    "    for p in paths.split('\\n') if version in ('', here) else ():\n"
+    "        if p and p not in sys.path:\n"
+    "            sys.path.insert(at, p)\n"
+    "            at += 1\n"
+    "    if resources not in sys.path:\n"
+    "        sys.path.insert(0, resources)\n"
+    "    if version in ('', here):\n"
+    "        return b''\n"
+    "    return enc('this process runs Python %s, the FMU was built with Python %s: its site-packages '\n"
+    "               'are not added to sys.path' % (here, version))\n"
+    "def slave_class(resources):\n"
+    "    with open(os.path.join(resources, 'slavemodule.txt'), encoding='utf-8') as f:\n"
+    "        module = importlib.import_module(f.readline().strip())\n"
+    "    best, depth = None, 0\n"                           /* deepest Fmi2Slave in the MRO, as pythonfmu */
+    "    for obj in list(vars(module).values()):\n"
+    "        for i, base in enumerate(obj.__mro__ if isinstance(obj, type) else ()):\n"
+    "            if i > depth and base.__name__ == 'Fmi2Slave':\n"
+    "                best, depth = obj, i\n"
+    "    if best is None:\n"
+    "        raise TypeError('module %s defines no subclass of Fmi2Slave' % module.__name__)\n"
+    "    return best\n"
+    "def drain(queue):\n"                                  /* records: status digit, category\\0, msg\\0 */
+    "    if not isinstance(queue, list):\n"
+    "        return b''\n"
+    "    n = len(queue)\n"
+    "    out = [b'%d' % min(max(int(m.status), 0), 4) + enc(m.category or '') + enc(m.msg) for m in queue[:n]]\n"
+    "    del queue[:n]\n"
+    "    return b''.join(out)\n"
+    "def refs(vrs):\n"
+    "    return list(struct.unpack('=%dI' % (len(vrs) // 4), vrs))\n"
+    "def set_values(slave, kind, vrs, data):\n"
+    "    if kind == 'string':\n"
+    "        values = [s.decode('utf-8') for s in data.split(bytes(1))[:-1]]\n"
+    "    else:\n"
+    "        values = list(struct.unpack('=%d%s' % (len(vrs) // 4, CODES[kind]), data))\n"
+    "    if kind == 'boolean':\n"
+    "        values = [v != 0 for v in values]\n"
+    "    getattr(slave, 'set_' + kind)(refs(vrs), values)\n"
+    "def get_values(slave, kind, vrs):\n"
+    "    values = list(getattr(slave, 'get_' + kind)(refs(vrs)))\n"
+    "    if len(values) != len(vrs) // 4:\n"
+    "        raise ValueError('get_%s returned %d values for %d value references'\n"
+    "                         % (kind, len(values), len(vrs) // 4))\n"
+    "    if kind == 'string':\n"
+    "        return b''.join(enc(v) for v in values)\n"
+    "    if kind == 'boolean':\n"
+    "        values = [1 if v else 0 for v in values]\n"
+    "    return struct.pack('=%d%s' % (len(values), CODES[kind]), *values)\n"
+    "def describe(exc, tb):\n"
+    "    text = ' '.join(line.strip() for line in traceback.format_exception_only(type(exc), exc))\n"
+    "    frames = traceback.extract_tb(tb) if tb is not None else []\n"
+    "    if frames:\n"
+    "        text += ' (%s:%s in %s)' % (os.path.basename(frames[-1].filename), frames[-1].lineno,\n"
+    "                                    frames[-1].name)\n"
+    "    return enc(text)\n"
+    "def restore_env(name, value):\n"                      /* os.environ still holds our PYTHONHOME */
+    "    if value is None:\n"
+    "        os.environ.pop(name, None)\n"
+    "    else:\n"
+    "        os.environ[name] = value\n";
+
+static PyObject *helper;                /* module object running HELPER (not in sys.modules) */
+static int own_python;                  /* this copy of the library initialised the interpreter */
+static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
+
+/* ------------------------------------------------------------------ instance */
+typedef struct {
+    char *name, *resources;             /* instance name, resources folder (decoded URI) */
+    fmi2CallbackFunctions cb;
+    int visible, logging_on;
+    char **categories;                  /* fmi2SetDebugLogging filter; none: all categories */
+    size_t ncategories;
+    PyObject *cls, *slave, *queue;      /* slave class, instance (NULL if its re-creation failed), log queue */
+    PyObject *strings;                  /* keeps the last fmi2GetString values alive */
+    double last_time;                   /* fmi2LastSuccessfulTime */
+    int wants_to_terminate;             /* fmi2Terminated: do_step returned False */
+} Comp;
+
+typedef struct {                        /* resources/softroll_python.txt, environment overrides applied */
+    char libpython[4096], home[4096], version[32], paths[16384];   /* paths: one per line */
+} Runtime;
+
+static const char *category_of(fmi2Status s)
+{
+    static const char *names[] = {"logAll", "logStatusWarning", "logStatusDiscard", "logStatusError",
+                                  "logStatusFatal", "logAll"};
+    return names[(unsigned)s < 6 ? s : 0];
+}
+
+/* Send one message to the host's logger: errors always, the rest only with debug logging on for it. */
+static void emit(const Comp *m, fmi2Status status, const char *category, const char *message)
+{
+    size_t i, n = 0, k = 0;
+    char *text;
+    int wanted = m->logging_on && m->ncategories == 0;
+    for (i = 0; m->logging_on && i < m->ncategories && !wanted; i++)
+        wanted = strcmp(m->categories[i], category ? category : "") == 0;
+    if (!m->cb.logger || (status < fmi2Error && !wanted))
+        return;
+    for (i = 0; message[i]; i++)        /* the logger takes a printf format: escape '%' */
+        n += message[i] == '%' ? 2 : 1;
+    if (!(text = malloc(n + 1)))
+        return;
+    for (i = 0; message[i]; i++)
+        if ((text[k++] = message[i]) == '%')
+            text[k++] = '%';
+    text[k] = '\0';
+    m->cb.logger(m->cb.componentEnvironment, m->name, status, category, text);
+    free(text);
+}
+
+static fmi2Status say(const Comp *m, fmi2Status status, const char *format, ...)
+{
+    char text[2048];
+    va_list ap;
+    va_start(ap, format);
+    vsnprintf(text, sizeof text, format, ap);
+    va_end(ap);
+    emit(m, status, category_of(status), text);
+    return status;
+}
+
+/* ------------------------------------------------------------------ Python calls (GIL held) */
+static PyObject *none(void) { return py.Py_BuildValue(""); }
+
+static PyObject *bytes(const void *data, size_t size)
+{
+    return py.PyBytes_FromStringAndSize((const char *)data, (Py_ssize_t)size);
+}
+
+/* obj.name(*args); steals args (NULL after a failed Py_BuildValue: the error propagates). */
+static PyObject *call(PyObject *obj, const char *name, PyObject *args)
+{
+    PyObject *f = args ? py.PyObject_GetAttrString(obj, name) : NULL;
+    PyObject *result = f ? py.PyObject_CallObject(f, args) : NULL;
+    py.Py_DecRef(f);
+    py.Py_DecRef(args);
+    return result;
+}
+
+/* Log the pending Python exception as the failure of `what`; fmi2Error. */
+static fmi2Status report(const Comp *m, const char *what)
+{
+    PyObject *type, *value, *tb, *text;
+    py.PyErr_Fetch(&type, &value, &tb);
+    py.PyErr_NormalizeException(&type, &value, &tb);
+    text = value ? call(helper, "describe", py.Py_BuildValue("(ON)", value, tb ? (py.Py_IncRef(tb), tb) : none()))
+                 : NULL;
+    say(m, fmi2Error, "%s: %s", what, text ? py.PyBytes_AsString(text) : "unknown Python error");
+    if (!text)
+        py.PyErr_Clear();
+    py.Py_DecRef(text);
+    py.Py_DecRef(type);
+    py.Py_DecRef(value);
+    py.Py_DecRef(tb);
+    return fmi2Error;
+}
+
+/* Forward the slave's queued LogMsg records to the logger and empty the queue. */
+static void forward_log(const Comp *m)
+{
+    PyObject *blob = m->queue ? call(helper, "drain", py.Py_BuildValue("(O)", m->queue)) : NULL;
+    const char *p = blob ? py.PyBytes_AsString(blob) : NULL, *end;
+    if (!p) {
+        if (m->queue)
+            report(m, "reading the slave's log queue");
+        py.Py_DecRef(blob);
+        return;
+    }
+    for (end = p + py.PyBytes_Size(blob); p < end;) {
+        const char *category = p + 1, *message = category + strlen(category) + 1;
+        emit(m, (fmi2Status)(p[0] - '0'), *category ? category : NULL, message);
+        p = message + strlen(message) + 1;
+    }
+    py.Py_DecRef(blob);
+}
+
+/* End of a slave call: forward its log, then its exception if it raised (result NULL). The result goes
+ * to *out (a new reference) or is released. */
+static fmi2Status finish(const Comp *m, const char *what, PyObject *result, PyObject **out)
+{
+    PyObject *type, *value, *tb;
+    if (!result) {
+        py.PyErr_Fetch(&type, &value, &tb);
+        forward_log(m);
+        py.PyErr_Restore(type, value, tb);
+        return report(m, what);
+    }
+    forward_log(m);
+    if (out)
+        *out = result;
+    else
+        py.Py_DecRef(result);
+    return fmi2OK;
+}
+
+/* Take the GIL for a call on the slave of c; NULL (GIL not taken) if there is none. */
+static Comp *enter(fmi2Component c, int *gil)
+{
+    Comp *m = c;
+    if (!m)
+        return NULL;
+    *gil = py.PyGILState_Ensure();
+    if (m->slave)
+        return m;
+    say(m, fmi2Error, "no slave instance: its re-creation in fmi2Reset failed");
+    py.PyGILState_Release(*gil);
+    return NULL;
+}
+
+/* ------------------------------------------------------------------ starting Python (once per process) */
+static void read_runtime(const char *resources, Runtime *rt)
+{
+    char path[4200], line[8192], *value;
+    const char *env;
+    FILE *f;
+    memset(rt, 0, sizeof *rt);
+    snprintf(path, sizeof path, "%s/%s", resources, RUNTIME_FILE);
+    if ((f = fopen(path, "r"))) {
+        while (fgets(line, sizeof line, f)) {
+            if (line[0] == '#' || !(value = strchr(line, '=')))
+                continue;
+            *value++ = '\0';
+            value[strcspn(value, "\r\n")] = '\0';
+            if (!strcmp(line, "libpython"))
+                snprintf(rt->libpython, sizeof rt->libpython, "%s", value);
+            else if (!strcmp(line, "home"))
+                snprintf(rt->home, sizeof rt->home, "%s", value);
+            else if (!strcmp(line, "version"))
+                snprintf(rt->version, sizeof rt->version, "%s", value);
+            else if (!strcmp(line, "path") && strlen(rt->paths) + strlen(value) + 2 < sizeof rt->paths)
+                strcat(strcat(rt->paths, value), "\n");
+        }
+        fclose(f);
+    }
+    if ((env = getenv("SOFTROLL_LIBPYTHON")))
+        snprintf(rt->libpython, sizeof rt->libpython, "%s", env);
+    if ((env = getenv("SOFTROLL_PYTHONHOME")))
+        snprintf(rt->home, sizeof rt->home, "%s", env);
+    if ((env = getenv("SOFTROLL_PYTHONPATH"))) {
+        char *p = rt->paths;
+        snprintf(rt->paths, sizeof rt->paths, "%s", env);
+        while ((p = strchr(p, ':')))
+            *p = '\n';
+    }
+}
+
+/* Resolve the API: from the process's Python if any (pinned: never unloaded), else dlopen libpython. */
+static int load_api(const char *libpython, char *err, size_t n)
+{
+    void *lib = RTLD_DEFAULT, *probe = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    Dl_info info;
+    if (probe) {
+        if (dladdr(probe, &info) && info.dli_fname)
+            dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    } else if (!*libpython) {
+        snprintf(err, n, "no Python in this process and no libpython recorded in resources/" RUNTIME_FILE
+                 "; set SOFTROLL_LIBPYTHON");
+        return -1;
+    } else if (!(lib = dlopen(libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE))) {
+        snprintf(err, n, "cannot load libpython (set SOFTROLL_LIBPYTHON): %s", dlerror());
+        return -1;
+    }
+#define PY_RESOLVE(ret, name, args)                                                         \
+    if (!(*(void **)&py.name = dlsym(lib, #name))) {                                        \
+        snprintf(err, n, "%s has no %s: not a CPython 3 library", probe ? "this process" : libpython, #name); \
+        return -1;                                                                          \
+    }
+    PY_API(PY_RESOLVE)
+    return 0;
+}
+
+static int load_helper(char *err, size_t n)
+{
+    PyObject *code = py.Py_CompileString(HELPER, "<softroll_fmi2>", Py_file_input), *result = NULL;
+    PyObject *module = code ? py.PyModule_New("softroll_fmi2") : NULL;
+    PyObject *globals = module ? py.PyModule_GetDict(module) : NULL, *builtins = py.PyEval_GetBuiltins();
+    if (globals && builtins && py.PyDict_SetItemString(globals, "__builtins__", builtins) == 0)
+        result = py.PyEval_EvalCode(code, globals, globals);
+    py.Py_DecRef(code);
+    py.Py_DecRef(result);
+    if (!result) {
+        py.PyErr_Clear();
+        py.Py_DecRef(module);
+        snprintf(err, n, "the loader's Python helper code failed to run");
+        return -1;
+    }
+    helper = module;
+    return 0;
+}
+
+/* Initialise Python with PYTHONHOME set for the initialisation only; leaves the GIL released. */
+static int initialize(const Runtime *rt, char *err, size_t n)
+{
+    char check[4200], *saved = getenv("PYTHONHOME") ? strdup(getenv("PYTHONHOME")) : NULL;
+    int rc;
+    snprintf(check, sizeof check, "%.*s/lib/python%s/encodings/__init__.py", (int)strcspn(rt->home, ":"),
+             rt->home, rt->version);
+    if (*rt->home && *rt->version && access(check, R_OK) != 0) {   /* Py_Initialize would abort() */
+        snprintf(err, n, "PYTHONHOME %s has no Python %s standard library (set SOFTROLL_PYTHONHOME)", rt->home,
+                 rt->version);
+        free(saved);
+        return -1;
+    }
+    if (*rt->home)
+        setenv("PYTHONHOME", rt->home, 1);
+    py.Py_InitializeEx(0);              /* 0: the host keeps its signal handlers */
+    own_python = 1;
+    if (saved)
+        setenv("PYTHONHOME", saved, 1);
+    else
+        unsetenv("PYTHONHOME");
+    rc = load_helper(err, n);
+    if (rc == 0)
+        py.Py_DecRef(call(helper, "restore_env", py.Py_BuildValue("(sz)", "PYTHONHOME", saved)));
+    py.PyErr_Clear();
+    py.PyEval_SaveThread();             /* every FMI call takes the GIL with PyGILState_Ensure */
+    free(saved);
+    return rc;
+}
+
+static int start_python(const Comp *m, const Runtime *rt)
+{
+    static int started;                 /* per copy of this library; the interpreter is per process */
+    char err[4400] = "";
+    Dl_info self;
+    int rc = 0, gil;
+    pthread_mutex_lock(&start_lock);
+    if (!started) {
+        rc = load_api(rt->libpython, err, sizeof err);
+        if (rc == 0 && !py.Py_IsInitialized()) {
+            rc = initialize(rt, err, sizeof err);
+        } else if (rc == 0) {
+            gil = py.PyGILState_Ensure();
+            rc = load_helper(err, sizeof err);
+            py.PyGILState_Release(gil);
+        }
+        /* pin this library: a dlclose by the host must not unmap code while the interpreter lives on */
+        if ((started = rc == 0) && dladdr(&helper, &self) && self.dli_fname)
+            dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    }
+    pthread_mutex_unlock(&start_lock);
+    if (rc != 0)
+        say(m, fmi2Error, SOFTROLL_MODEL_IDENTIFIER ": cannot start Python: %s", err);
+    return rc;
+}
+
+/* (Re-)create the slave as pythonfmu does: cls(instance_name=, resources=, logger=, visible=). */
+static fmi2Status new_slave(Comp *m)
+{
+    PyObject *args = py.Py_BuildValue("()"), *kwargs = py.Py_BuildValue(
+        "{sssssnsi}", "instance_name", m->name, "resources", m->resources, "logger", (Py_ssize_t)(intptr_t)m,
+        "visible", m->visible);
+    forward_log(m);                     /* what the old instance still queued */
+    py.Py_DecRef(m->queue);
+    py.Py_DecRef(m->slave);
+    m->queue = NULL;
+    m->slave = args && kwargs ? py.PyObject_Call(m->cls, args, kwargs) : NULL;
+    py.Py_DecRef(args);
+    py.Py_DecRef(kwargs);
+    if (m->slave)
+        m->queue = call(m->slave, "_get_log_queue", py.Py_BuildValue("()"));
+    if (!m->queue) {
+        report(m, "creating the slave instance");
+        py.Py_DecRef(m->slave);
+        m->slave = NULL;
+        return fmi2Error;
+    }
+    forward_log(m);
+    return fmi2OK;
+}
+
+static void free_comp(Comp *m)
+{
+    size_t i;
+    if (m->cls || m->slave || m->strings) {
+        int gil = py.PyGILState_Ensure();
+        forward_log(m);
+        py.Py_DecRef(m->strings);
+        py.Py_DecRef(m->queue);
+        py.Py_DecRef(m->slave);
+        py.Py_DecRef(m->cls);
+        py.PyGILState_Release(gil);
+    }
+    for (i = 0; i < m->ncategories; i++)
+        free(m->categories[i]);
+    free(m->categories);
+    free(m->name);
+    free(m->resources);
+    free(m);
+}
+
+static int hex(char ch)
+{
+    return ch >= '0' && ch <= '9' ? ch - '0' : (ch | 32) >= 'a' && (ch | 32) <= 'f' ? (ch | 32) - 'a' + 10 : -1;
+}
+
+/* file:///a%20b, file:/a%20b, file://localhost/a%20b -> /a b; anything else is taken as a path. */
+static char *uri_to_path(const char *uri)
+{
+    const char *p = uri;
+    char *path = malloc(strlen(uri) + 1), *o = path;
+    int is_uri = strncmp(p, "file:", 5) == 0;
+    if (!path)
+        return NULL;
+    if (is_uri) {
+        p += 5;
+        if (strncmp(p, "//", 2) == 0)
+            p += strncmp(p + 2, "localhost/", 10) == 0 ? 11 : 2;
+    }
+    for (; *p; p++) {
+        if (is_uri && p[0] == '%' && hex(p[1]) >= 0 && hex(p[2]) >= 0) {
+            *o++ = (char)(hex(p[1]) * 16 + hex(p[2]));
+            p += 2;
+        } else {
+            *o++ = *p;
+        }
+    }
+    *o = '\0';
+    while (o > path + 1 && o[-1] == '/')
+        *--o = '\0';
+    return path;
+}
+
+/* ------------------------------------------------------------------ FMI 2.0 functions */
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Comp *m = functions ? calloc(1, sizeof *m) : NULL;
+    Runtime *rt = NULL;
+    int gil;
+    (void)fmuGUID;                      /* not checked, as by pythonfmu */
+    if (!m)
+        return NULL;
+    m->cb = *functions;
+    m->name = strdup(instanceName ? instanceName : "");
+    m->visible = visible != 0;
+    m->logging_on = loggingOn != 0;
+    m->last_time = NAN;
+    if (!m->name || !instanceName || !fmuResourceLocation || fmuType != fmi2CoSimulation) {
+        if (m->name)
+            say(m, fmi2Error, "fmi2Instantiate: needs an instance name, a resource location and fmi2CoSimulation");
+        goto fail;
+    }
+    if (!(m->resources = uri_to_path(fmuResourceLocation)) || !(rt = malloc(sizeof *rt)))
+        goto fail;
+    read_runtime(m->resources, rt);
+    if (start_python(m, rt) != 0)
+        goto fail;
+    gil = py.PyGILState_Ensure();
+    {
+        PyObject *warning = call(helper, "start", py.Py_BuildValue("(sssi)", m->resources, rt->paths, rt->version,
+                                                                   own_python));
+        if (!warning)
+            report(m, "fmi2Instantiate: setting up sys.path");
+        else if (*py.PyBytes_AsString(warning))
+            say(m, fmi2Warning, "%s", py.PyBytes_AsString(warning));
+        py.Py_DecRef(warning);
+        if (warning && !(m->cls = call(helper, "slave_class", py.Py_BuildValue("(s)", m->resources))))
+            report(m, "fmi2Instantiate: finding the slave class (resources/slavemodule.txt)");
+    }
+    if (m->cls)
+        new_slave(m);
+    py.PyGILState_Release(gil);
+    if (!m->slave)
+        goto fail;
+    free(rt);
+    return m;
+fail:
+    free(rt);
+    free_comp(m);
+    return NULL;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    if (c)
+        free_comp(c);                   /* Python stays initialised: other FMUs may use it */
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                                      const fmi2String categories[])
+{
+    Comp *m = c;
+    size_t i;
+    if (!m || (nCategories && !categories))
+        return fmi2Error;
+    for (i = 0; i < m->ncategories; i++)
+        free(m->categories[i]);
+    free(m->categories);
+    m->ncategories = 0;
+    m->logging_on = loggingOn != 0;
+    if (!(m->categories = nCategories ? calloc(nCategories, sizeof *m->categories) : NULL) && nCategories)
+        return fmi2Error;
+    for (i = 0; i < nCategories; i++, m->ncategories++)
+        if (!(m->categories[i] = strdup(categories[i] ? categories[i] : "")))
+            return fmi2Error;
+    return fmi2OK;
+}
+
+/* slave.<name>() */
+static fmi2Status method(fmi2Component c, const char *name)
+{
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    s = finish(m, name, call(m->slave, name, py.Py_BuildValue("()")), NULL);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                                      fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    s = finish(m, "setup_experiment", call(m->slave, "setup_experiment", py.Py_BuildValue(
+        "(dNN)", startTime, py.Py_BuildValue(stopTimeDefined ? "d" : "", stopTime),
+        py.Py_BuildValue(toleranceDefined ? "d" : "", tolerance))), NULL);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return method(c, "enter_initialization_mode"); }
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return method(c, "exit_initialization_mode"); }
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) { return method(c, "terminate"); }
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Comp *m = c;
+    fmi2Status s;
+    int gil;
+    if (!m)
+        return fmi2Error;
+    gil = py.PyGILState_Ensure();
+    s = new_slave(m);                   /* pythonfmu: a new instance of the slave class */
+    m->last_time = NAN;
+    m->wants_to_terminate = 0;
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                             fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    double t = currentCommunicationPoint, h = communicationStepSize;
+    PyObject *result = NULL;
+    int gil, ok;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!m)
+        return fmi2Error;
+    s = finish(m, "do_step", call(m->slave, "do_step", py.Py_BuildValue("(dd)", t, h)), &result);
+    if (s == fmi2OK) {
+        ok = py.PyObject_IsTrue(result);
+        py.Py_DecRef(result);
+        if (ok < 0) {
+            s = report(m, "do_step");
+        } else if (ok) {
+            m->last_time = t + h;
+        } else {                        /* as pythonfmu: False is fmi2Discard */
+            m->last_time = t;
+            m->wants_to_terminate = 1;
+            s = say(m, fmi2Discard, "do_step(%g, %g) returned False", t, h);
+        }
+    }
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+/* ------------------------------------------------------------------ values */
+static fmi2Status set_values(fmi2Component c, const char *what, const char *kind, const fmi2ValueReference vr[],
+                             size_t nvr, const void *data, size_t size)
+{
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (nvr && (!vr || !data))
+        s = say(m, fmi2Error, "%s: NULL value reference or value array", what);
+    else
+        s = finish(m, what, call(helper, "set_values", py.Py_BuildValue(
+            "(OsNN)", m->slave, kind, bytes(vr, nvr * sizeof *vr), bytes(data, size))), NULL);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+/* Values packed by helper.get_values (strings: NUL-terminated, concatenated); GIL held by the caller. */
+static fmi2Status get_values(Comp *m, const char *what, const char *kind, const fmi2ValueReference vr[],
+                             size_t nvr, const void *out, PyObject **packed)
+{
+    if (nvr && (!vr || !out))
+        return say(m, fmi2Error, "%s: NULL value reference or value array", what);
+    return finish(m, what, call(helper, "get_values", py.Py_BuildValue(
+        "(OsN)", m->slave, kind, bytes(vr, nvr * sizeof *vr))), packed);
+}
+
+static fmi2Status get_array(fmi2Component c, const char *what, const char *kind, const fmi2ValueReference vr[],
+                            size_t nvr, void *value, size_t size)
+{
+    PyObject *packed = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if ((s = get_values(m, what, kind, vr, nvr, value, &packed)) == fmi2OK) {
+        if ((size_t)py.PyBytes_Size(packed) == size)
+            memcpy(value, py.PyBytes_AsString(packed), size);
+        else
+            s = say(m, fmi2Error, "%s: wrong size of the packed values", what);
+        py.Py_DecRef(packed);
+    }
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    return get_array(c, "fmi2GetReal", "real", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    return get_array(c, "fmi2GetInteger", "integer", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    return get_array(c, "fmi2GetBoolean", "boolean", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    PyObject *packed = NULL;
+    int gil;
+    size_t i;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if ((s = get_values(m, "fmi2GetString", "string", vr, nvr, value, &packed)) == fmi2OK) {
+        const char *p = py.PyBytes_AsString(packed);
+        py.Py_DecRef(m->strings);       /* the previous strings are no longer valid */
+        m->strings = packed;
+        for (i = 0; i < nvr; p += strlen(p) + 1)
+            value[i++] = p;
+    }
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    return set_values(c, "fmi2SetReal", "real", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                 const fmi2Integer value[])
+{
+    return set_values(c, "fmi2SetInteger", "integer", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                 const fmi2Boolean value[])
+{
+    return set_values(c, "fmi2SetBoolean", "boolean", vr, nvr, value, nvr * sizeof *value);
+}
+
+EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    size_t i, size = 0;
+    char *joined, *p;
+    fmi2Status s;
+    for (i = 0; value && i < nvr && value[i]; i++)
+        size += strlen(value[i]) + 1;
+    if (i < nvr)                        /* NULL array or a NULL string: refused (and logged) there */
+        return set_values(c, "fmi2SetString", "string", vr, nvr, NULL, 0);
+    if (!(p = joined = malloc(size + 1)))
+        return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        p = stpcpy(p, value[i]) + 1;
+    s = set_values(c, "fmi2SetString", "string", vr, nvr, joined, size);
+    free(joined);
+    return s;
+}
+
+/* ------------------------------------------------------------------ FMU state: the object _get_fmu_state returns */
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    PyObject *result = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (!state)
+        s = say(m, fmi2Error, "fmi2GetFMUstate: NULL state pointer");
+    else if ((s = finish(m, "_get_fmu_state", call(m->slave, "_get_fmu_state", py.Py_BuildValue("()")), &result))
+             == fmi2OK) {
+        py.Py_DecRef(*state);           /* a non-NULL *state is a state returned before: replaced */
+        *state = result;
+    }
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+{
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    s = state ? finish(m, "_set_fmu_state", call(m->slave, "_set_fmu_state", py.Py_BuildValue("(O)", state)), NULL)
+              : say(m, fmi2Error, "fmi2SetFMUstate: NULL state");
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    int gil;
+    if (!c)
+        return fmi2Error;
+    if (state && *state) {
+        gil = py.PyGILState_Ensure();
+        py.Py_DecRef(*state);
+        py.PyGILState_Release(gil);
+        *state = NULL;
+    }
+    return fmi2OK;
+}
+
+/* slave class._fmu_state_to_bytes(state), as pythonfmu; GIL held by the caller. */
+static fmi2Status state_bytes(Comp *m, const char *what, fmi2FMUstate state, PyObject **data)
+{
+    if (!state)
+        return say(m, fmi2Error, "%s: NULL state", what);
+    if (finish(m, what, call(m->cls, "_fmu_state_to_bytes", py.Py_BuildValue("(O)", state)), data) != fmi2OK)
+        return fmi2Error;
+    if (py.PyBytes_Size(*data) >= 0)
+        return fmi2OK;
+    py.Py_DecRef(*data);
+    return report(m, what);             /* not bytes */
+}
+
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+{
+    PyObject *data = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (!size)
+        s = say(m, fmi2Error, "fmi2SerializedFMUstateSize: NULL size pointer");
+    else if ((s = state_bytes(m, "fmi2SerializedFMUstateSize", state, &data)) == fmi2OK)
+        *size = (size_t)py.PyBytes_Size(data);
+    py.Py_DecRef(data);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte serializedState[],
+                                        size_t size)
+{
+    PyObject *data = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (!serializedState)
+        s = say(m, fmi2Error, "fmi2SerializeFMUstate: NULL buffer");
+    else if ((s = state_bytes(m, "fmi2SerializeFMUstate", state, &data)) == fmi2OK) {
+        if ((size_t)py.PyBytes_Size(data) <= size)
+            memcpy(serializedState, py.PyBytes_AsString(data), (size_t)py.PyBytes_Size(data));
+        else
+            s = say(m, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes, the state needs %zd", size,
+                    py.PyBytes_Size(data));
+    }
+    py.Py_DecRef(data);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                          fmi2FMUstate *state)
+{
+    PyObject *result = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (!state || (size && !serializedState))
+        s = say(m, fmi2Error, "fmi2DeSerializeFMUstate: NULL buffer or state pointer");
+    else if ((s = finish(m, "_fmu_state_from_bytes", call(m->cls, "_fmu_state_from_bytes",
+                         py.Py_BuildValue("(N)", bytes(serializedState, size))), &result)) == fmi2OK)
+        *state = result;
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+/* ------------------------------------------------------------------ status inquiry and unsupported functions */
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Comp *m = c;
+    if (!m || !value)
+        return fmi2Error;
+    if (s != fmi2LastSuccessfulTime)
+        return say(m, fmi2Discard, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
+    *value = m->last_time;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    Comp *m = c;
+    if (!m || !value)
+        return fmi2Error;
+    if (s != fmi2Terminated)
+        return say(m, fmi2Discard, "fmi2GetBooleanStatus: only fmi2Terminated is available");
+    *value = m->wants_to_terminate;
+    return fmi2OK;
+}
+
+static fmi2Status unsupported(fmi2Component c, fmi2Status status, const char *function)
+{
+    return c ? say(c, status, "FMI function not supported: %s", function) : fmi2Error;
+}
+
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    (void)s, (void)value;
+    return unsupported(c, fmi2Error, "fmi2GetStatus");
+}
+
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)s, (void)value;
+    return unsupported(c, fmi2Discard, "fmi2GetIntegerStatus");
+}
+
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)s, (void)value;
+    return unsupported(c, fmi2Discard, "fmi2GetStringStatus");
+}
+
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, fmi2Error, "fmi2CancelStep"); }
+
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                               size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                               size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    return unsupported(c, fmi2Error, "fmi2GetDirectionalDerivative");
+}
+
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                              const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, fmi2Error, "fmi2SetRealInputDerivatives");
+}
+
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                               const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr, (void)nvr, (void)order, (void)value;
+    return unsupported(c, fmi2Error, "fmi2GetRealOutputDerivatives");
+}

@@ -1,0 +1,260 @@
+"""Build the softroll FMUs and system files; ``build_fmu.py`` and ``softroll build`` call :func:`build_all`.
+
+Writes into a folder (default :func:`default_fmu_dir`):
+
+* ``SoftLayer.fmu``, ``Disc.fmu``, ``Controller.fmu``: pythonfmu 0.7.0 co-simulation FMUs with
+  canGetAndSetFMUstate and canSerializeFMUstate, whose linux64 binary is softroll's native loader
+  (``fmu_src/native``: no LD_PRELOAD, PYTHONHOME or PYTHONPATH needed, clean exit in C hosts; pythonfmu's
+  own binary where no C compiler is found), each with ``resources/OspModelDescription.xml`` and a
+  copy ``<Model>_OspModelDescription.xml`` beside it (where libcosim looks for it), and
+  ``resources/start_values.json``: the Case 2 start value of every parameter and input
+  (:func:`softroll.fmus.start_values`), which the slave declares;
+* ``SoftContactRolling.ssp`` and ``OspSystemStructure.xml`` of Case 2 (:func:`softroll.fmus.write_system_files`);
+* ``build_manifest.json``: content hashes; only what changed is rebuilt.
+
+Unique-name scheme: the FMUs share one interpreter in a host, so each FMU bundles only its own component
+package (``disc``, ``controller`` or ``softlayer``), its slave script and its own copy of
+``fmu_src/fmi_support.py`` staged as ``<package>_fmi_support.py``, the slave's one import line
+``from fmu_src.fmi_support import ...`` being rewritten to it. pythonfmu itself is bundled identically in
+all three. Each FMU is built in a fresh interpreter (``python -m pythonfmu build``) so that building
+leaves no slave module cached in the caller's ``sys.modules``.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Callable, Iterable, Optional, Sequence
+
+from fmpy import read_model_description
+
+from cosim import write_osp_model_description
+from fmu_src import native
+
+from .fmu_docs import documentation_html
+from .fmus import FMUS, OSP_FILE, SSP_FILE, FmuSpec, fmu_by_model, start_values, write_system_files
+from .scenarios import FMU_STEP, RollConfig
+
+__all__ = ["BuildError", "MANIFEST", "START_VALUES", "build_all", "default_fmu_dir", "ensure_fmus", "is_stale",
+           "main"]
+
+MANIFEST = "build_manifest.json"
+START_VALUES = "start_values.json"
+PYTHONFMU_FLAGS = ("--handle-state", "--serialize-state")   # canGetAndSetFMUstate, canSerializeFMUstate
+_REPO = Path(__file__).resolve().parents[1]
+Log = Optional[Callable[[str], None]]
+
+
+class BuildError(RuntimeError):
+    """An FMU or system file could not be built; the message says which and why."""
+
+
+def default_fmu_dir() -> Path:
+    """Where the FMUs are built and looked for: $SOFTROLL_FMU_DIR, else ``dist/fmu`` in the repository."""
+    return Path(os.environ.get("SOFTROLL_FMU_DIR") or _REPO / "dist" / "fmu")
+
+
+# ---------------------------------------------------------------------------- staging and hashing
+def _package_dir(name: str) -> Path:
+    spec = importlib.util.find_spec(name)
+    if spec is None or not spec.submodule_search_locations:
+        raise BuildError(f"package '{name}' not found (install softroll or run from the repository root)")
+    return Path(list(spec.submodule_search_locations)[0])
+
+
+def _staged_files(spec: FmuSpec) -> dict[str, bytes]:
+    """Every file the FMU bundles besides pythonfmu, by path relative to the FMU's resources/."""
+    src = _package_dir("fmu_src")
+    script = (src / spec.script).read_text(encoding="utf-8")
+    line = "from fmu_src.fmi_support import "
+    if script.count(line) != 1:
+        raise BuildError(f"{spec.script} must import the helpers with exactly one line '{line}...'")
+    script = script.replace(line, f"from {spec.support_module} import ")
+    if "fmu_src" in script:
+        raise BuildError(f"{spec.script} still refers to fmu_src after staging; only '{line}...' is rewritten")
+    case2 = RollConfig()
+    starts = json.dumps({"experiment": {"start_time": 0.0, "stop_time": case2.stop_time, "step_size": FMU_STEP},
+                         "values": start_values(case2, spec.instance)}, indent=1, sort_keys=True)
+    files = {spec.script: script.encode(), f"{spec.support_module}.py": (src / "fmi_support.py").read_bytes(),
+             START_VALUES: starts.encode()}
+    package = _package_dir(spec.package)
+    for path in sorted(package.rglob("*")):
+        if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":
+            files[f"{spec.package}/{path.relative_to(package).as_posix()}"] = path.read_bytes()
+    return files
+
+
+def _digest(parts: Iterable[tuple[str, bytes]]) -> str:
+    h = hashlib.sha256()
+    for name, data in parts:
+        h.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    return h.hexdigest()
+
+
+def _fmu_hash(spec: FmuSpec, files: dict[str, bytes]) -> str:
+    import pythonfmu
+    extra = {"pythonfmu": pythonfmu.__version__.encode(), "flags": " ".join(PYTHONFMU_FLAGS).encode(),
+             "osp": write_osp_model_description(spec.ports), "loader": native.SOURCE.read_bytes(),
+             "runtime": native.runtime_text().encode()}
+    return _digest(sorted({**files, **{f"<{k}>": v for k, v in extra.items()}}.items()))
+
+
+_RANGES_PROBE = """
+import importlib, json, sys
+sys.path.insert(0, sys.argv[1])
+slave = getattr(importlib.import_module(sys.argv[2]), sys.argv[3])(instance_name="probe", resources=sys.argv[1])
+print(json.dumps(slave.parameter_ranges()))
+"""
+
+
+def _parameter_ranges(spec: FmuSpec, stage: Path) -> dict[str, str]:
+    """The allowed values of each parameter, from the staged slave itself (in a fresh interpreter)."""
+    run = subprocess.run([sys.executable, "-c", _RANGES_PROBE, str(stage), Path(spec.script).stem, spec.model],
+                         cwd=stage, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise BuildError(f"reading the parameter ranges of {spec.model} failed:\n{run.stderr[-3000:]}")
+    return json.loads(run.stdout)
+
+
+def _build_one(spec: FmuSpec, files: dict[str, bytes], out_dir: Path) -> Path:
+    """Stage ``files``, run ``python -m pythonfmu build`` in a fresh interpreter, add the OSP description."""
+    osp = write_osp_model_description(spec.ports)
+    with tempfile.TemporaryDirectory(prefix=f"softroll_{spec.instance}_") as tmp:
+        stage, dest = Path(tmp) / "stage", Path(tmp) / "out"
+        for name, data in files.items():
+            (stage / name).parent.mkdir(parents=True, exist_ok=True)
+            (stage / name).write_bytes(data)
+        project = [str(stage / f"{spec.support_module}.py"), str(stage / START_VALUES), str(stage / spec.package)]
+        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(stage / spec.script), "-d", str(dest),
+               *PYTHONFMU_FLAGS, *project]
+        run = subprocess.run(cmd, cwd=stage, capture_output=True, text=True)
+        built = dest / f"{spec.model}.fmu"
+        if run.returncode != 0 or not built.is_file():
+            raise BuildError(f"building {spec.model}.fmu failed (exit {run.returncode}):\n{run.stderr[-3000:]}")
+        with zipfile.ZipFile(built, "a", zipfile.ZIP_DEFLATED) as fmu:
+            fmu.writestr("resources/OspModelDescription.xml", osp)
+            fmu.writestr("documentation/index.html", documentation_html(spec, read_model_description(str(built)),
+                                                                       _parameter_ranges(spec, stage)))
+        native.install(built)       # our native binary (pythonfmu's stays, with a warning, without a compiler)
+        target = out_dir / f"{spec.model}.fmu"
+        shutil.move(str(built), str(target))
+    (out_dir / f"{spec.model}_OspModelDescription.xml").write_bytes(osp)
+    return target
+
+
+# ---------------------------------------------------------------------------- library API
+def _select(models: Optional[Sequence[str]]) -> list[FmuSpec]:
+    return [fmu_by_model(m) for m in models] if models else list(FMUS)
+
+
+def _system_hash(fmu_hashes: dict[str, str]) -> str:
+    parts = [(f"<fmu {k}>", v.encode()) for k, v in sorted(fmu_hashes.items())]
+    for package in ("softroll", "cosim", "softlayer", "disc"):   # the system files and the Case 2 equilibrium
+        root = _package_dir(package)
+        parts += [(f"{package}/{p.relative_to(root)}", p.read_bytes()) for p in sorted(root.rglob("*.py"))
+                  if "__pycache__" not in p.parts]
+    return _digest(parts)
+
+
+def _load_manifest(out_dir: Path) -> dict:
+    try:
+        manifest = json.loads((out_dir / MANIFEST).read_text())
+        return manifest if isinstance(manifest, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _current(specs: list[FmuSpec]) -> tuple[dict[str, dict[str, bytes]], dict[str, str]]:
+    files = {s.model: _staged_files(s) for s in specs}
+    return files, {s.model: _fmu_hash(s, files[s.model]) for s in specs}
+
+
+def is_stale(out_dir: Optional[Path] = None) -> bool:
+    """True if any FMU or system file in ``out_dir`` (default :func:`default_fmu_dir`) is missing or out of date."""
+    out_dir = Path(out_dir) if out_dir else default_fmu_dir()
+    manifest = _load_manifest(out_dir)
+    _, hashes = _current(list(FMUS))
+    if any(manifest.get("fmus", {}).get(m) != h or not (out_dir / f"{m}.fmu").is_file() for m, h in hashes.items()):
+        return True
+    return manifest.get("system") != _system_hash(hashes) or not all(
+        (out_dir / f).is_file() for f in (SSP_FILE, OSP_FILE))
+
+
+def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
+              models: Optional[Sequence[str]] = None, log: Log = print) -> list[Path]:
+    """Build what changed; return the FMU paths, then the SSP and OspSystemStructure.xml paths.
+
+    Parameters
+    ----------
+    out_dir : Path | None — output folder (default :func:`default_fmu_dir`)
+    force : bool — rebuild everything
+    models : sequence of str | None — only these FMUs (e.g. ``("Disc", "Controller")``); the system files
+        need all three and are written only when ``models`` is None
+    log : callable — receives one line per rebuilt artefact (``None`` for silence)
+    """
+    out_dir = Path(out_dir) if out_dir else default_fmu_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    specs = _select(models)
+    manifest = _load_manifest(out_dir)
+    known = manifest.setdefault("fmus", {})
+    files, hashes = _current(specs)
+    fmus: dict[str, Path] = {}
+    rebuilt = False
+    for spec in specs:
+        target = out_dir / f"{spec.model}.fmu"
+        if force or known.get(spec.model) != hashes[spec.model] or not target.is_file():
+            rebuilt = True
+            known.pop(spec.model, None)
+            _build_one(spec, files[spec.model], out_dir)
+            known[spec.model] = hashes[spec.model]
+            (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2))
+            if log:
+                log(f"built {target}")
+        fmus[spec.model] = target
+    written = [fmus[s.model] for s in specs]
+    if models is None:
+        system = _system_hash(hashes)
+        outputs = [out_dir / SSP_FILE, out_dir / OSP_FILE]
+        if rebuilt or manifest.get("system") != system or not all(p.is_file() for p in outputs):
+            manifest.pop("system", None)
+            write_system_files(out_dir, RollConfig())
+            manifest["system"] = system
+            if log:
+                log(f"wrote {outputs[0]}, {outputs[1]}")
+        written += outputs
+    (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    return written
+
+
+def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None) -> Path:
+    """The FMU folder (default :func:`default_fmu_dir`), rebuilt first where :func:`is_stale` says so."""
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    if is_stale(fmu_dir):
+        if log:
+            log(f"building the FMUs into {fmu_dir} ...")
+        build_all(fmu_dir, log=log)
+    return fmu_dir
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """CLI: build into ``--out`` (default dist/fmu) and print the paths; exit 1 on a build error."""
+    parser = argparse.ArgumentParser(description="Build the softroll FMUs, SSP and OspSystemStructure.xml.")
+    parser.add_argument("--out", type=Path, default=None, help=f"output folder (default {default_fmu_dir()})")
+    parser.add_argument("--force", action="store_true", help="rebuild everything")
+    args = parser.parse_args(argv)
+    try:
+        paths = build_all(args.out, args.force, log=None)
+    except BuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
+        print(path)
+    return 0

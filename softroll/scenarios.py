@@ -1,0 +1,149 @@
+"""The paper's scenarios as configurations, and the one place where every default of softroll is written.
+
+Case 1 (Table I, Fig. 5): the disc pressed into the layer by ten weights, statically (:class:`Table1Config`)
+or released at rest and settling (:class:`SettleConfig`). Case 2 (Figs. 6 and 7): the disc rolling from its
+static equilibrium along the rest-to-rest trajectory (:class:`RollConfig`). The layer and contact defaults
+are those of ``softlayer.parameters`` (the paper's layer); everything scenario-specific (the disc, the
+trajectory, the gains, the steps) is written here and nowhere else: the CLI, the FMU builder, the FMUs'
+start values and the SSP/OSP parameter sets all read it from here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from controller import PDGains, RestToRestTrajectory, TrajectoryController
+from disc import STANDARD_GRAVITY, DiscParameters
+from softlayer import ContactParameters, LayerParameters
+from softlayer.paper_data import FIG7_TIMES_S
+from softlayer.parameters import check_range
+
+__all__ = ["CONVERGENCE_STEPS", "CONVERGENCE_STOP_TIME", "COSIM_STEP", "DEFAULT_ALGORITHM", "DISC_RADIUS", "ENERGY_MAX_STEPS", "ENERGY_TOLERANCE",
+           "FMU_STEP", "ITERATIVE_TOLERANCE", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config"]
+
+#: disc radius R [m]: the paper gives none; the layer's width b is fitted to Table I for this R
+DISC_RADIUS = 0.05
+#: default co-simulation algorithm of Case 2, and the macro step [s] of each algorithm (nominal step for
+#: energy): the largest that meets the accuracy targets of Case 2 (README). Jacobi needs 0.5 ms for the
+#: contact forces of Fig. 7 within 5 % of the reference (the PD controller's one-step lag)
+DEFAULT_ALGORITHM = "gauss-seidel"
+COSIM_STEP: Mapping[str, float] = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3}
+#: Gauss-Seidel order of the FMU instances: contact force, then the disc, then the PD controller
+SWEEP_ORDER = ("layer", "disc", "controller")
+#: energy algorithm: abs [J] and rel energy-residual tolerance at its default nominal step (scaled by h^2)
+ENERGY_TOLERANCE = 1e-5
+#: iterative algorithm: relative convergence tolerance of its fixed-point iterations
+ITERATIVE_TOLERANCE = 1e-8
+#: energy algorithm: its largest macro step in nominal steps. The energy residual is blind where the bonds
+#: carry little power (the start of the move, the rest), yet x still drifts there at the rate of the step
+ENERGY_MAX_STEPS = 2
+#: convergence study: its macro steps [s] (halving) and its stop time [s] (the move and 0.2 s of rest)
+CONVERGENCE_STEPS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
+CONVERGENCE_STOP_TIME = 1.2
+#: recommended communication step [s], in the FMUs' DefaultExperiment and the system files: the step at
+#: which a plain fixed-step Jacobi master (libcosim's, fmpy's) meets the accuracy targets of Case 2
+FMU_STEP = COSIM_STEP["jacobi"]
+
+
+def _disc(mass: float) -> DiscParameters:
+    return DiscParameters(mass=mass, radius=DISC_RADIUS)
+
+
+@dataclass(frozen=True)
+class Table1Config:
+    """Case 1 statics: the disc of radius [m] pressed into the layer at its centre by the Table I weights."""
+
+    layer: LayerParameters = field(default_factory=LayerParameters)
+    contact: ContactParameters = field(default_factory=ContactParameters)
+    radius: float = DISC_RADIUS
+
+    def __post_init__(self) -> None:
+        check_range("radius", self.radius, "m", gt=0)
+
+
+@dataclass(frozen=True)
+class RollConfig:
+    """Case 2: the disc rolls from static equilibrium at x0 along the rest-to-rest trajectory.
+
+    x0 [m], travel X_T [m], duration T [s], t_start t0 [s], stop_time [s], kp K39 [N/m], kd R40 [N s/m],
+    step [s] of the monolithic reference (and the layer FMU's internal step), snapshot_times [s] for Fig. 7,
+    frame_interval [s] of the animation.
+    """
+
+    layer: LayerParameters = field(default_factory=LayerParameters)
+    contact: ContactParameters = field(default_factory=ContactParameters)
+    disc: DiscParameters = field(default_factory=lambda: _disc(5.0))
+    x0: float = 0.075
+    travel: float = 0.1
+    duration: float = 1.0
+    t_start: float = 0.0
+    stop_time: float = 2.0
+    kp: float = 5000.0
+    kd: float = 300.0
+    step: float = 1.25e-3           # converged: halving it changes x, sinkage and L_z by < 0.1 % (tests)
+    snapshot_times: tuple = FIG7_TIMES_S
+    frame_interval: float = 0.04
+
+    def __post_init__(self) -> None:
+        length = self.layer.length
+        check_range("x0", self.x0, "m", gt=0, lt=length)
+        check_range("x0 + travel", self.x0 + self.travel, "m", gt=0, lt=length)
+        check_range("stop_time", self.stop_time, "s", gt=0)
+        check_range("step", self.step, "s", gt=0, le=self.stop_time)
+        for t in self.snapshot_times:
+            check_range("snapshot time", t, "s", ge=0)
+        # Fig. 7 times after the stop time are dropped, so a short run keeps the defaults
+        object.__setattr__(self, "snapshot_times", tuple(t for t in self.snapshot_times if t <= self.stop_time))
+        self.controller()          # validates the trajectory and the gains
+
+    def trajectory(self) -> RestToRestTrajectory:
+        return RestToRestTrajectory(self.x0, self.travel, self.duration, self.t_start)
+
+    def controller(self) -> TrajectoryController:
+        return TrajectoryController(self.trajectory(), PDGains(self.kp, self.kd))
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the reference; the last one is shortened to land on stop_time."""
+        return int(np.ceil(self.stop_time / self.step - 1e-9))
+
+    @property
+    def frame_times(self) -> tuple[float, ...]:
+        """Animation frame times [s]: every ``frame_interval`` from 0 to the stop time."""
+        if not self.frame_interval:
+            return ()
+        n = int(np.floor(self.stop_time / self.frame_interval + 1e-9))
+        return tuple(round(k * self.frame_interval, 12) for k in range(n + 1))
+
+
+@dataclass(frozen=True)
+class SettleConfig:
+    """Case 1 dynamics: the disc of weight W [N] and radius [m] released at rest touching the undeformed
+    layer at x [m] (default: the layer's centre), simulated for duration [s] with time step [s]."""
+
+    weight: float = 49.05
+    x: float | None = None
+    duration: float = 2.0
+    step: float = 1e-3
+    layer: LayerParameters = field(default_factory=LayerParameters)
+    contact: ContactParameters = field(default_factory=ContactParameters)
+    radius: float = DISC_RADIUS
+    gravity: float = STANDARD_GRAVITY
+
+    def __post_init__(self) -> None:
+        check_range("weight", self.weight, "N", gt=0)
+        check_range("duration", self.duration, "s", gt=0)
+        check_range("step", self.step, "s", gt=0, le=self.duration)
+        check_range("radius", self.radius, "m", gt=0)
+        check_range("gravity", self.gravity, "m/s2", gt=0)
+        if self.x is not None:
+            check_range("x", self.x, "m", ge=0, le=self.layer.length)
+
+    @property
+    def position(self) -> float:
+        return self.layer.length / 2 if self.x is None else self.x
+
+    def disc(self) -> DiscParameters:
+        return DiscParameters(mass=self.weight / self.gravity, radius=self.radius, gravity=self.gravity)

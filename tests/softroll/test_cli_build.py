@@ -1,0 +1,68 @@
+"""`softroll build` and `python build_fmu.py`: where they build ($SOFTROLL_FMU_DIR, --out; never the repository's
+dist/ in the tests), what they list, and that nothing imports the ``build_fmu.py`` script."""
+from __future__ import annotations
+
+import ast
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from softroll import build
+from softroll.cli import main
+from softroll.fmus import FMUS, OSP_FILE, SSP_FILE
+
+REPO = Path(__file__).resolve().parents[2]
+EXPECTED = [f"{spec.model}.fmu" for spec in FMUS] + [SSP_FILE, OSP_FILE]
+
+pytestmark = pytest.mark.usefixtures("softroll_env")
+
+
+def test_build_defaults_to_softroll_fmu_dir_and_rebuilds_nothing_up_to_date(fmu_dir, tmp_path, capsys):
+    assert build.default_fmu_dir() == fmu_dir                         # $SOFTROLL_FMU_DIR
+    target = tmp_path / "files.json"
+    assert main(["build", "--json", str(target)]) == 0
+    assert capsys.readouterr().out == ""                               # up to date: nothing built, nothing said
+    assert json.loads(target.read_text())["files"] == [str(fmu_dir / name) for name in EXPECTED]
+
+
+def test_build_out_folder_and_force(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "fmu"
+    shutil.copytree(fmu_dir, out)
+    assert main(["build", "--out", str(out), "--force", "--json", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["files"] == [str(out / name) for name in EXPECTED]
+    assert not build.is_stale(out)
+    for name in EXPECTED[:3]:                                          # rebuilt: newer than the copies
+        assert (out / name).stat().st_mtime >= (fmu_dir / name).stat().st_mtime
+
+
+def test_build_fmu_script_builds_into_out(fmu_dir, tmp_path):
+    out = tmp_path / "script"
+    shutil.copytree(fmu_dir, out)
+    run = subprocess.run([sys.executable, str(REPO / "build_fmu.py"), "--out", str(out)], capture_output=True,
+                         text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == [str(out / name) for name in EXPECTED]
+
+
+def _python_files() -> list[Path]:
+    roots = ["softroll", "cosim", "fmu_src", "softlayer", "disc", "controller", "benchmarks", "examples", "tests"]
+    return sorted(p for root in roots if (REPO / root).is_dir() for p in (REPO / root).rglob("*.py")
+                  if "__pycache__" not in p.parts)
+
+
+def test_no_module_imports_the_build_fmu_script():
+    offenders = []
+    for path in _python_files():
+        try:
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        except SyntaxError:             # a file being edited elsewhere: it imports nothing as it stands
+            continue
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            offenders += [f"{path.relative_to(REPO)}:{node.lineno}" for n in names if n.split(".")[0] == "build_fmu"]
+    assert offenders == [], offenders

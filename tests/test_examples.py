@@ -1,0 +1,23 @@
+"""The examples run as tests, each checked on one number, so they cannot rot."""
+from __future__ import annotations
+
+import runpy
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _example(name: str) -> dict:
+    return runpy.run_path(str(EXAMPLES / name))
+
+
+def test_case1_example_reproduces_table1_within_5_percent(capsys):
+    result = _example("case1_table1.py")["main"]()
+    assert result.max_rel_err < 0.05
+    assert "largest difference from the paper" in capsys.readouterr().out
+
+
+def test_case2_example_cosimulation_tracks_the_reference(softroll_env, capsys):
+    errors = _example("case2_cosim.py")["main"](stop_time=0.3)
+    assert errors["x_rel"] < 0.005
+    assert "macro steps" in capsys.readouterr().out
