@@ -10,7 +10,7 @@ from .algorithms import (
     RejectedStep,
 )
 from .fmu import FmuCallError, FmuInstance
-from .master import AlgorithmConfig, BondReport, CosimResult, Experiment, algorithm_config, simulate
+from .master import AlgorithmConfig, BondReport, CosimResult, DivergenceError, Experiment, algorithm_config, simulate
 from .osp import GroupConnection, VariableGroup, port, read_osp, read_osp_model_description, write_osp, write_osp_model_description
 from .ssp import read_ssp, read_ssv, write_ssp, write_ssv
 from .system import (
@@ -34,6 +34,7 @@ __all__ = [
     "Connection",
     "CosimResult",
     "DefaultExperiment",
+    "DivergenceError",
     "EnergyConfig",
     "Experiment",
     "FmuCallError",

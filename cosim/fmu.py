@@ -163,7 +163,7 @@ class FmuInstance:
             )
             self._call("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=_callbacks()))
             self._enable_logging()
-        except Exception as exc:
+        except BaseException as exc:            # KeyboardInterrupt too: never leave the extracted folder behind
             if self._slave is not None:
                 try:
                     self._slave.freeLibrary()
@@ -171,7 +171,7 @@ class FmuInstance:
                     pass
                 self._slave = None
             self._cleanup()
-            if isinstance(exc, FmuCallError):
+            if isinstance(exc, FmuCallError) or not isinstance(exc, Exception):
                 raise
             raise FmuCallError(name, "load", 0.0, None, f"{self.path}: {exc}") from exc
         self._component = self._slave.component

@@ -8,8 +8,9 @@ Example::
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Callable, Union
+from typing import Callable, Mapping, Optional, Union
 
 import numpy as np
 
@@ -28,10 +29,41 @@ from .algorithms.coupling import NS_PER_S
 from .fmu import FmuInstance
 from .system import System, SystemDefinitionError, VariableRef
 
-__all__ = ["AlgorithmConfig", "BondReport", "CosimResult", "Experiment", "algorithm_config", "simulate"]
+__all__ = ["AlgorithmConfig", "BondReport", "CosimResult", "DivergenceError", "Experiment", "Monitor",
+           "algorithm_config", "simulate"]
 
 AlgorithmConfig = Union[JacobiConfig, GaussSeidelConfig, EnergyConfig, IterativeConfig]
 ProgressCallback = Callable[[float, float], None]
+
+
+class DivergenceError(RuntimeError):
+    """A co-simulation left the range of valid results: the run's monitor or its energy watch stopped it.
+
+    The message is one line: the algorithm, the time, the macro step and the cause.
+
+    Attributes
+    ----------
+    algorithm : str — the algorithm's name; time : float — end of the accepted step that diverged [s];
+    step_size : float — that macro step [s]; nominal_step : float — the algorithm's configured step_size [s];
+    cause : str — what diverged; bond : str | None — the power bond, where the energy watch stopped the run;
+    partial : CosimResult | None — what was recorded up to ``time``
+    """
+
+    def __init__(self, algorithm: str, time: float, step_size: float, nominal_step: float, cause: str,
+                 bond: str | None = None, partial: "CosimResult | None" = None):
+        step = f"macro step {_format_s(step_size)}" if step_size > 0 else "before the first step"
+        if step_size > 0 and not math.isclose(step_size, nominal_step, rel_tol=1e-9):
+            step += f" (step_size {_format_s(nominal_step)})"
+        super().__init__(f"{algorithm} co-simulation diverged at t = {time:.6g} s, {step}: {cause}")
+        self.algorithm, self.time, self.step_size, self.nominal_step = algorithm, time, step_size, nominal_step
+        self.cause, self.bond, self.partial = cause, bond, partial
+
+    def __reduce__(self):           # picklable (e.g. out of a worker process), without the partial result
+        return type(self), (self.algorithm, self.time, self.step_size, self.nominal_step, self.cause, self.bond)
+
+
+def _format_s(seconds: float) -> str:
+    return f"{seconds * 1e3:.4g} ms" if abs(seconds) < 1.0 else f"{seconds:.4g} s"
 
 
 @dataclass(frozen=True)
@@ -50,6 +82,15 @@ class Experiment:
         forced, so an adaptive algorithm is not held to its initial step by the default output grid
     snapshot_times : tuple[float, ...] — times [s] the master lands on exactly and reads ``snapshot_observe``
     snapshot_observe : tuple[str, ...] — variables read only at ``snapshot_times`` (e.g. large arrays)
+    monitor : callable(time [s], values, bonds) -> str | None, or None — called at the start time and after
+        every accepted macro step with the values of ``observe`` then (``"instance.variable"`` -> float) and
+        the bonds' energy accounts so far (name -> BondReport); a string it returns is the cause of a
+        divergence: the run stops with DivergenceError. The master stays physics-free: what is impossible is
+        the caller's to say
+    max_created_energy : float | None — energy watch: stop with DivergenceError when the energy a power bond's
+        coupling has created so far (``BondReport.created``) exceeds ``created_energy_floor`` plus this fraction
+        of the energy it carried (``BondReport.throughput``) [-]; None: off
+    created_energy_floor : float — the energy watch's absolute allowance [J]
     """
 
     stop_time: float
@@ -60,6 +101,9 @@ class Experiment:
     record_steps: bool = False
     snapshot_times: tuple[float, ...] = ()
     snapshot_observe: tuple[str, ...] = ()
+    monitor: Optional["Monitor"] = None
+    max_created_energy: float | None = None
+    created_energy_floor: float = 0.0
 
     def __post_init__(self):
         if not self.stop_time > self.start_time:
@@ -82,6 +126,14 @@ class Experiment:
                              f"[{self.start_time}, {self.stop_time}] s")
         object.__setattr__(self, "snapshot_times", snaps)
         object.__setattr__(self, "snapshot_observe", tuple(self.snapshot_observe))
+        if self.monitor is not None and not callable(self.monitor):
+            raise ValueError(f"monitor must be callable(time, values, bonds) or None, got {self.monitor!r}")
+        if self.max_created_energy is not None and not (math.isfinite(self.max_created_energy)
+                                                        and self.max_created_energy >= 0):
+            raise ValueError(f"max_created_energy must be >= 0 (a fraction of the energy a bond carried) or None, "
+                             f"got {self.max_created_energy!r}")
+        if not (math.isfinite(self.created_energy_floor) and self.created_energy_floor >= 0):
+            raise ValueError(f"created_energy_floor must be >= 0 J, got {self.created_energy_floor!r}")
 
     def output_ns(self, default_interval: float) -> np.ndarray:
         """Sorted unique output times [ns] (with the start time when an interval is used)."""
@@ -104,6 +156,9 @@ class BondReport:
         mean of its own output over each step [J]
     residual : float — accumulated ECCO energy residual, sum over steps of h |P_effort - P_flow| with
         P = output at the step end times the held input [J]
+    throughput : float — the energy the bond carried, whatever its direction: sum over steps of the larger of
+        the two sides' accounts of the step, in magnitude [J]
+    created : float — energy the coupling created on the bond, ``energy_flow_side - energy_effort_side`` [J]
     """
 
     name: str
@@ -111,6 +166,15 @@ class BondReport:
     energy_effort_side: float
     energy_flow_side: float
     residual: float
+    throughput: float = 0.0
+
+    @property
+    def created(self) -> float:
+        return self.energy_flow_side - self.energy_effort_side
+
+
+#: ``Experiment.monitor``: (time [s], observed values, bond accounts) -> cause of a divergence, or None
+Monitor = Callable[[float, Mapping[str, float], Mapping[str, BondReport]], Optional[str]]
 
 
 @dataclass
@@ -176,13 +240,16 @@ class _Recorder:
                        for inst, cols in reals.items()]
         self.rows: list[np.ndarray] = []
 
-    def record(self) -> None:
+    def read(self) -> np.ndarray:
         row = np.empty(len(self.names))
         for inst, refs, cols in self.groups:
             row[cols] = inst.get_real(refs)
         for inst, variable, k in self.others:
             row[k] = float(inst.get_values([variable])[variable])
-        self.rows.append(row)
+        return row
+
+    def record(self) -> None:
+        self.rows.append(self.read())
 
     def columns(self) -> dict[str, np.ndarray]:
         data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.names))
@@ -202,7 +269,8 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
     ----------
     system : System — validated here (SystemDefinitionError, CausalityError, UnitMismatchError)
     algorithm : JacobiConfig | GaussSeidelConfig | EnergyConfig | IterativeConfig
-    experiment : Experiment
+    experiment : Experiment — with its ``monitor`` and energy watch (``max_created_energy``), checked after
+        every accepted macro step
     progress : callable(time [s], stop_time [s]) | None — called after every accepted macro step
 
     Returns
@@ -212,6 +280,8 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
     Raises
     ------
     FmuCallError — an FMI call failed (names the instance, the call and the time)
+    DivergenceError — the monitor returned a cause, or a bond's created energy passed the energy watch; it
+        carries what was recorded up to then (``partial``)
     """
     entry = ALGORITHMS.get(getattr(algorithm, "name", None))
     if entry is None or not isinstance(algorithm, entry[0]):
@@ -225,6 +295,8 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
     outputs, snapshot_set = set(out_ns.tolist()), set(snap_ns.tolist())
     instances: dict[str, FmuInstance] = {}
     algo = None
+    watch = experiment.monitor is not None or experiment.max_created_energy is not None
+    recorded: list[int] = []
     try:
         for name, component in system.components.items():
             instances[name] = FmuInstance(component.fmu, name, system.model_description(name))
@@ -234,7 +306,6 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
         observe = experiment.observe if experiment.observe is not None else _all_real_outputs(system)
         recorder = _Recorder(system, instances, observe)
         snapper = _Recorder(system, instances, experiment.snapshot_observe)
-        recorded: list[int] = []
         log = StepLog(coupling)
         algo = entry[1](algorithm, coupling, log)
         coupling.initialize(start_ns, stop_ns)
@@ -242,14 +313,39 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
 
         t = start_ns
 
-        def record(now: int, step_end: bool) -> None:
-            if now in outputs or (step_end and experiment.record_steps):
+        def record(now: int, step_end: bool) -> bool:
+            stored = now in outputs or (step_end and experiment.record_steps)
+            if stored:
                 recorder.record()
                 recorded.append(now)
             if now in snapshot_set:
                 snapper.record()
+            return stored
 
-        record(t, experiment.record_steps)
+        def check(now: int, h: int, stored: bool) -> None:
+            cause = bond = None
+            if experiment.monitor is not None:
+                row = recorder.rows[-1] if stored else recorder.read()
+                cause = experiment.monitor(now / NS_PER_S, dict(zip(recorder.names, row.tolist())),
+                                           _bond_reports(coupling, log))
+            if cause is None and h > 0 and experiment.max_created_energy is not None:
+                created = log.created
+                allowed = experiment.created_energy_floor + experiment.max_created_energy * log.throughput
+                over = np.flatnonzero(~(created <= allowed))        # NaN counts as over
+                if over.size:
+                    k = int(over[np.argmax((created - allowed)[over])]) if np.all(np.isfinite(created[over])) \
+                        else int(over[0])
+                    bond = coupling.bond_names[k]
+                    cause = (f"power bond '{bond}' created {created[k]:.4g} J, beyond "
+                             f"{experiment.created_energy_floor:g} J + {experiment.max_created_energy:g} x the "
+                             f"{log.throughput[k]:.4g} J it carried")
+            if cause is not None:
+                raise DivergenceError(algorithm.name, now / NS_PER_S, h / NS_PER_S, algorithm.step_size, str(cause),
+                                      bond, _result(algorithm, recorded, recorder, coupling, log, snap_ns, snapper))
+
+        stored = record(t, experiment.record_steps)
+        if experiment.monitor is not None:
+            check(t, 0, stored)
         j = int(np.searchsorted(targets, t, side="right"))
         while t < stop_ns:
             target = int(targets[j]) if j < len(targets) else stop_ns
@@ -259,7 +355,9 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
             t += h
             if t == target:
                 j += 1
-            record(t, True)
+            stored = record(t, True)
+            if watch:
+                check(t, h, stored)
             if progress is not None:
                 progress(t / NS_PER_S, stop_ns / NS_PER_S)
         for inst in instances.values():
@@ -269,19 +367,29 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
             algo.close()
         for inst in instances.values():
             inst.close()
+    return _result(algorithm, recorded, recorder, coupling, log, snap_ns, snapper)
 
-    bonds = {name: BondReport(name, float(0.5 * (e + f)), float(e), float(f), float(r))
-             for name, e, f, r in zip(coupling.bond_names, log.energy_effort, log.energy_flow, log.residual)}
+
+def _bond_reports(coupling: Coupling, log: StepLog) -> dict[str, BondReport]:
+    return {name: BondReport(name, float(0.5 * (e + f)), float(e), float(f), float(r), float(p))
+            for name, e, f, r, p in zip(coupling.bond_names, log.energy_effort, log.energy_flow, log.residual,
+                                        log.throughput)}
+
+
+def _result(algorithm: AlgorithmConfig, recorded: list[int], recorder: _Recorder, coupling: Coupling, log: StepLog,
+            snap_ns: np.ndarray, snapper: _Recorder) -> CosimResult:
+    snaps = snapper.columns()
+    n_snaps = len(snapper.rows)
     return CosimResult(
         algorithm=algorithm.name,
         time=np.array(recorded, dtype=np.int64) / NS_PER_S,
         values=recorder.columns(),
-        bonds=bonds,
+        bonds=_bond_reports(coupling, log),
         step_times=np.array(log.times, dtype=np.int64) / NS_PER_S,
         step_sizes=np.array(log.sizes, dtype=np.int64) / NS_PER_S,
         iterations=np.array(log.iterations, dtype=int),
         rejected=list(log.rejected),
         unconverged=log.unconverged,
-        snapshot_time=snap_ns / NS_PER_S,
-        snapshots=snapper.columns(),
+        snapshot_time=snap_ns[:n_snaps] / NS_PER_S,
+        snapshots=snaps,
     )

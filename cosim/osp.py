@@ -10,7 +10,8 @@ Voltage, Pressure) and one flow group (LinearVelocity, AngularVelocity, Current,
 declares power bonds, one per vector component, named by the connection's ``powerBond`` attribute, else
 by the group name when both ends share it, else ``simA.groupA-simB.groupB`` (``[i]`` appended for vector
 ports). Two ``<VariableConnection>`` with the same ``powerBond`` attribute also form a bond (effort and flow
-told apart by their units).
+told apart by their units). A missing or malformed attribute or value is a SystemDefinitionError naming the
+file, the element and the attribute.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from typing import Mapping, Sequence
 from xml.etree import ElementTree
 from xml.etree.ElementTree import Element, SubElement
 
-from .ssp import _child, _children, _local, _parse, _resolve, _typed, _value, xml_bytes
+from .ssp import (_attribute, _child, _children, _describe, _in_file, _local, _number, _parse, _resolve, _typed,
+                  _value, xml_bytes)
 from .system import Connection, DefaultExperiment, System, SystemDefinitionError, VariableRef, bond_role
 
 __all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "GroupConnection", "VariableGroup", "port", "read_osp",
@@ -72,20 +74,20 @@ def port(kind: str, name: str, effort: Sequence[str], flow: Sequence[str]) -> Va
                                              VariableGroup(flow_type, f"{name}_{flow_suffix}", list(flow))])
 
 
-def _group(element) -> VariableGroup:
-    group = VariableGroup(_local(element.tag), element.get("name", ""))
+def _group(element, where) -> VariableGroup:
+    group = VariableGroup(_local(element.tag), _attribute(element, "name", where))
     for child in element:
         if _local(child.tag) == "Variable":
-            group.variables.append(child.get("ref") or child.get("name"))
+            group.variables.append(child.get("ref") or child.get("name") or _attribute(child, "ref", where))
         elif isinstance(child.tag, str):
-            group.groups.append(_group(child))
+            group.groups.append(_group(child, where))
     return group
 
 
 def read_osp_model_description(path: str | Path) -> list[VariableGroup]:
     """Top-level variable groups of an ``OspModelDescription.xml``."""
     groups = _child(_parse(Path(path)), "VariableGroups")
-    return [] if groups is None else [_group(g) for g in groups if isinstance(g.tag, str)]
+    return [] if groups is None else [_group(g, path) for g in groups if isinstance(g.tag, str)]
 
 
 def _group_element(group: VariableGroup) -> Element:
@@ -179,6 +181,11 @@ def read_osp(path: str | Path) -> System:
     """
     path = Path(path)
     config = path / "OspSystemStructure.xml" if path.is_dir() else path
+    with _in_file(config):
+        return _read_osp(config)
+
+
+def _read_osp(config: Path) -> System:
     root = _parse(config)
     if _local(root.tag) != "OspSystemStructure":
         raise SystemDefinitionError(f"{config} is not an OspSystemStructure file (root <{_local(root.tag)}>)")
@@ -187,7 +194,12 @@ def read_osp(path: str | Path) -> System:
 
     def number(tag: str) -> float | None:
         element = _child(root, tag)
-        return float(element.text) if element is not None and element.text else None
+        if element is None or not (element.text or "").strip():
+            return None
+        try:
+            return float(element.text)
+        except ValueError:
+            raise SystemDefinitionError(f"{config}: <{tag}> {element.text.strip()!r} is not a number") from None
 
     system.experiment = DefaultExperiment(number("StartTime") or 0.0, number("EndTime"), number("BaseStepSize"))
     algorithm = _child(root, "Algorithm")
@@ -195,26 +207,27 @@ def read_osp(path: str | Path) -> System:
         _log.info("%s requests algorithm %r; the master's configuration decides", config, algorithm.text)
 
     for sim in _children(_child(root, "Simulators"), "Simulator"):
-        name = sim.get("name")
+        name, source = _attribute(sim, "name", config), _attribute(sim, "source", config)
         values = {}
         for iv in _children(_child(sim, "InitialValues"), "InitialValue"):
+            variable = _attribute(iv, "variable", config)
             typed = [c for c in iv if isinstance(c.tag, str)]
             if not typed:
-                raise SystemDefinitionError(f"simulator '{name}': initial value '{iv.get('variable')}' is empty")
-            values[iv.get("variable")] = _value(typed[0])
-        if sim.get("stepSize") and system.experiment.step_size is not None \
-                and float(sim.get("stepSize")) != system.experiment.step_size:
+                raise SystemDefinitionError(f"{config}: simulator '{name}': initial value '{variable}' is empty")
+            values[variable] = _value(typed[0], config)
+        step = _number(sim, "stepSize", config)
+        if step is not None and system.experiment.step_size is not None and step != system.experiment.step_size:
             _log.warning("simulator '%s': own stepSize (decimation) is ignored; all use the master's step", name)
-        system.add_component(name, _resolve(base, sim.get("source")), values)
+        system.add_component(name, _resolve(base, source), values)
 
     connections = _child(root, "Connections")
     bonded: dict[str, list[Connection]] = {}
     for c in _children(connections, "VariableConnection"):
         a, b = (_children(c, "Variable") + [None, None])[:2]
         if a is None or b is None:
-            raise SystemDefinitionError("VariableConnection needs two <Variable> elements")
-        connection = _oriented(system, VariableRef(a.get("simulator"), a.get("name")),
-                               VariableRef(b.get("simulator"), b.get("name")))
+            raise SystemDefinitionError(f"{config}: VariableConnection needs two <Variable> elements")
+        a, b = (VariableRef(_attribute(v, "simulator", config), _attribute(v, "name", config)) for v in (a, b))
+        connection = _oriented(system, a, b)
         if c.get("powerBond"):
             bonded.setdefault(c.get("powerBond"), []).append(connection)
     for name, pair in bonded.items():
@@ -223,13 +236,15 @@ def read_osp(path: str | Path) -> System:
     for c in _children(connections, "VariableGroupConnection"):
         a, b = (_children(c, "VariableGroup") + [None, None])[:2]
         if a is None or b is None:
-            raise SystemDefinitionError("VariableGroupConnection needs two <VariableGroup> elements")
+            raise SystemDefinitionError(f"{config}: VariableGroupConnection needs two <VariableGroup> elements")
         groups = []
         for end in (a, b):
-            sim = end.get("simulator")
+            sim, group = _attribute(end, "simulator", config), _attribute(end, "name", config)
+            if sim not in system.components:
+                raise SystemDefinitionError(f"{config}: {_describe(end)} names the unknown simulator '{sim}'")
             if sim not in descriptions:
                 descriptions[sim] = _osp_description(system, sim, base)
-            groups.append(_find_group(descriptions[sim], end.get("name"), sim))
+            groups.append(_find_group(descriptions[sim], group, sim))
         pairs: list = []
         _connect_groups(system, a.get("simulator"), groups[0], b.get("simulator"), groups[1], pairs)
         name = c.get("powerBond") or (a.get("name") if a.get("name") == b.get("name") else
@@ -237,10 +252,10 @@ def read_osp(path: str | Path) -> System:
         _declare_bonds(system, name, pairs)
     for unsupported in ("SignalConnection", "SignalGroupConnection"):
         if _children(connections, unsupported):
-            raise SystemDefinitionError(f"{unsupported} (OSP functions) is not supported")
+            raise SystemDefinitionError(f"{config}: {unsupported} (OSP functions) is not supported")
     functions = _child(root, "Functions")
     if functions is not None and len(functions):
-        raise SystemDefinitionError("OSP functions are not supported")
+        raise SystemDefinitionError(f"{config}: OSP functions are not supported")
     _log.debug("read %s: %s", config, system)
     return system
 
@@ -309,5 +324,7 @@ def write_osp(system: System, path: str | Path, groups: Mapping[str, Sequence[Va
             element = SubElement(connections, f"{o}VariableConnection")
             SubElement(element, f"{o}Variable", simulator=c.source.instance, name=c.source.variable)
             SubElement(element, f"{o}Variable", simulator=c.target.instance, name=c.target.variable)
-    path.write_bytes(xml_bytes(root))
+    part = path.with_name(path.name + ".part")
+    part.write_bytes(xml_bytes(root))
+    part.replace(path)
     return path

@@ -17,15 +17,21 @@ annotation on the ``ssd:System``::
       </sr:PowerBonds>
     </ssc:Annotation>
 
-Namespaces are matched by local name, so files with or without namespace prefixes are read alike.
+Namespaces are matched by local name, so files with or without namespace prefixes are read alike. A
+missing or malformed attribute is a SystemDefinitionError naming the file, the element and the attribute.
+An archive is extracted only if none of its members leaves the extraction folder (``..``, absolute paths)
+and their total size is at most ``max_bytes`` (MAX_EXTRACT_BYTES by default).
 The writer binds each component's parameter values on the component itself (``resources/<name>.ssv``):
 that is where libcosim, ecos and fmpy look for them.
 """
 from __future__ import annotations
 
 import logging
+import shutil
 import tempfile
+import weakref
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Mapping
 from urllib.parse import unquote, urlparse
@@ -34,7 +40,7 @@ from xml.etree.ElementTree import Element, SubElement
 
 from .system import DefaultExperiment, ParameterValue, System, SystemDefinitionError
 
-__all__ = ["POWER_BOND_ANNOTATION", "read_ssp", "read_ssv", "write_ssp", "write_ssv"]
+__all__ = ["MAX_EXTRACT_BYTES", "POWER_BOND_ANNOTATION", "read_ssp", "read_ssv", "write_ssp", "write_ssv"]
 
 _log = logging.getLogger("cosim.ssp")
 POWER_BOND_ANNOTATION = "org.softroll.powerbonds"
@@ -44,6 +50,8 @@ SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 BONDS_NS = "urn:softroll:powerbonds:1"
 OSP_SSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+#: the largest total size [bytes] of the members of an SSP archive that :func:`read_ssp` extracts
+MAX_EXTRACT_BYTES = 2 * 1024**3
 
 
 def _local(tag: str) -> str:
@@ -57,6 +65,48 @@ def _children(element, name: str) -> list:
 def _child(element, name: str):
     found = _children(element, name)
     return found[0] if found else None
+
+
+def _describe(element) -> str:
+    """``<Tag name="...">`` of ``element``, for messages."""
+    name = element.get("name")
+    return f"<{_local(element.tag)}" + (f' name="{name}"' if name else "") + ">"
+
+
+def _attribute(element, name: str, where) -> str:
+    """Attribute ``name`` of ``element``, required: SystemDefinitionError naming the file ``where``, the
+    element and the attribute if it is missing or empty."""
+    value = element.get(name)
+    if not value:
+        raise SystemDefinitionError(f"{where}: {_describe(element)} has no '{name}' attribute")
+    return value
+
+
+def _number(element, name: str, where, default: float | None = None) -> float | None:
+    """Attribute ``name`` of ``element`` as a float (``default`` if absent); the error names the file, the
+    element and the attribute."""
+    text = element.get(name)
+    if text is None:
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        raise SystemDefinitionError(f"{where}: {_describe(element)} attribute '{name}' = {text!r} is not a "
+                                    f"number") from None
+
+
+@contextmanager
+def _in_file(where):
+    """Prefix the message of a ValueError raised in the block with the file ``where``, unless it names it
+    already (errors of System.add_component, connect, ... know no file); a SystemDefinitionError keeps its
+    type, another ValueError becomes one."""
+    try:
+        yield
+    except ValueError as exc:
+        if str(where) in str(exc):
+            raise
+        kind = type(exc) if isinstance(exc, SystemDefinitionError) else SystemDefinitionError
+        raise kind(f"{where}: {exc}") from exc
 
 
 def _parse(path: Path):
@@ -75,28 +125,37 @@ def _resolve(base: Path, uri: str) -> Path:
     return base / unquote(uri)
 
 
-def _value(element) -> ParameterValue:
+def _value(element, where="?") -> ParameterValue:
+    """The typed value of a ``<Real value=...>`` (``Integer``, ``Boolean``, ``String``, ``Enumeration``)
+    element of the file ``where``."""
     kind, value = _local(element.tag), element.get("value")
     if value is None:
-        raise SystemDefinitionError(f"parameter value element <{kind}> has no 'value' attribute")
-    if kind == "Real":
-        return float(value)
-    if kind in ("Integer", "Enumeration"):
-        return int(value)
+        raise SystemDefinitionError(f"{where}: <{kind}> has no 'value' attribute")
+    try:
+        if kind == "Real":
+            return float(value)
+        if kind in ("Integer", "Enumeration"):
+            return int(value)
+    except ValueError:
+        raise SystemDefinitionError(f"{where}: <{kind}> attribute 'value' = {value!r} is not "
+                                    f"{'a number' if kind == 'Real' else 'an integer'}") from None
     if kind == "Boolean":
+        if value.strip().lower() not in ("true", "false", "1", "0"):
+            raise SystemDefinitionError(f"{where}: <Boolean> attribute 'value' = {value!r} is not true or false")
         return value.strip().lower() in ("true", "1")
     if kind == "String":
         return value
-    raise SystemDefinitionError(f"unsupported parameter type <{kind}>")
+    raise SystemDefinitionError(f"{where}: unsupported parameter type <{kind}>")
 
 
-def _parameter_set(parameter_set) -> dict[str, ParameterValue]:
+def _parameter_set(parameter_set, where="?") -> dict[str, ParameterValue]:
     values = {}
     for p in _children(_child(parameter_set, "Parameters"), "Parameter"):
+        name = _attribute(p, "name", where)
         typed = [c for c in p if _local(c.tag) in ("Real", "Integer", "Boolean", "String", "Enumeration")]
         if not typed:
-            raise SystemDefinitionError(f"parameter '{p.get('name')}' has no value")
-        values[p.get("name")] = _value(typed[0])
+            raise SystemDefinitionError(f"{where}: parameter '{name}' has no value")
+        values[name] = _value(typed[0], where)
     return values
 
 
@@ -105,89 +164,127 @@ def read_ssv(path: str | Path) -> dict[str, ParameterValue]:
     root = _parse(Path(path))
     if _local(root.tag) != "ParameterSet":
         raise SystemDefinitionError(f"{path} is not an SSV file (root <{_local(root.tag)}>)")
-    return _parameter_set(root)
+    return _parameter_set(root, path)
 
 
-def _bindings(element, base: Path) -> dict[str, ParameterValue]:
+def _bindings(element, base: Path, where="?") -> dict[str, ParameterValue]:
     values: dict[str, ParameterValue] = {}
     for binding in _children(_child(element, "ParameterBindings"), "ParameterBinding"):
         if _child(binding, "ParameterMapping") is not None:
-            raise SystemDefinitionError("ssd:ParameterMapping is not supported")
+            raise SystemDefinitionError(f"{where}: ssd:ParameterMapping is not supported")
         prefix = binding.get("prefix", "")
         source = binding.get("source")
         if source:
             found = read_ssv(_resolve(base, source))
         else:
             inline = _child(binding, "ParameterValues")
-            found = _parameter_set(_child(inline, "ParameterSet")) if inline is not None else {}
+            found = _parameter_set(_child(inline, "ParameterSet"), where) if inline is not None else {}
         for name, value in found.items():
             values[name[len(prefix):] if prefix and name.startswith(prefix) else name] = value
     return values
 
 
-def read_ssp(path: str | Path, extract_dir: str | Path | None = None) -> System:
+def _extract(path: Path, base: Path, max_bytes: int) -> None:
+    """Extract the SSP archive ``path`` into ``base``, refusing a member that would leave ``base`` (absolute,
+    ``..``, a drive) and members of more than ``max_bytes`` in all, before anything is written."""
+    with zipfile.ZipFile(path) as archive:
+        members = archive.infolist()
+        for m in members:
+            parts = m.filename.replace("\\", "/").split("/")
+            if parts[0] == "" or ".." in parts or ":" in parts[0]:
+                raise SystemDefinitionError(f"{path}: member {m.filename!r} would be extracted outside the "
+                                            f"folder; refused")
+        total = sum(m.file_size for m in members)
+        if total > max_bytes:
+            raise SystemDefinitionError(f"{path}: its members hold {total} bytes, more than the limit of "
+                                        f"{max_bytes} bytes; refused")
+        archive.extractall(base)
+
+
+def read_ssp(path: str | Path, extract_dir: str | Path | None = None,
+             max_bytes: int = MAX_EXTRACT_BYTES) -> System:
     """Read a system from an SSP archive (``.ssp``) or a system structure description (``.ssd``).
 
     Parameters
     ----------
     path : str | Path — ``.ssp`` zip (its ``SystemStructure.ssd`` is read) or ``.ssd`` file
-    extract_dir : str | Path | None — where a ``.ssp`` is unpacked (a new temporary directory if None;
-        the FMUs are referenced there, so it must outlive the simulation)
+    extract_dir : str | Path | None — where a ``.ssp`` is unpacked. None: a new temporary folder, removed
+        when the returned System is garbage-collected or the interpreter exits, and at once if reading
+        fails (the FMUs are referenced there, so keep the System while you simulate it)
+    max_bytes : int — the largest total size [bytes] of the archive's members (a larger one is refused)
 
     Returns
     -------
     System — components, connections, power bonds and the default experiment; not yet validated.
+
+    Raises
+    ------
+    SystemDefinitionError — a bad file (naming the file, the element and the attribute), a member that
+    would leave the extraction folder, an archive over ``max_bytes``
     """
     path = Path(path)
-    if zipfile.is_zipfile(path):
-        base = Path(extract_dir) if extract_dir else Path(tempfile.mkdtemp(prefix="cosim_ssp_"))
-        with zipfile.ZipFile(path) as archive:
-            archive.extractall(base)
-        ssd = base / "SystemStructure.ssd"
-    else:
-        base, ssd = path.parent, path
+    if not zipfile.is_zipfile(path):
+        with _in_file(path):
+            return _read_ssd(path, path.parent)
+    temporary = extract_dir is None
+    base = Path(tempfile.mkdtemp(prefix="cosim_ssp_")) if temporary else Path(extract_dir)
+    try:
+        _extract(path, base, max_bytes)
+        label = f"{path}:SystemStructure.ssd"
+        with _in_file(label):
+            system = _read_ssd(base / "SystemStructure.ssd", base, label)
+    except BaseException:
+        if temporary:
+            shutil.rmtree(base, ignore_errors=True)
+        raise
+    if temporary:
+        weakref.finalize(system, shutil.rmtree, str(base), True)
+    return system
+
+
+def _read_ssd(ssd: Path, base: Path, label: str | None = None) -> System:
+    """The System of the SSD file ``ssd`` (sources relative to ``base``; ``label`` names it in messages)."""
+    where = label or str(ssd)
     root = _parse(ssd)
     if _local(root.tag) != "SystemStructureDescription":
-        raise SystemDefinitionError(f"{ssd} is not an SSD file (root <{_local(root.tag)}>)")
+        raise SystemDefinitionError(f"{where} is not an SSD file (root <{_local(root.tag)}>)")
     xml_system = _child(root, "System")
     if xml_system is None:
-        raise SystemDefinitionError(f"{ssd} has no <ssd:System>")
+        raise SystemDefinitionError(f"{where} has no <ssd:System>")
     system = System(xml_system.get("name") or root.get("name") or ssd.stem)
 
     experiment = _child(root, "DefaultExperiment")
     if experiment is not None:
-        stop = experiment.get("stopTime")
         fixed = [f for a in _children(_child(experiment, "Annotations"), "Annotation")
                  for alg in _children(a, "Algorithm") for f in _children(alg, "FixedStepAlgorithm")]
-        step = fixed[0].get("baseStepSize") if fixed else None
-        system.experiment = DefaultExperiment(float(experiment.get("startTime", 0.0)),
-                                              float(stop) if stop is not None else None,
-                                              float(step) if step is not None else None)
+        system.experiment = DefaultExperiment(_number(experiment, "startTime", where, 0.0),
+                                              _number(experiment, "stopTime", where),
+                                              _number(fixed[0], "baseStepSize", where) if fixed else None)
 
     kinds: dict[tuple[str, str], str] = {}
     for element in _children(_child(xml_system, "Elements"), "Component"):
-        name, source = element.get("name"), element.get("source")
+        name, source = _attribute(element, "name", where), _attribute(element, "source", where)
         kind = element.get("type", "application/x-fmu-sharedlibrary")
         if kind != "application/x-fmu-sharedlibrary":
-            raise SystemDefinitionError(f"component '{name}': type {kind!r} is not supported (FMUs only)")
-        system.add_component(name, _resolve(base, source), _bindings(element, base))
+            raise SystemDefinitionError(f"{where}: component '{name}': type {kind!r} is not supported (FMUs only)")
+        system.add_component(name, _resolve(base, source), _bindings(element, base, where))
         for connector in _children(_child(element, "Connectors"), "Connector"):
-            kinds[(name, connector.get("name"))] = connector.get("kind", "")
+            kinds[(name, _attribute(connector, "name", where))] = connector.get("kind", "")
     if _children(_child(xml_system, "Elements"), "System"):
-        raise SystemDefinitionError("nested ssd:System elements are not supported")
+        raise SystemDefinitionError(f"{where}: nested ssd:System elements are not supported")
 
-    for name, value in _bindings(xml_system, base).items():  # system level: "component.variable"
+    for name, value in _bindings(xml_system, base, where).items():  # system level: "component.variable"
         instance, _, variable = name.partition(".")
         if instance not in system.components or not variable:
-            raise SystemDefinitionError(f"system parameter '{name}' does not name 'component.variable'")
+            raise SystemDefinitionError(f"{where}: system parameter '{name}' does not name 'component.variable'")
         system.set_parameter(instance, variable, value)
 
     for c in _children(_child(xml_system, "Connections"), "Connection"):
-        start = (c.get("startElement"), c.get("startConnector"))
-        end = (c.get("endElement"), c.get("endConnector"))
+        start = (c.get("startElement"), _attribute(c, "startConnector", where))
+        end = (c.get("endElement"), _attribute(c, "endConnector", where))
         if not start[0] or not end[0]:
-            raise SystemDefinitionError(f"connection {start} -> {end}: connections to system connectors "
-                                        f"are not supported")
+            raise SystemDefinitionError(f"{where}: connection {start} -> {end}: connections to system "
+                                        f"connectors are not supported")
         if kinds.get(start) == "input" or kinds.get(end) == "output":
             start, end = end, start
         system.connect(start, end)
@@ -197,13 +294,13 @@ def read_ssp(path: str | Path, extract_dir: str | Path | None = None) -> System:
             continue
         for bonds in _children(annotation, "PowerBonds"):
             for bond in _children(bonds, "Bond"):
+                name = _attribute(bond, "name", where)
                 effort, flow = _child(bond, "Effort"), _child(bond, "Flow")
                 if effort is None or flow is None:
-                    raise SystemDefinitionError(f"power bond '{bond.get('name')}' needs <Effort> and <Flow>")
-                system.bond_from_outputs(bond.get("name"),
-                                         (effort.get("element"), effort.get("connector")),
-                                         (flow.get("element"), flow.get("connector")))
-    _log.debug("read %s: %s", path, system)
+                    raise SystemDefinitionError(f"{where}: power bond '{name}' needs <Effort> and <Flow>")
+                system.bond_from_outputs(name, tuple(_attribute(effort, a, where) for a in ("element", "connector")),
+                                         tuple(_attribute(flow, a, where) for a in ("element", "connector")))
+    _log.debug("read %s: %s", where, system)
     return system
 
 

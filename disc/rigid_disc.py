@@ -138,6 +138,12 @@ def step(
     -------
     DiscState
         State after ``dt``: ``q + v dt + a dt^2 / 2`` and ``v + a dt``, exact for constant efforts.
+
+    Raises
+    ------
+    ValueError
+        On invalid arguments, or where the step overflows to a pose or twist that is not finite (a dt far
+        beyond any co-simulation step, e.g. 1e300 s, or efforts near the float range).
     """
     if not isinstance(state, DiscState):
         raise TypeError(f"state must be a DiscState, got {type(state).__name__}")
@@ -149,6 +155,10 @@ def step(
     accel = np.array(
         [(f_x + f_c) / params.mass, f_y / params.mass - params.gravity, tau / params.inertia]
     )
-    pose = state.pose + state.twist * dt + 0.5 * accel * dt**2
+    try:
+        pose = state.pose + state.twist * dt + 0.5 * accel * dt**2
+    except OverflowError:           # dt**2 beyond the float range: a ValueError naming dt, not an OverflowError
+        raise ValueError(f"pose must be finite after the step, but a step of dt = {dt!r} s overflows it "
+                         f"(dt^2 is beyond the float range): dt is out of range") from None
     twist = state.twist + accel * dt
-    return DiscState(pose=pose, twist=twist)
+    return DiscState(pose=pose, twist=twist)        # a pose or twist that overflowed: ValueError naming it

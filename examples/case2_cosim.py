@@ -14,7 +14,7 @@ def main(stop_time: float = 0.5) -> dict:
     print(f"{stop_time:g} s of Case 2: {cosim.cosim.macro_steps} macro steps in {cosim.wall_s:.2f} s wall")
     print(f"final x: co-simulation {cosim.series['x'][-1]:.6f} m, reference {reference.series['x'][-1]:.6f} m")
     for name, value in errors.items():
-        print(f"  {name:18s} {value * 100:8.4f} %")
+        print(f"  {name:18s} " + ("at rest" if value is None else f"{value * 100:8.4f} %"))
     return errors
 
 

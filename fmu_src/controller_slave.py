@@ -60,8 +60,8 @@ class Controller(SoftrollSlave):
         result = self.law(self.time, *self.measured)
         self.out[:] = (result.force, result.x_d, result.v_d, result.error)
 
-    def get_model_state(self) -> TrajectoryController:
-        return self.law
-
-    def set_model_state(self, state: TrajectoryController) -> None:
-        self.law = state
+    def set_model_state(self, fields: dict | None) -> None:
+        """The law has no state of its own: rebuilt from the restored parameters once initialised."""
+        if fields is not None:
+            self.expect_fields(fields, {})
+            self.law = TrajectoryController(self.trajectory_group.build(), self.gains_group.build())

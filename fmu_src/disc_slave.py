@@ -100,8 +100,19 @@ class Disc(SoftrollSlave):
         self.out[:] = (*pose, *twist, pose[0], twist[0], *momenta(self.params, twist),
                        kinetic_energy(self.params, twist))
 
-    def get_model_state(self) -> tuple[DiscParameters, DiscState]:
-        return self.params, self.state
+    def get_model_state(self) -> dict[str, np.ndarray]:
+        """pose (x [m], y [m], theta [rad]) and twist (v_x [m/s], v_y [m/s], omega [rad/s]); the parameters
+        are restored as FMI variables."""
+        return {"pose": self.state.pose.copy(), "twist": self.state.twist.copy()}
 
-    def set_model_state(self, state: tuple[DiscParameters, DiscState]) -> None:
-        self.params, self.state = state
+    def set_model_state(self, fields: dict[str, np.ndarray] | None) -> None:
+        if fields is None:              # before initialisation: the model is built at exit-initialisation
+            return
+        self.expect_fields(fields, {"pose": np.zeros(3), "twist": np.zeros(3)})
+        self.params, self.state = self.disc_group.build(), DiscState(pose=fields["pose"], twist=fields["twist"])
+
+    def snapshot_model(self) -> DiscState:
+        return self.state               # never modified in place: ``step`` returns a new DiscState
+
+    def rollback_model(self, saved: DiscState) -> None:
+        self.state = saved

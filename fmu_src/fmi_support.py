@@ -6,43 +6,88 @@ softroll, because ``build_fmu.py`` bundles a copy of it into every FMU under a n
 (``disc_fmi_support``, ``controller_fmi_support``, ``softlayer_fmi_support``): the three FMUs share one
 interpreter in a host and must never bundle different code under one module name.
 
-What pythonfmu 0.7.0 does with the FMI calls (checked against its binary) and what this module adds:
+What the FMU's binary, softroll's native loader (``fmu_src/native/softroll_fmi2.c``), makes of the Python
+calls:
 
-* A Python exception in any callback becomes ``fmi2Fatal`` with the message lost. ``SoftrollSlave``
-  catches every exception, logs its cause (type, message, file:line) with status error and
-  - ``fmi2DoStep``: returns False, which pythonfmu reports as ``fmi2Discard`` (its only non-fatal
-    failure status for a step);
-  - ``fmi2SetupExperiment`` / ``fmi2EnterInitializationMode`` / ``fmi2ExitInitializationMode``: the
-    return value is ignored by pythonfmu, so the call itself returns ``fmi2OK``; the instance is marked
-    failed and every later ``fmi2DoStep`` is refused (``fmi2Discard``) with the cause repeated.
+==========================================================  ===========================================
+Python                                                      FMI status of the call
+==========================================================  ===========================================
+any callback returns (its value is ignored, except below)   fmi2OK
+any callback raises (``Refused`` or any other exception)    fmi2Error; the loader logs ``<callback>:
+                                                            <Type>: <message> (<file>:<line> in <fn>)``
+                                                            with status fmi2Error
+``do_step`` returns True                                    fmi2OK (last successful time t + h)
+``do_step`` returns False                                   fmi2Discard, logged ``do_step(t, h) returned
+                                                            False``; last successful time t, and
+                                                            fmi2GetBooleanStatus(fmi2Terminated) true
+``log(message, status)``                                    forwarded at the end of the call; errors
+                                                            always, the rest with debug logging on
+==========================================================  ===========================================
+
+``SoftrollSlave`` enforces the FMI 2.0 co-simulation state machine on top of that:
+
+* A refused call raises ``Refused`` (hence fmi2Error with the reason) and changes nothing: calls in the wrong
+  state, a set of an output or of a fixed parameter after initialisation, a non-finite input, a
+  ``fmi2DoStep`` whose communication point is not the instance's time (tolerance
+  ``max(1e-12 s, 1e-9 h, 4 ulp(t))``), whose step is not finite and > 0 or passes the stop time, or that the
+  model refuses (``check_step``: the SoftLayer's limit of internal steps). FMI 2.0 lets a master abandon an
+  instance after fmi2Error; these refusals leave it as it was, usable once the caller corrects the call.
+* A step the model fails (an exception in the physics, or a non-finite output) returns False: fmi2Discard.
+  The instance is put back at the step's start (model and outputs) and enters ``step failed``, where FMI 2.0
+  allows fmi2Terminate, the getters, fmi2SetFMUstate and fmi2Reset, but no fmi2DoStep.
+* A failure of ``fmi2ExitInitializationMode`` (an invalid parameter, a non-finite output) is fmi2Error and
+  leaves the instance in ``error``: only the getters, the FMU state functions and fmi2Reset remain.
+* The getters are allowed in every state (FMI 2.0 leaves them undefined before initialisation; reading
+  changes nothing, and pythonfmu reads the start values that way). An output computed on read that is not
+  finite is an error of that read, never a value returned with fmi2OK.
 * ``fmi2Reset`` re-creates the slave object (its ``__init__``): every value returns to its default.
-* ``fmi2GetFMUstate`` keeps the object returned by ``_get_fmu_state``; here it is a deep copy of the
-  variables, the time, the failure flag and the model's own state (``get_model_state``), and
-  ``_set_fmu_state`` restores deep copies, so one saved state can be restored any number of times.
-  Serialisation uses pickle (the default JSON cannot hold numpy arrays).
-* pythonfmu's ``Real`` has no unit and its writer no ``<UnitDefinitions>``; ``UnitReal`` and
-  ``SoftrollSlave.to_xml`` add both, and the output dependencies on inputs (``Var.depends``).
-* Start values: the builder writes ``resources/start_values.json`` (the default experiment and the start
-  value of every parameter and input, from softroll's scenarios); the slave declares them.
+
+FMU state (``fmi2GetFMUstate`` keeps the ``FmuState`` object that ``_get_fmu_state`` returns): the
+variables, the time, the state machine and the model's own state (``get_model_state``: named numeric arrays),
+all copied, so one saved state can be restored any number of times. Serialised (``_fmu_state_to_bytes``),
+it is softroll's own format, read without pickle and without constructing any object named in it::
+
+    fixed header  "<8sHHIQ": magic b"\\x89SRSTATE", format version (1), 0, CRC-32 of the rest, JSON length
+    JSON          UTF-8 object: model, guid, interface, phase, time, start, stop [s], setup, cause,
+                  parameters (FMI name -> bool / int / float), arrays ([name, dtype, shape], dtype "<f8",
+                  "<i8" or "|b1"; names inputs.<k>, outputs.<k>, model.<field>)
+    data          the arrays' bytes, C order, in the order listed
+
+``_fmu_state_from_bytes`` refuses a wrong magic, version, length, checksum, model or array layout;
+``_set_fmu_state`` refuses a state of another build (the GUID of modelDescription.xml), another interface
+(a hash of the variable list) or with array shapes or value types this instance does not have; the
+instance is left as it was.
+
+Other additions: pythonfmu's ``Real`` has no unit and its writer no ``<UnitDefinitions>``; ``UnitReal``
+and ``SoftrollSlave.to_xml`` add both, and the output dependencies on inputs (``Var.depends``). Start
+values: the builder writes ``resources/start_values.json`` (the default experiment and the start value of
+every parameter and input, from softroll's scenarios); the slave declares them. Slave objects hold no
+reference cycle, so the loader's release in fmi2FreeInstance frees their memory at once.
 """
 from __future__ import annotations
 
-import copy
+import contextlib
 import dataclasses
+import hashlib
 import json
 import math
-import pickle
+import re
+import struct
 import traceback
+import warnings
+import weakref
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["START_VALUES", "UNITS", "UnitReal", "Var", "ParameterError", "ParameterGroup", "SoftrollSlave"]
+__all__ = ["START_VALUES", "UNITS", "FmuState", "UnitReal", "Var", "ParameterError", "ParameterGroup", "Refused",
+           "SoftrollSlave"]
 
 #: Exponents of the SI base units (FMI 2.0 ``<BaseUnit>``) of every unit softroll writes.
 UNITS: dict[str, dict[str, int]] = {
@@ -59,6 +104,8 @@ UNITS: dict[str, dict[str, int]] = {
     "N.m": {"kg": 1, "m": 2, "s": -2},
     "N/m": {"kg": 1, "s": -2},
     "N.s/m": {"kg": 1, "s": -1},
+    "N/m3": {"kg": 1, "m": -2, "s": -2},
+    "N.s/m3": {"kg": 1, "m": -2, "s": -1},
     "kg.m/s": {"kg": 1, "m": 1, "s": -1},
     "kg.m2": {"kg": 1, "m": 2},
     "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
@@ -70,6 +117,19 @@ UNITS: dict[str, dict[str, int]] = {
 
 #: File in the FMU's resources with the default experiment and the start values, written by the builder.
 START_VALUES = "start_values.json"
+
+# States of the FMI 2.0 co-simulation state machine, as named in the messages.
+INSTANTIATED, INITIALIZATION, STEP_COMPLETE = "instantiated", "initialization mode", "step complete"
+STEP_FAILED, TERMINATED, ERROR = "step failed", "terminated", "error"
+PHASES = (INSTANTIATED, INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR)
+INITIALIZED = (STEP_COMPLETE, STEP_FAILED, TERMINATED)      # the model exists (built at exit-initialisation)
+
+#: Serialised FMU state: magic bytes, format version, header layout and the array types it may hold.
+STATE_MAGIC = b"\x89SRSTATE"
+STATE_VERSION = 1
+_FIXED = struct.Struct("<8sHHIQ")       # magic, version, reserved (0), CRC-32 of the rest, JSON length
+_DTYPES = {"<f8": np.dtype("<f8"), "<i8": np.dtype("<i8"), "|b1": np.dtype("|b1")}
+_MAX_DIMS = 4
 
 
 def load_start_values(resources: Optional[str]) -> tuple[DefaultExperiment, dict[str, Any]]:
@@ -87,6 +147,12 @@ def load_start_values(resources: Optional[str]) -> tuple[DefaultExperiment, dict
 def _describe(text: str, unit: str) -> str:
     """Variable description ending with its unit in brackets, e.g. ``"disc mass [kg]"``."""
     return f"{text} [{unit}]"
+
+
+def _unused(*_: Any) -> Any:
+    """Getter and setter of every variable: SoftrollSlave reads and writes them in ``get_*`` / ``set_*``
+    (a closure over the slave here would be a reference cycle)."""
+    raise RuntimeError("softroll slaves access their variables through get_* / set_*")
 
 
 class UnitReal(Real):
@@ -125,13 +191,18 @@ class ParameterError(ValueError):
     """A parameter value outside its allowed range; the message names the FMI variable and the range."""
 
 
+class Refused(Exception):
+    """An FMI call refused (fmi2Error, the message says why); it changed nothing."""
+
+
 class ParameterGroup:
     """The fields of one frozen parameter dataclass ``cls``, published as FMI parameters ``<prefix><field>``.
 
     ``values`` holds the current values: the start values (``start[<prefix><field>]``, else the field's
-    default), then what is set through FMI before initialisation; ``build()`` constructs the dataclass,
-    whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name of the
-    offending field.
+    default), then what is set through FMI before initialisation; ``kinds`` the Python type of each field
+    (bool, int or float, from its start value: Boolean, Integer or Real). ``build()`` constructs the
+    dataclass, whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name
+    of the offending field.
     """
 
     def __init__(self, cls: type, prefix: str, start: Mapping[str, Any]):
@@ -146,6 +217,8 @@ class ParameterGroup:
             else:
                 raise ValueError(f"parameter {self.fmi_name(f.name)} has no start value in {START_VALUES} "
                                  f"and {cls.__name__}.{f.name} no default")
+        self.kinds: dict[str, type] = {k: bool if isinstance(v, bool) else int if isinstance(v, int) else float
+                                       for k, v in self.values.items()}
 
     def fmi_name(self, field: str) -> str:
         """FMI variable name of a dataclass field."""
@@ -181,16 +254,44 @@ class ParameterGroup:
 
 
 class _Ports:
-    """A numpy array whose elements are bound to FMI variables (inputs or outputs)."""
+    """A numpy array whose elements are bound to FMI variables (inputs or outputs); ``refresh`` (a weak
+    reference to a bound method, or None) recomputes it before a read."""
 
     def __init__(self, specs: Sequence[Var], values: np.ndarray, refresh: Optional[Callable[[], None]]):
         self.specs = tuple(specs)
         self.values = values
-        self.refresh = refresh
+        self.refresh = None if refresh is None else (
+            weakref.WeakMethod(refresh) if hasattr(refresh, "__self__") else lambda: refresh)
+
+    def non_finite(self) -> list[str]:
+        """``name = value`` of each element that is not finite."""
+        if np.isfinite(self.values).all():
+            return []
+        return [f"{self.specs[i].name} = {float(self.values[i])!r}" for i in np.flatnonzero(~np.isfinite(self.values))]
+
+
+@dataclass(frozen=True, eq=False)
+class FmuState:
+    """A saved FMU state: ``header`` (JSON values: identity, state machine, times, parameters by FMI name)
+    and named numeric ``arrays`` (``inputs.<k>``, ``outputs.<k>``, ``model.<field>``), never shared with the
+    instance."""
+
+    header: Mapping[str, Any]
+    arrays: Mapping[str, np.ndarray]
+
+
+def _model_guid(resources: Optional[str]) -> Optional[str]:
+    """The GUID of the FMU whose resources folder is ``resources`` (from ``../modelDescription.xml``)."""
+    try:
+        text = (Path(resources) / ".." / "modelDescription.xml").read_bytes()[:65536].decode("utf-8", "replace")
+    except (OSError, TypeError):
+        return None
+    found = re.search(r'<fmiModelDescription\b[^>]*?\bguid\s*=\s*"([^"]*)"', text, re.S)
+    return found.group(1) if found else None
 
 
 class SoftrollSlave(Fmi2Slave):
-    """Base of the softroll slaves: unit-aware variables, exception-safe callbacks, deep state save.
+    """Base of the softroll slaves: unit-aware variables, the FMI state machine, typed state save/restore.
 
     Subclasses register their variables in ``__init__`` (``add_parameters``, ``add_inputs``,
     ``add_outputs``) and implement
@@ -199,13 +300,18 @@ class SoftrollSlave(Fmi2Slave):
       (``group.build()``) and set the outputs;
     * ``advance(t, dt)`` — one communication step from t [s] over dt [s]: read the input arrays, call the
       physics, write the output arrays;
-    * ``get_model_state()`` / ``set_model_state(state)`` — internal state beyond the variables (deep
-      copied by the base class), if any.
+    * ``check_step(dt)`` — raise ``Refused`` for a step dt [s] the model will not take (optional);
+    * ``get_model_state()`` / ``set_model_state(fields)`` — internal state beyond the variables as named
+      float64 / int64 / bool arrays, if any (see ``expect_fields``);
+    * ``snapshot_model()`` / ``rollback_model(saved)`` — a cheaper copy to undo a failed step (optional).
     """
 
     author = "softroll"
     license = "MIT"
     version = "0.1.0"
+    #: forward the Python warnings the physics issues to the FMI log (costs ~5 us a call); else they go
+    #: wherever the host sends Python warnings
+    forward_warnings = False
 
     def __init__(self, **kwargs: Any):
         super().__init__(**kwargs)
@@ -214,15 +320,24 @@ class SoftrollSlave(Fmi2Slave):
         self._inputs: list[_Ports] = []
         self._outputs: list[_Ports] = []
         self._depends: dict[str, Optional[tuple[str, ...]]] = {}
+        self._roles: dict[int, tuple[str, Any, Any]] = {}   # vr -> (parameter | input | output, owner, key)
+        self._phase = INSTANTIATED
+        self._cause: Optional[str] = None                   # why the instance is in step failed / error
         self._time = 0.0
-        self._initialized = False
-        self._failure: Optional[str] = None
-        self._last_refresh_error: Optional[str] = None
+        self._start = 0.0
+        self._stop: Optional[float] = None
+        self._setup_done = False
+        self._identity: Optional[tuple[Optional[str], str]] = None   # (GUID, interface hash), read lazily
 
     @property
     def time(self) -> float:
         """Current communication point of the instance [s]."""
         return self._time
+
+    @property
+    def phase(self) -> str:
+        """State of the FMI 2.0 state machine (one of ``PHASES``)."""
+        return self._phase
 
     # ------------------------------------------------------------------ registration
     def add_parameters(self, cls: type, prefix: str = "",
@@ -240,14 +355,12 @@ class SoftrollSlave(Fmi2Slave):
             if unit is None or text is None:
                 raise ValueError(f"parameter {field.name} of {cls.__name__} needs a unit and a "
                                  "description (field metadata or the slave's mapping)")
-            name = group.fmi_name(field.name)
-            value = group.values[field.name]
-            kind = Boolean if isinstance(value, bool) else Integer if isinstance(value, int) else UnitReal
+            kind = {bool: Boolean, int: Integer, float: UnitReal}[group.kinds[field.name]]
             extra = {"unit": unit} if kind is UnitReal else {}
-            self.register_variable(kind(
-                name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=_describe(text, unit), getter=self._parameter_getter(group, field.name),
-                setter=self._parameter_setter(group, field.name), **extra))
+            self._register(kind(
+                group.fmi_name(field.name), causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                description=_describe(text, unit), getter=_unused, setter=_unused, **extra),
+                ("parameter", group, field.name))
         self._groups.append(group)
         return group
 
@@ -257,75 +370,36 @@ class SoftrollSlave(Fmi2Slave):
         missing = [spec.name for spec in specs if spec.name not in self.start_values]
         if missing:
             raise ValueError(f"inputs {', '.join(missing)} have no start value in {START_VALUES}")
-        values = np.array([self.start_values[spec.name] for spec in specs], dtype=float)
+        ports = _Ports(specs, np.array([self.start_values[spec.name] for spec in specs], dtype=float), None)
         for i, spec in enumerate(specs):
-            self.register_variable(UnitReal(
+            self._register(UnitReal(
                 spec.name, spec.unit, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                description=_describe(spec.text, spec.unit), start=float(values[i]),
-                getter=lambda i=i: float(values[i]), setter=lambda v, i=i: values.__setitem__(i, v)))
-        self._inputs.append(_Ports(specs, values, None))
-        return values
+                description=_describe(spec.text, spec.unit), start=float(ports.values[i]), getter=_unused,
+                setter=_unused), ("input", ports, i))
+        self._inputs.append(ports)
+        return ports.values
 
     def add_outputs(self, specs: Sequence[Var], integer: bool = False,
                     refresh: Optional[Callable[[], None]] = None) -> np.ndarray:
         """Outputs (initial=calculated, see ``to_xml``); Real continuous, or Integer discrete if ``integer``.
 
-        ``refresh`` (optional) recomputes the array from the current inputs before every read: direct
-        feedthrough. An exception in it is logged and the outputs become NaN (never a fatal).
+        ``refresh`` (optional, a method of the slave) recomputes the array from the current inputs before
+        every read: direct feedthrough. A read fails with the cause if it raises or gives a non-finite value.
         """
-        values = np.zeros(len(specs), dtype=np.int64 if integer else float)
-        ports = _Ports(specs, values, refresh)
+        ports = _Ports(specs, np.zeros(len(specs), dtype=np.int64 if integer else float), refresh)
         for i, spec in enumerate(specs):
-            getter = self._output_getter(ports, i, int if integer else float)
-            if integer:
-                var = Integer(spec.name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                              initial=Fmi2Initial.calculated, description=_describe(spec.text, spec.unit),
-                              getter=getter,
-                              setter=self._output_setter(spec.name))
-            else:
-                var = UnitReal(spec.name, spec.unit, causality=Fmi2Causality.output,
-                               variability=Fmi2Variability.continuous, initial=Fmi2Initial.calculated,
-                               description=_describe(spec.text, spec.unit), getter=getter,
-                               setter=self._output_setter(spec.name))
-            self.register_variable(var)
+            common = dict(causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
+                          description=_describe(spec.text, spec.unit), getter=_unused, setter=_unused)
+            var = (Integer(spec.name, variability=Fmi2Variability.discrete, **common) if integer else
+                   UnitReal(spec.name, spec.unit, variability=Fmi2Variability.continuous, **common))
+            self._register(var, ("output", ports, i))
             self._depends[spec.name] = spec.depends
         self._outputs.append(ports)
-        return values
+        return ports.values
 
-    def _parameter_getter(self, group: ParameterGroup, field: str) -> Callable[[], Any]:
-        return lambda: group.values[field]
-
-    def _parameter_setter(self, group: ParameterGroup, field: str) -> Callable[[Any], None]:
-        def setter(value: Any) -> None:
-            if self._initialized:
-                self.log(f"parameter {group.fmi_name(field)} is fixed after initialization; "
-                         f"set to {value!r} ignored", Fmi2Status.warning)
-            else:
-                group.values[field] = value
-        return setter
-
-    def _output_getter(self, ports: _Ports, i: int, cast: type) -> Callable[[], Any]:
-        def getter() -> Any:
-            if ports.refresh is not None:
-                self._refresh(ports)
-            return cast(ports.values[i])
-        return getter
-
-    def _output_setter(self, name: str) -> Callable[[Any], None]:
-        def setter(value: Any) -> None:
-            self.log(f"{name} is an output and cannot be set; set to {value!r} ignored", Fmi2Status.warning)
-        return setter
-
-    def _refresh(self, ports: _Ports) -> None:
-        try:
-            ports.refresh()
-            self._last_refresh_error = None
-        except Exception as exc:  # noqa: BLE001 - any error must reach the FMI log, not become fatal
-            ports.values[:] = np.nan
-            message = f"{self.instance_name}: computing outputs failed at t = {self._time:g} s: {_cause(exc)}"
-            if message != self._last_refresh_error:
-                self.log(message, Fmi2Status.error)
-                self._last_refresh_error = message
+    def _register(self, var: Any, role: tuple[str, Any, Any]) -> None:
+        self.register_variable(var)
+        self._roles[var.value_reference] = role
 
     def check_bundled(self, package: Any) -> None:
         """Warn if the component ``package`` (a module object) was imported from outside this FMU and its
@@ -356,94 +430,340 @@ class SoftrollSlave(Fmi2Slave):
         """Advance the model from t [s] over dt [s] (one communication step)."""
         raise NotImplementedError
 
-    def get_model_state(self) -> Any:
-        """Internal state beyond the FMI variables (deep-copied by the caller)."""
-        return None
+    def check_step(self, dt: float) -> None:
+        """Raise ``Refused`` if the model will not take a step of dt [s] (> 0, finite); called before it."""
 
-    def set_model_state(self, state: Any) -> None:
-        """Restore what ``get_model_state`` returned (receives a private deep copy)."""
+    def get_model_state(self) -> dict[str, np.ndarray]:
+        """The model's state beyond the FMI variables, as named arrays (copies); only called once initialised."""
+        return {}
 
-    # ------------------------------------------------------------------ guarded FMI callbacks
-    def guard(self, where: str, body: Callable[[], None]) -> bool:
-        """Run ``body``; on any exception log its cause with status error, mark the instance failed and
-        return False instead of raising (a raise would become ``fmi2Fatal`` without the message)."""
-        try:
-            body()
-            return True
-        except Exception as exc:  # noqa: BLE001 - see docstring
-            self._failure = f"{self.instance_name}: {where} failed at t = {self._time:g} s: {_cause(exc)}"
-            self.log(self._failure, Fmi2Status.error)
-            return False
+    def set_model_state(self, fields: Optional[dict[str, np.ndarray]]) -> None:
+        """Rebuild the model from the current parameter values and ``fields`` (what ``get_model_state``
+        returned, checked with ``expect_fields``), or drop it for ``None`` (a state before initialisation).
+        Must leave the model as it was when it raises."""
+
+    def snapshot_model(self) -> Any:
+        """A copy of the model state to undo a failed step with ``rollback_model``."""
+        return self.get_model_state()
+
+    def rollback_model(self, saved: Any) -> None:
+        self.set_model_state(saved)
+
+    @staticmethod
+    def expect_fields(fields: Mapping[str, np.ndarray], template: Mapping[str, np.ndarray],
+                      nan_allowed: Sequence[str] = ()) -> None:
+        """ValueError unless ``fields`` has exactly the names, dtypes and shapes of ``template`` and finite
+        values (NaN also allowed in the fields named in ``nan_allowed``)."""
+        if set(fields) != set(template):
+            raise ValueError(f"model fields {sorted(fields)}, this instance has {sorted(template)}")
+        for name, want in template.items():
+            got = fields[name]
+            if got.dtype != want.dtype or got.shape != want.shape:
+                raise ValueError(f"model field {name} is {got.dtype.str}{list(got.shape)}, this instance needs "
+                                 f"{want.dtype.str}{list(want.shape)}")
+            values = got[~np.isnan(got)] if name in nan_allowed and got.dtype.kind == "f" else got
+            if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+                raise ValueError(f"model field {name} holds non-finite values")
+
+    def _model_call(self) -> contextlib.AbstractContextManager:
+        """Around a call of the physics: numpy's floating-point warnings off (the results are checked), and
+        with ``forward_warnings`` the Python warnings sent to the FMI log (status warning), not to stderr."""
+        return self._forwarding() if self.forward_warnings else np.errstate(all="ignore")
+
+    @contextlib.contextmanager
+    def _forwarding(self) -> Iterator[None]:
+        with np.errstate(all="ignore"), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield
+            finally:
+                for w in caught:
+                    self.log(f"{self.instance_name}: {w.category.__name__}: {w.message}", Fmi2Status.warning)
+
+    # ------------------------------------------------------------------ state machine
+    def _require(self, call: str, *phases: str) -> None:
+        """Refused unless the instance is in one of ``phases``."""
+        if self._phase in phases:
+            return
+        hint = {INSTANTIATED: "initialize the instance first (fmi2SetupExperiment, fmi2EnterInitializationMode, "
+                              "fmi2ExitInitializationMode)",
+                TERMINATED: "the instance was terminated: reset or free it",
+                STEP_FAILED: f"{self._cause}; restore a state (fmi2SetFMUstate) or reset the instance",
+                ERROR: f"{self._cause}; restore a state (fmi2SetFMUstate) or reset the instance"}.get(self._phase)
+        raise Refused(f"{call} is not allowed in state '{self._phase}' (only in {' or '.join(phases)})"
+                      + (f": {hint}" if hint else ""))
 
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
                          tolerance: Optional[float] = None) -> None:
-        def body() -> None:
-            if not math.isfinite(start_time):
-                raise ValueError(f"start time must be finite, got {start_time!r} s")
-            self._time = float(start_time)
-        self.guard("setup_experiment", body)
+        self._require("fmi2SetupExperiment", INSTANTIATED)
+        if not math.isfinite(start_time):
+            raise Refused(f"fmi2SetupExperiment refused: the start time must be finite, got {start_time!r} s")
+        if stop_time is not None and not (math.isfinite(stop_time) and stop_time >= start_time):
+            raise Refused(f"fmi2SetupExperiment refused: the stop time must be finite and >= the start time "
+                          f"{start_time!r} s, got {stop_time!r} s")
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0.0):
+            raise Refused(f"fmi2SetupExperiment refused: the tolerance must be finite and > 0, got {tolerance!r}")
+        self._start = self._time = float(start_time)
+        self._stop = None if stop_time is None else float(stop_time)
+        self._setup_done = True
 
     def enter_initialization_mode(self) -> None:
-        self.guard("enter_initialization_mode", lambda: None)
+        self._require("fmi2EnterInitializationMode", INSTANTIATED)
+        if not self._setup_done:
+            raise Refused("fmi2EnterInitializationMode refused: call fmi2SetupExperiment first")
+        self._phase = INITIALIZATION
 
     def exit_initialization_mode(self) -> None:
-        def body() -> None:
+        self._require("fmi2ExitInitializationMode", INITIALIZATION)
+        try:
             for group in self._groups:      # report parameter errors before the model sees them
                 group.build()
-            self.initialize()
-            self._initialized = True
-        self.guard("exit_initialization_mode", body)
+            with self._model_call():
+                self.initialize()
+            bad = [item for ports in self._outputs if ports.refresh is None for item in ports.non_finite()]
+            if bad:
+                raise FloatingPointError(f"non-finite outputs {', '.join(bad[:5])}")
+        except Exception as exc:  # noqa: BLE001 - any failure is this call's fmi2Error, with its cause
+            self._phase = ERROR
+            self._cause = (f"{self.instance_name}: exit_initialization_mode failed at t = {self._time:g} s: "
+                           f"{_cause(exc)}")
+            raise Refused(_cause(exc)) from None
+        self._phase = STEP_COMPLETE
+
+    def terminate(self) -> None:
+        self._require("fmi2Terminate", STEP_COMPLETE, STEP_FAILED)
+        self._phase = TERMINATED
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._failure is not None:
-            self.log(f"{self.instance_name}: do_step at t = {current_time:g} s refused, the instance failed "
-                     f"earlier: {self._failure}", Fmi2Status.error)
-            return False
-        if not (math.isfinite(step_size) and step_size > 0.0 and math.isfinite(current_time)):
-            self.log(f"{self.instance_name}: do_step refused: step size must be finite and > 0 s and the time "
-                     f"finite, got t = {current_time!r} s, dt = {step_size!r} s", Fmi2Status.error)
-            return False
-        bad = [f"{spec.name} = {float(ports.values[i])!r}" for ports in self._inputs
-               for i, spec in enumerate(ports.specs) if not math.isfinite(ports.values[i])]
+        """One communication step: refused (``Refused``: fmi2Error, nothing changed) for a wrong call, False
+        (fmi2Discard, the instance back at ``current_time`` in ``step failed``) if the model fails."""
+        self._require("fmi2DoStep", STEP_COMPLETE)
+        t, h = float(current_time), float(step_size)
+        if not (math.isfinite(h) and h > 0.0):
+            raise Refused(f"fmi2DoStep refused: the step size must be finite and > 0 s, got {h!r} s")
+        tolerance = max(1e-12, 1e-9 * h, 4.0 * math.ulp(self._time))
+        if not (math.isfinite(t) and abs(t - self._time) <= tolerance):
+            direction = " (backwards)" if t < self._time else ""
+            raise Refused(f"fmi2DoStep refused: the communication point t = {t!r} s{direction} is not the "
+                          f"instance's time {self._time!r} s")
+        if self._stop is not None and t + h > self._stop + tolerance:
+            raise Refused(f"fmi2DoStep refused: a step of {h!r} s from t = {t!r} s passes the stop time "
+                          f"{self._stop!r} s set by fmi2SetupExperiment")
+        bad = [item for ports in self._inputs for item in ports.non_finite()]
         if bad:
-            self.log(f"{self.instance_name}: do_step at t = {current_time:g} s refused, non-finite input "
-                     f"{', '.join(bad)}", Fmi2Status.error)
+            raise Refused(f"fmi2DoStep refused: non-finite input {', '.join(bad)}")
+        self.check_step(h)
+        saved_model, saved_outputs = self.snapshot_model(), [ports.values.copy() for ports in self._outputs]
+        try:
+            with self._model_call():
+                self.advance(t, h)
+            bad = [item for ports in self._outputs if ports.refresh is None for item in ports.non_finite()]
+            if bad:
+                raise FloatingPointError(f"non-finite outputs {', '.join(bad[:5])}")
+        except Exception as exc:  # noqa: BLE001 - a failed step is fmi2Discard with its cause, never fatal
+            self._phase = STEP_FAILED
+            self._cause = f"{self.instance_name}: do_step failed at t = {t:g} s (step {h:g} s): {_cause(exc)}"
+            try:
+                self.rollback_model(saved_model)
+            except Exception as undo:  # noqa: BLE001 - cannot happen with a correct slave; never fatal
+                self._phase, self._cause = ERROR, f"{self._cause}; undoing it failed: {_cause(undo)}"
+                raise Refused(self._cause) from None
+            for ports, values in zip(self._outputs, saved_outputs):
+                ports.values[...] = values
+            self.log(f"{self._cause}; the instance is back at t = {t:g} s and takes no further step: restore a "
+                     "state (fmi2SetFMUstate) or reset it", Fmi2Status.error)
             return False
-        self._time = float(current_time)
-        if not self.guard("do_step", lambda: self.advance(float(current_time), float(step_size))):
-            return False
-        self._time = float(current_time) + float(step_size)
+        self._time = t + h
         return True
 
+    # ------------------------------------------------------------------ variables
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
+        return self._get(vrs, Real, float)
+
+    def get_integer(self, vrs: Sequence[int]) -> list[int]:
+        return self._get(vrs, Integer, int)
+
+    def get_boolean(self, vrs: Sequence[int]) -> list[bool]:
+        return self._get(vrs, Boolean, bool)
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        self._set("fmi2SetReal", vrs, values, Real)
+
+    def set_integer(self, vrs: Sequence[int], values: Sequence[int]) -> None:
+        self._set("fmi2SetInteger", vrs, values, Integer)
+
+    def set_boolean(self, vrs: Sequence[int], values: Sequence[bool]) -> None:
+        self._set("fmi2SetBoolean", vrs, values, Boolean)
+
+    def _variable(self, vr: int, kind: type) -> tuple[Any, tuple[str, Any, Any]]:
+        var = self.vars[vr]                                 # KeyError: no such value reference
+        if not isinstance(var, kind):
+            raise TypeError(f"Variable with valueReference={vr} is not of type {kind.__name__}!")
+        return var, self._roles[vr]
+
+    def _get(self, vrs: Sequence[int], kind: type, cast: type) -> list:
+        out, refreshed = [], []
+        for vr in vrs:
+            _, (role, owner, key) = self._variable(vr, kind)
+            if role == "output" and owner.refresh is not None and not any(p is owner for p in refreshed):
+                self._refresh(owner)
+                refreshed.append(owner)
+            out.append(cast(owner.values[key]))
+        return out
+
+    def _refresh(self, ports: _Ports) -> None:
+        """Recompute direct-feedthrough outputs; Refused with the cause if that fails or is not finite."""
+        try:
+            with self._model_call():
+                ports.refresh()()
+        except Exception as exc:  # noqa: BLE001 - the read fails with its cause, never fatal
+            raise Refused(f"computing outputs failed at t = {self._time:g} s: {_cause(exc)}") from None
+        bad = ports.non_finite()
+        if bad:
+            inputs = ", ".join(f"{s.name} = {float(p.values[i])!r}" for p in self._inputs
+                               for i, s in enumerate(p.specs))
+            raise Refused(f"computing outputs at t = {self._time:g} s gave non-finite {', '.join(bad)} "
+                          f"(inputs {inputs})")
+
+    def _set(self, call: str, vrs: Sequence[int], values: Sequence[Any], kind: type) -> None:
+        """Check every value first, then write them all: a refused set changes nothing."""
+        checked = []
+        for vr, value in zip(vrs, values):
+            var, (role, owner, key) = self._variable(vr, kind)
+            if role == "output":
+                raise Refused(f"{call} refused: {var.name} is an output and cannot be set")
+            if role == "parameter" and self._phase not in (INSTANTIATED, INITIALIZATION):
+                raise Refused(f"{call} refused: {var.name} is a fixed parameter, set only before "
+                              f"fmi2ExitInitializationMode; the instance is in state '{self._phase}'")
+            if role == "input":
+                self._require(call, INSTANTIATED, INITIALIZATION, STEP_COMPLETE)
+                if not math.isfinite(value):
+                    raise Refused(f"{call} refused: input {var.name} must be finite, got {value!r}")
+            checked.append((owner, key, value))
+        for owner, key, value in checked:
+            owner.values[key] = value
+
     # ------------------------------------------------------------------ FMU state
-    def _get_fmu_state(self) -> dict[str, Any]:
-        return {
-            "parameters": [dict(g.values) for g in self._groups],
-            "inputs": [p.values.copy() for p in self._inputs],
-            "outputs": [p.values.copy() for p in self._outputs],
-            "time": self._time,
-            "initialized": self._initialized,
-            "failure": self._failure,
-            "model": copy.deepcopy(self.get_model_state()),
-        }
+    def _model_identity(self) -> tuple[Optional[str], str]:
+        """(GUID of this FMU's modelDescription.xml or None, hash of the variable list)."""
+        if self._identity is None:
+            kinds = (Real, Integer, Boolean, object)
+            kind = lambda v: next(k.__name__ for k in kinds if isinstance(v, k))  # noqa: E731
+            listing = "\n".join(f"{vr} {v.name} {kind(v)} {getattr(v.causality, 'name', '')} "
+                                f"{getattr(v.variability, 'name', '')}" for vr, v in self.vars.items())
+            self._identity = _model_guid(self.resources), hashlib.sha256(listing.encode()).hexdigest()[:32]
+        return self._identity
 
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        for group, values in zip(self._groups, state["parameters"]):
+    def _get_fmu_state(self) -> FmuState:
+        guid, interface = self._model_identity()
+        header = {"model": type(self).__name__, "guid": guid, "interface": interface, "phase": self._phase,
+                  "time": self._time, "start": self._start, "stop": self._stop, "cause": self._cause,
+                  "setup": self._setup_done,
+                  "parameters": {g.fmi_name(f): v for g in self._groups for f, v in g.values.items()}}
+        arrays = {f"inputs.{k}": p.values.copy() for k, p in enumerate(self._inputs)}
+        arrays.update({f"outputs.{k}": p.values.copy() for k, p in enumerate(self._outputs)})
+        if self._phase in INITIALIZED:
+            arrays.update({f"model.{name}": np.array(a) for name, a in self.get_model_state().items()})
+        return FmuState(header, arrays)
+
+    def _set_fmu_state(self, state: FmuState) -> None:
+        """Restore ``state`` after checking it against this instance; Refused (nothing changed) otherwise."""
+        if not isinstance(state, FmuState):
+            raise Refused(f"fmi2SetFMUstate refused: not a state of a {type(self).__name__} FMU")
+        try:
+            parameters, ports = self._check_state(state)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise Refused(f"fmi2SetFMUstate refused: {exc}") from None
+        header = state.header
+        backup = self._get_fmu_state()
+        try:
+            self._apply(header, parameters, ports)
+            fields = {k[6:]: a for k, a in state.arrays.items() if k.startswith("model.")}
+            self.set_model_state(fields if header["phase"] in INITIALIZED else None)
+        except Exception as exc:  # noqa: BLE001 - the instance stays as it was
+            self._apply(backup.header, *self._check_state(backup))
+            why = str(exc) if isinstance(exc, (ValueError, TypeError)) else _cause(exc)   # a mismatch, or a bug
+            raise Refused(f"fmi2SetFMUstate refused: {why}") from None
+
+    def _apply(self, header: Mapping[str, Any], parameters: list[dict[str, Any]],
+               ports: list[np.ndarray]) -> None:
+        for group, values in zip(self._groups, parameters):
             group.values.update(values)
-        for ports, values in zip(self._inputs + self._outputs, state["inputs"] + state["outputs"]):
-            ports.values[...] = values
-        self._time = state["time"]
-        self._initialized = state["initialized"]
-        self._failure = state["failure"]
-        self.set_model_state(copy.deepcopy(state["model"]))
+        for live, values in zip(self._inputs + self._outputs, ports):
+            live.values[...] = values
+        self._phase, self._cause, self._setup_done = header["phase"], header["cause"], header["setup"]
+        self._time, self._start, self._stop = header["time"], header["start"], header["stop"]
+
+    def _check_state(self, state: FmuState) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
+        """(parameter values per group, input and output arrays) of ``state`` if it fits this instance;
+        ValueError naming the first mismatch otherwise."""
+        h = state.header
+        guid, interface = self._model_identity()
+        if h["model"] != type(self).__name__:
+            raise ValueError(f"a state of model {h['model']!r}, this FMU is {type(self).__name__!r}")
+        if h["guid"] != guid:
+            raise ValueError(f"a state of another build of {type(self).__name__} (GUID {h['guid']}), "
+                             f"this FMU has GUID {guid}")
+        if h["interface"] != interface:
+            raise ValueError("a state of an FMU with other variables (interface hash differs)")
+        if h["phase"] not in PHASES or not isinstance(h["setup"], bool):
+            raise ValueError(f"unknown state {h['phase']!r}")
+        for name in ("time", "start") + (("stop",) if h["stop"] is not None else ()):
+            if type(h[name]) is not float or not math.isfinite(h[name]):
+                raise ValueError(f"{name} must be a finite number, got {h[name]!r}")
+        if h["cause"] is not None and not isinstance(h["cause"], str):
+            raise ValueError("cause must be text")
+        given = h["parameters"]
+        expected = {g.fmi_name(f): (g, f) for g in self._groups for f in g.values}
+        if not isinstance(given, dict) or set(given) != set(expected):
+            raise ValueError("the parameters differ from this FMU's")
+        parameters: list[dict[str, Any]] = [{} for _ in self._groups]
+        for name, (group, field) in expected.items():
+            value, kind = given[name], group.kinds[field]
+            if kind is float and type(value) is int:
+                value = float(value)
+            if type(value) is not kind:
+                raise ValueError(f"parameter {name} must be {kind.__name__}, got {type(value).__name__}")
+            parameters[self._groups.index(group)][field] = value
+        names = [f"inputs.{k}" for k in range(len(self._inputs))] + [f"outputs.{k}" for k in range(len(self._outputs))]
+        arrays = state.arrays
+        extra = {k for k in arrays if not k.startswith("model.")} - set(names)
+        if extra or (h["phase"] not in INITIALIZED and len(arrays) != len(names)):
+            raise ValueError(f"unexpected arrays {sorted(set(arrays) - set(names))}")
+        ports = []
+        for name, live in zip(names, self._inputs + self._outputs):
+            got = arrays.get(name)
+            if got is None or got.dtype != live.values.dtype or got.shape != live.values.shape:
+                found = "missing" if got is None else f"{got.dtype.str}{list(got.shape)}"
+                raise ValueError(f"array {name} is {found}, this instance has "
+                                 f"{live.values.dtype.str}{list(live.values.shape)}")
+            if not np.all(np.isfinite(got)):
+                raise ValueError(f"array {name} holds non-finite values")
+            ports.append(got)
+        return parameters, ports
 
     @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return pickle.dumps(state)
+    def _fmu_state_to_bytes(state: FmuState) -> bytes:
+        """``state`` in softroll's serialised format (see the module docstring)."""
+        if not isinstance(state, FmuState):
+            raise Refused("fmi2SerializeFMUstate refused: not a state returned by fmi2GetFMUstate of this FMU")
+        specs, chunks = [], []
+        for name, array in state.arrays.items():
+            dtype = {"f": _DTYPES["<f8"], "i": _DTYPES["<i8"], "b": _DTYPES["|b1"]}[array.dtype.kind]
+            specs.append([name, dtype.str, list(array.shape)])
+            chunks.append(np.ascontiguousarray(array, dtype=dtype).tobytes())
+        head = json.dumps({**state.header, "arrays": specs}, separators=(",", ":")).encode("utf-8")
+        body = head + b"".join(chunks)
+        return _FIXED.pack(STATE_MAGIC, STATE_VERSION, 0, zlib.crc32(body), len(head)) + body
 
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        return pickle.loads(state)
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes) -> FmuState:
+        """Parse a serialised state of this model; Refused with the reason for anything else. Only JSON
+        values and raw arrays of the listed dtypes are read: nothing in the bytes can run code."""
+        try:
+            return _parse_state(bytes(data), cls.__name__)
+        except (ValueError, TypeError, KeyError, RecursionError) as exc:
+            raise Refused(f"fmi2DeSerializeFMUstate refused: {exc}") from None
 
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Mapping[str, str] = {}) -> Element:  # noqa: B006 - pythonfmu signature
@@ -479,11 +799,70 @@ class SoftrollSlave(Fmi2Slave):
         return root
 
 
+_HEADER_TYPES = {"model": (str,), "guid": (str, type(None)), "interface": (str,), "phase": (str,),
+                 "time": (float, int), "start": (float, int), "stop": (float, int, type(None)),
+                 "cause": (str, type(None)), "setup": (bool,), "parameters": (dict,), "arrays": (list,)}
+
+
+def _parse_state(data: bytes, model: str) -> FmuState:
+    """The FmuState in ``data`` (see the module docstring); ValueError naming what is wrong."""
+    if len(data) < _FIXED.size:
+        raise ValueError(f"truncated: {len(data)} bytes, a state has at least {_FIXED.size}")
+    magic, version, _, crc, head_size = _FIXED.unpack_from(data)
+    if magic != STATE_MAGIC:
+        raise ValueError("not a softroll FMU state (wrong magic bytes)")
+    if version != STATE_VERSION:
+        raise ValueError(f"state format version {version}, this FMU reads version {STATE_VERSION}")
+    if head_size > len(data) - _FIXED.size:
+        raise ValueError(f"truncated: {len(data)} bytes, the header alone needs {_FIXED.size + head_size}")
+    try:
+        header = json.loads(data[_FIXED.size:_FIXED.size + head_size].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"corrupt header: {exc}") from None
+    if not isinstance(header, dict) or set(header) != set(_HEADER_TYPES):
+        raise ValueError("corrupt header: not the fields of a softroll FMU state")
+    for key, types in _HEADER_TYPES.items():
+        if type(header[key]) not in types:
+            raise ValueError(f"corrupt header: {key} is {type(header[key]).__name__}")
+    if header["model"] != model:
+        raise ValueError(f"a state of model {header['model']!r}, this FMU is {model!r}")
+    for key in ("time", "start", "stop"):
+        if header[key] is not None:
+            header[key] = float(header[key])
+    layout, offset = [], _FIXED.size + head_size
+    for spec in header.pop("arrays"):
+        if not (isinstance(spec, list) and len(spec) == 3 and isinstance(spec[0], str) and spec[1] in _DTYPES
+                and isinstance(spec[2], list) and len(spec[2]) <= _MAX_DIMS
+                and all(type(n) is int and n >= 0 for n in spec[2])):
+            raise ValueError(f"corrupt array description {str(spec)[:80]}")
+        dtype, shape = _DTYPES[spec[1]], tuple(spec[2])
+        size = math.prod(shape) * dtype.itemsize
+        layout.append((spec[0], dtype, shape, offset))
+        offset += size
+    if offset != len(data):
+        raise ValueError(f"{'truncated' if offset > len(data) else 'trailing bytes'}: {len(data)} bytes, the "
+                         f"state declares {offset}")
+    if zlib.crc32(memoryview(data)[_FIXED.size:]) != crc:
+        raise ValueError("corrupt: checksum mismatch")
+    arrays: dict[str, np.ndarray] = {}
+    for name, dtype, shape, start in layout:
+        count = math.prod(shape)
+        raw = np.frombuffer(data, np.uint8, count * dtype.itemsize, start)
+        if dtype.kind == "b" and raw.size and raw.max() > 1:
+            raise ValueError(f"array {name}: booleans must be 0 or 1")
+        if name in arrays:
+            raise ValueError(f"array {name} listed twice")
+        arrays[name] = np.frombuffer(data, dtype, count, start).reshape(shape).copy()
+    return FmuState(header, arrays)
+
+
 def _cause(exc: BaseException) -> str:
-    """``invalid parameter: message`` for a ParameterError, else ``Type: message (file.py:line in
-    function)`` with the innermost frame."""
+    """``invalid parameter: message`` for a ParameterError, the message of a Refused, else ``Type: message
+    (file.py:line in function)`` with the innermost frame."""
     if isinstance(exc, ParameterError):
         return f"invalid parameter: {exc}"
+    if isinstance(exc, Refused):
+        return str(exc)
     frames = traceback.extract_tb(exc.__traceback__)
     where = f" ({Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
     return f"{type(exc).__name__}: {exc}{where}"

@@ -15,6 +15,9 @@ layer starts in the static equilibrium of a disc at initial.x under initial.weig
 ``layer.nx`` is structural: n_top, hence the length of the surface arrays, is fixed when the FMU is built
 from the start value of ``layer.nx``. The parameter stays visible (variability fixed), but a value
 other than the build-time default is refused at initialisation; rebuild the FMU to change it.
+
+A communication step is split into ceil(dt / solver.max_step) internal BDF2 steps; a step needing more than
+``softlayer.dynamics.MAX_SUBSTEPS`` is refused before it runs (fmi2Error, ``LayerStepper.substeps``).
 """
 from __future__ import annotations
 
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import softlayer
-from fmu_src.fmi_support import ParameterError, SoftrollSlave, Var
+from fmu_src.fmi_support import ParameterError, Refused, SoftrollSlave, Var
+from softlayer.contact import ContactState
 from softlayer.dynamics import LayerStepper
 from softlayer.mesh import QuadMesh
 from softlayer.parameters import ContactParameters, LayerParameters
@@ -65,6 +69,12 @@ class SolverSettings:
         if not (math.isfinite(self.max_step) and self.max_step > 0.0):
             raise ValueError(f"max_step must be > 0 s, got {self.max_step!r}")
 
+
+#: the LayerIntegrator state (``LayerStepper.get_state()["integrator"]``) as the FMU state holds it
+INTEGRATOR_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
+                   "dissipated", "_power")
+DISSIPATED = ("material", "contact_dampers", "friction")
+POWER = ("material", "contact_dampers")
 
 SOLVER_META = {"max_step": ("s", "largest internal BDF2 step of the layer; a communication step is split into "
                                  "equal steps no longer than this (1.25 ms: converged, see the README)")}
@@ -112,6 +122,7 @@ def _surface(symbol: str, unit: str, text: str, xs: tuple[float, ...]) -> tuple[
 class SoftLayer(SoftrollSlave):
     """Thin FE layer with a penalty contact interface under a rigid disc."""
 
+    forward_warnings = True     # LayerEdgeWarning: the disc left the layer's x range
     description = ("Soft silicone-rubber layer (Q4 FE, Rayleigh damping) with penalty contact and Coulomb friction "
                    "under a rigid disc (Narwal & Gupta)")
 
@@ -133,6 +144,7 @@ class SoftLayer(SoftrollSlave):
         self.fn = self.add_outputs(_surface("Fn", "N", "normal contact force", xs))
         self.ft = self.add_outputs(_surface("Ft", "N", "tangential contact force", xs))
         self.stepper: LayerStepper | None = None
+        self._stepper_key: tuple | None = None          # the parameter values self.stepper was built from
 
     def initialize(self) -> None:
         layer = self.layer_group.build()
@@ -143,7 +155,7 @@ class SoftLayer(SoftrollSlave):
         init = self.initial_group.build()
         if init.equilibrium and not 0.0 <= init.x <= layer.length:
             raise ParameterError(f"initial.x must be within [0, {layer.length:g}] m (layer.length), got {init.x!r}")
-        self.stepper = self._make_stepper()
+        self.stepper, self._stepper_key = self._make_stepper(), self._parameter_key()
         if self.stepper.n_top != n_top:
             raise RuntimeError(f"LayerStepper has {self.stepper.n_top} top nodes, the FMU was built for {n_top}")
         if init.equilibrium:
@@ -152,9 +164,20 @@ class SoftLayer(SoftrollSlave):
             self.stepper.reset()
         self._publish()
 
+    def _parameter_key(self) -> tuple:
+        return tuple(tuple(g.values.items()) for g in (self.layer_group, self.interface_group, self.geometry_group,
+                                                       self.solver_group))
+
     def _make_stepper(self) -> LayerStepper:
         return LayerStepper(self.layer_group.build(), self.interface_group.build(),
                             self.geometry_group.build().disc_radius, self.solver_group.build().max_step)
+
+    def check_step(self, dt: float) -> None:
+        """Refuse a step of dt [s] needing more internal steps than the layer takes (MAX_SUBSTEPS)."""
+        try:
+            self.stepper.substeps(dt)
+        except ValueError as exc:
+            raise Refused(f"fmi2DoStep refused: {exc}") from None
 
     def advance(self, t: float, dt: float) -> None:
         self.stepper.step(dt, self.motion[:3].copy(), self.motion[3:].copy())
@@ -169,13 +192,59 @@ class SoftLayer(SoftrollSlave):
         self.fn[:] = s.top_normal_force
         self.ft[:] = s.top_tangential_force
 
-    def get_model_state(self) -> dict | None:
-        return None if self.stepper is None else self.stepper.get_state()
+    # ------------------------------------------------------------------ FMU state
+    @staticmethod
+    def _flatten(state: dict) -> dict[str, np.ndarray]:
+        """LayerStepper.get_state() as named arrays [SI units]: u, v, u_prev, v_prev (free DOFs [m, m/s]),
+        h_prev [s] (NaN before the first step), active, sliding, elongation [m] (ContactState per top node),
+        normal, tangential [N], spring_energy [J], dissipated [J] (DISSIPATED), power [W] (POWER), wrench."""
+        i = state["integrator"]
+        if set(i) != set(INTEGRATOR_KEYS) or set(i["dissipated"]) != set(DISSIPATED) or set(i["_power"]) != set(POWER):
+            raise RuntimeError(f"LayerStepper's state has keys {sorted(i)}, the SoftLayer FMU knows "
+                               f"{sorted(INTEGRATOR_KEYS)}: update softlayer_slave")
+        contact: ContactState = i["state"]
+        fields = {k: np.array(i[k], dtype=float) for k in ("u", "v", "u_prev", "v_prev", "normal", "tangential",
+                                                           "spring_energy")}
+        fields.update(h_prev=np.array(np.nan if i["h_prev"] is None else i["h_prev"], dtype=float),
+                      active=np.array(contact.active, dtype=bool), sliding=np.array(contact.sliding, dtype=bool),
+                      elongation=np.array(contact.elongation, dtype=float),
+                      dissipated=np.array([i["dissipated"][k] for k in DISSIPATED], dtype=float),
+                      power=np.array([i["_power"][k] for k in POWER], dtype=float),
+                      wrench=np.array(state["wrench"], dtype=float))
+        return fields
 
-    def set_model_state(self, state: dict | None) -> None:
-        if state is None:
-            self.stepper = None
+    @staticmethod
+    def _unflatten(f: dict[str, np.ndarray]) -> dict:
+        """The LayerStepper.set_state() argument from the arrays of ``_flatten``, built field by field."""
+        integrator = {k: f[k].copy() for k in ("u", "v", "u_prev", "v_prev", "normal", "tangential")}
+        integrator.update(h_prev=None if np.isnan(f["h_prev"]) else float(f["h_prev"]),
+                          state=ContactState(f["active"].copy(), f["sliding"].copy(), f["elongation"].copy()),
+                          spring_energy=float(f["spring_energy"]),
+                          dissipated={k: float(v) for k, v in zip(DISSIPATED, f["dissipated"])},
+                          _power={k: float(v) for k, v in zip(POWER, f["power"])})
+        return {"integrator": integrator, "wrench": f["wrench"].copy()}
+
+    def get_model_state(self) -> dict[str, np.ndarray]:
+        return self._flatten(self.stepper.get_state())
+
+    def set_model_state(self, fields: dict[str, np.ndarray] | None) -> None:
+        """Restore onto the live stepper if it was built from the same parameters, else onto a new one
+        (built first and checked: on a mismatch the live stepper is kept)."""
+        if fields is None:
+            self.stepper, self._stepper_key = None, None
             return
-        if self.stepper is None:        # restored into an instance not yet initialised
-            self.stepper = self._make_stepper()
-        self.stepper.set_state(state)
+        key = self._parameter_key()
+        stepper = self.stepper if self.stepper is not None and self._stepper_key == key else self._make_stepper()
+        if stepper.n_top != len(self.uy):
+            raise ValueError(f"the parameters give {stepper.n_top} top nodes, this FMU has {len(self.uy)}")
+        self.expect_fields(fields, self._flatten(stepper.get_state()), nan_allowed=("h_prev",))
+        if fields["h_prev"] <= 0.0:
+            raise ValueError(f"model field h_prev must be > 0 s or NaN, got {float(fields['h_prev'])!r}")
+        stepper.set_state(self._unflatten(fields))
+        self.stepper, self._stepper_key = stepper, key
+
+    def snapshot_model(self) -> dict:
+        return self.stepper.get_state()
+
+    def rollback_model(self, saved: dict) -> None:
+        self.stepper.set_state(saved)

@@ -7,6 +7,7 @@ from .mesh import QuadMesh
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters
 from .statics import StaticSolution, solve_static
+from .validity import MAX_INDENTATION, LayerEdgeWarning, ModelRangeError
 
 __all__ = [
     "CalibrationResult", "calibrate_width", "fit_exponent", "table1_deformations",
@@ -14,4 +15,5 @@ __all__ = [
     "mass_matrix", "plane_stress_matrix", "rayleigh_damping", "stiffness_matrix",
     "ConvergenceError", "QuadMesh", "CondensedOperator", "LayerModel",
     "ContactParameters", "LayerParameters", "StaticSolution", "solve_static",
+    "MAX_INDENTATION", "LayerEdgeWarning", "ModelRangeError",
 ]

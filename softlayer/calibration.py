@@ -3,6 +3,8 @@
 The paper gives neither the disc radius R nor the width b. For a thin layer (Winkler scaling) the
 force-deformation curve depends only on about b sqrt(R), so for a chosen R this module fits b by least
 squares on the ten non-zero rows of Table I: minimise sum_i (delta_model_i(b) - delta_paper_i)^2 [mm^2].
+A width at which a Table I load sinks the disc beyond the layer's small-strain range (``softlayer.validity``)
+is no candidate: the search steps away from it, and a fit that ends there raises the range error.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from .model import LayerModel
 from .paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import solve_static
+from .validity import ModelRangeError
 
 __all__ = ["CalibrationResult", "table1_deformations", "calibrate_width", "fit_exponent"]
 
@@ -45,6 +48,9 @@ def fit_exponent(force, deformation) -> float:
     return float(np.polyfit(np.log(deformation[keep]), np.log(force[keep]), 1)[0])
 
 
+_OUT_OF_RANGE = 1e30        # cost [mm^2] of a width beyond the model's range
+
+
 def calibrate_width(radius: float, layer: LayerParameters = LayerParameters(),
                     contact: ContactParameters = ContactParameters(),
                     bounds_b_sqrt_r=(1e-3, 5e-2)) -> CalibrationResult:
@@ -60,7 +66,10 @@ def calibrate_width(radius: float, layer: LayerParameters = LayerParameters(),
     def cost(b_sqrt_r):
         nonlocal evaluations
         evaluations += 1
-        return float(np.sum((model_mm(b_sqrt_r / np.sqrt(radius)) - paper) ** 2))
+        try:
+            return float(np.sum((model_mm(b_sqrt_r / np.sqrt(radius)) - paper) ** 2))
+        except ModelRangeError:          # too narrow a layer: beyond the model's range, worse than any fit
+            return _OUT_OF_RANGE
 
     best = minimize_scalar(cost, bounds=bounds_b_sqrt_r, method="bounded", options={"xatol": 1e-7})
     width = best.x / np.sqrt(radius)

@@ -1,6 +1,8 @@
 """The penalty contact interface of Fig. 3, eqs. (3)-(11), vectorised over candidate top nodes.
 
-For each top node S_i at deformed position X_i, with r_i = X_i - c from the disc centre c:
+The penalty gains are per unit contact area (``ContactParameters``, N/m^3 and N s/m^3); node S_i carries them
+over its tributary area A_i [m^2], so that below k_n, r_n, k_t, r_t are the per-area gains times A_i
+(``node_gains``, N/m and N s/m). For each top node S_i at deformed position X_i, with r_i = X_i - c from the disc centre c:
   n_i = r_i / |r_i| (outward from the disc), t_i = z x n_i, penetration delta_i = R - |r_i|  (eq. 4).
 The disc point P_i coinciding with S_i moves at v_P = v_c + omega z x r_i (eq. 1); w_i = v_P - V_i is the
 relative velocity of eq. (3) and Delta w_i its increment over the step.
@@ -28,8 +30,8 @@ import numpy as np
 
 from .parameters import ContactParameters
 
-__all__ = ["ContactModes", "ContactResult", "ContactState", "DiscMotion", "NodeMotion", "RelativeMotion",
-           "evaluate_contact", "relative_motion"]
+__all__ = ["ContactModes", "ContactResult", "ContactState", "DiscMotion", "NodeGains", "NodeMotion",
+           "RelativeMotion", "evaluate_contact", "node_gains", "relative_motion"]
 
 
 @dataclass
@@ -72,11 +74,30 @@ class ContactModes(NamedTuple):
 
 class NodeMotion(NamedTuple):
     """The m candidate nodes over a step: positions ``X`` (m, 2) [m] and velocities ``V`` (m, 2) [m/s] at
-    the step end, positions ``X_prev`` (m, 2) [m] at the step start (for the tangential spring increment)."""
+    the step end, positions ``X_prev`` (m, 2) [m] at the step start (for the tangential spring increment),
+    and each node's tributary contact ``area`` (m,) [m^2] (``LayerModel.top_area``)."""
 
     X: np.ndarray
     V: np.ndarray
     X_prev: np.ndarray
+    area: np.ndarray
+
+
+class NodeGains(NamedTuple):
+    """The penalty springs and dampers of m nodes, (m,) arrays: k_normal K28 [N/m], r_normal R29 [N s/m],
+    k_tangential K23 [N/m], r_tangential R24 [N s/m]."""
+
+    k_normal: np.ndarray
+    r_normal: np.ndarray
+    k_tangential: np.ndarray
+    r_tangential: np.ndarray
+
+
+def node_gains(params: ContactParameters, area) -> NodeGains:
+    """Per-node gains of nodes with tributary ``area`` [m^2]: the per-area gains of ``params`` times the area."""
+    area = np.asarray(area, float)
+    return NodeGains(params.k_normal * area, params.r_normal * area, params.k_tangential * area,
+                     params.r_tangential * area)
 
 
 class DiscMotion(NamedTuple):
@@ -170,15 +191,16 @@ def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion
                      derivatives: bool = True, disc_derivatives: bool = True) -> ContactResult:
     """Evaluate the interface at the end of a step.
 
-    params : penalty gains and friction coefficients; radius : disc radius R [m];
-    nodes, disc : motion of the m candidate nodes and of the disc over the step;
+    params : penalty gains per unit area and friction coefficients; radius : disc radius R [m];
+    nodes, disc : motion of the m candidate nodes (with their tributary areas) and of the disc over the step;
     previous : ContactState of these nodes at the step start;
     modes : optional ContactModes that override detection and the friction test, so that each node keeps one
         smooth branch within a Newton solve;
     derivatives : compute dfdX, dfdV (else None); disc_derivatives : also d_theta, d_omega and arm (else None).
     """
     p = params
-    X, V, X_prev = nodes
+    X, V, X_prev, area = nodes
+    k_n, r_n, k_t, r_t = node_gains(p, area)
     pose_prev = disc.pose_prev
     cx, cy, theta = disc.pose
     omega = disc.twist[2]
@@ -193,9 +215,9 @@ def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion
     was_active = previous.active.astype(float)
     slip_inc = (nx * dwy - ny * dwx) * was_active
 
-    f_lin = p.k_normal * penetration + p.r_normal * rate
+    f_lin = k_n * penetration + r_n * rate
     s0 = previous.elongation * previous.active
-    f_trial = p.k_tangential * (s0 + slip_inc) + p.r_tangential * v_t
+    f_trial = k_t * (s0 + slip_inc) + r_t * v_t
     was_sliding = previous.sliding & previous.active
     # in contact: inside the disc and the normal spring-damper in compression (eq. 5)
     nat_touch = (penetration > 0.0) & (f_lin > 0.0)
@@ -210,7 +232,7 @@ def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion
     tf, sf, lf = touching.astype(float), stick.astype(float), slip.astype(float)
     f_n = f_lin * tf
     f_t = f_trial * sf + mu_slip * f_n * sign * lf
-    elongation = (s0 + slip_inc) * sf + f_t * (lf / p.k_tangential)
+    elongation = (s0 + slip_inc) * sf + f_t * (lf / k_t)
     state = ContactState(touching.copy(), slip, elongation)
     fx = f_n * nx - f_t * ny
     fy = f_n * ny + f_t * nx
@@ -218,20 +240,20 @@ def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion
     moment = rx * fy - ry * fx                     # r x f; the disc receives -f_i at r_i
     wrench = -np.array([fx.sum(), fy.sum(), moment.sum()])
     pen_in = penetration * tf
-    energy = 0.5 * p.k_normal * float(pen_in @ pen_in) + 0.5 * p.k_tangential * float(elongation @ elongation)
+    energy = 0.5 * float(k_n @ (pen_in * pen_in)) + 0.5 * float(k_t @ (elongation * elongation))
     result = dict(force=force, normal=f_n, tangential=f_t, penetration=pen_in, state=state, wrench=wrench,
                   spring_energy=energy, natural=natural, within_bound=within_bound)
     if not derivatives:
         return ContactResult(**result)
 
     # gradients of F_N and F_t wrt r (w, Delta w held), w and Delta w
-    kr = p.r_normal * v_t * inv_d
-    gnr_x, gnr_y = (-p.k_normal * nx - kr * ny) * tf, (-p.k_normal * ny + kr * nx) * tf
-    gnw_x, gnw_y = p.r_normal * nx * tf, p.r_normal * ny * tf
-    c_stick = -(p.k_tangential * (nx * dwx + ny * dwy) * was_active + p.r_tangential * rate) * inv_d * sf
+    kr = r_n * v_t * inv_d
+    gnr_x, gnr_y = (-k_n * nx - kr * ny) * tf, (-k_n * ny + kr * nx) * tf
+    gnw_x, gnw_y = r_n * nx * tf, r_n * ny * tf
+    c_stick = -(k_t * (nx * dwx + ny * dwy) * was_active + r_t * rate) * inv_d * sf
     mu_s = mu_slip * sign * lf
     gtr_x, gtr_y = -c_stick * ny + mu_s * gnr_x, c_stick * nx + mu_s * gnr_y
-    rt, kt = p.r_tangential * sf, p.k_tangential * sf
+    rt, kt = r_t * sf, k_t * sf
     gtw_x, gtw_y = -rt * ny + mu_s * gnw_x, rt * nx + mu_s * gnw_y
     gtd_x, gtd_y = -kt * ny * was_active, kt * nx * was_active
     a, b = f_n * inv_d, f_t * inv_d                 # geometric stiffness of the turning n and t

@@ -2,9 +2,11 @@
 
 M a + C v + K u = f_contact(u, v, disc) on the free DOFs. BDF2 (variable step, L-stable, second order)
 turns each step into the linear operator A = c^2 M + c C + K, with c = (1 + 2 w) / ((1 + w) h) and
-w = h / h_prev, plus the contact forces at the top nodes. A is factorised once per distinct c and
-condensed onto the top surface, so a step costs one sparse back-substitution and a small Newton solve on
-the nodes near the disc (see ``softlayer.interface``); stiff penalty springs and contact are implicit.
+w = h / h_prev, plus the contact forces at the top nodes. A is factorised (banded) once per distinct c and
+condensed onto the candidate contact nodes on demand (``CondensedOperator``), so a step costs two banded
+back-substitutions, a small Newton solve on the nodes near the disc (see ``softlayer.interface``) and two
+more banded solves per node that newly comes near the disc: linear in nx. Stiff penalty springs and contact
+are implicit.
 
 ``LayerIntegrator`` is shared: the ``LayerStepper`` (inside the SoftLayer FMU) drives it with the disc's
 motion given, and the monolithic reference drives it with the disc pose among the Newton unknowns.
@@ -12,39 +14,27 @@ motion given, and the monolithic reference drives it with the disc pose among th
 from __future__ import annotations
 
 import copy
+import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import ContactState, relative_motion
+from .contact import ContactState, node_gains, relative_motion
 from .interface import DiscUnknowns, InterfaceSolution, SurfaceStep, solve_surface, within
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
+from .validity import MAX_INDENTATION, IndentationError, LayerEdgeWarning, check_indentation, off_layer_message, \
+    over_layer
 
-__all__ = ["MAX_INDENTATION", "Bdf2Coefficients", "IndentationError", "LayerIntegrator", "LayerStepper",
-           "check_indentation"]
+__all__ = ["MAX_INDENTATION", "MAX_SUBSTEPS", "Bdf2Coefficients", "IndentationError", "LayerIntegrator",
+           "LayerStepper", "check_indentation"]
 
-#: deepest indentation of the undeformed surface by the disc that the layer accepts, as a fraction of its
-#: thickness. The model is linear (small strain); Table I's largest load, 98.1 N, indents 12 % of it.
-MAX_INDENTATION = 0.25
-
-
-class IndentationError(ValueError):
-    """The disc pose indents the layer beyond the range of the small-strain model: a modelling error."""
-
-
-def check_indentation(layer: LayerParameters, radius: float, pose) -> float:
-    """Indentation (H + R) - y [m] of the undeformed surface by a disc of ``radius`` [m] at ``pose``; raises
-    IndentationError beyond MAX_INDENTATION of the thickness H."""
-    depth = layer.thickness + radius - float(pose[1])
-    limit = MAX_INDENTATION * layer.thickness
-    if depth > limit:
-        raise IndentationError(
-            f"disc pose x = {pose[0]:.6g} m, y = {pose[1]:.6g} m indents the layer surface by {depth * 1e3:.4g} mm, "
-            f"beyond {MAX_INDENTATION:.0%} of its {layer.thickness * 1e3:g} mm thickness ({limit * 1e3:.4g} mm), "
-            f"the range of the small-strain model")
-    return depth
+#: most internal BDF2 steps one ``LayerStepper.step`` may take: a step needing more is refused before any is
+#: taken. At the default 1.25 ms substep that is a 12.5 s communication step, far beyond any co-simulation
+#: step of the layer, and about 15 s of computation
+MAX_SUBSTEPS = 10_000
 
 
 @dataclass(frozen=True)
@@ -94,6 +84,7 @@ class LayerIntegrator:
         self.tangential = np.zeros(self.model.n_top)
         self.spring_energy = 0.0
         self.dissipated = {"material": 0.0, "contact_dampers": 0.0, "friction": 0.0}
+        self.last_surface = None        # the SurfaceSolution of the last step (candidates, rounds, passes)
         self._power = {"material": 0.0, "contact_dampers": 0.0}      # dissipation rates at the step start [W]
 
     def start_at_equilibrium(self, x: float, weight: float):
@@ -116,7 +107,8 @@ class LayerIntegrator:
         return Bdf2Coefficients.for_step(h, self.h_prev or h)
 
     def operator(self, gain: float) -> CondensedOperator:
-        """The step operator A = gain^2 M + gain C + K, factorised; the 8 most recently used are kept."""
+        """The step operator A = gain^2 M + gain C + K, factorised (banded) with its pool of compliance columns;
+        the 8 most recently used are kept, O(n b + m^2) numbers each."""
         key = round(gain, 9)
         op = self._operators.pop(key, None)
         if op is None:
@@ -139,13 +131,15 @@ class LayerIntegrator:
         top = m.top_dofs
         X0 = m.top_positions
         step = SurfaceStep(u_free=u_free[top], X0=X0, X_prev=X0 + self.u[top], velocity_gain=co.gain,
-                           velocity_offset=bv[top], state=self.state, pose_prev=pose_prev)
+                           velocity_offset=bv[top], state=self.state, pose_prev=pose_prev, area=m.top_area)
         near = self.state.active | within(X0 + u_free[top], disc.pose(disc.z0), self.radius + self.margin)
         ratio = h / (self.h_prev or h)
         u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
-        sol, cand, _ = solve_surface(self.contact, self.radius, op, step, disc, u_guess=u_guess, near=near,
-                                     tol=self.tolerance)
-        u_new = u_free + op.phi[:, op.columns(cand)] @ sol.contact.force.ravel()
+        surface = solve_surface(self.contact, self.radius, op, step, disc, u_guess=u_guess, near=near,
+                                tol=self.tolerance)
+        sol, cand = surface.solution, surface.candidates
+        self.last_surface = surface
+        u_new = u_free + surface.response
         v_new = co.gain * u_new + bv
         self._account(h, sol, cand, u_new, v_new, disc)
         self.u_prev, self.v_prev, self.u, self.v, self.h_prev = self.u, self.v, u_new, v_new, h
@@ -162,15 +156,17 @@ class LayerIntegrator:
         """Dissipation over the step [J]: material and contact dampers by quadrature of their rates, friction
         from the slip increments. The dampers' rates use the committed node velocities v_new (they differ
         from those of Newton's last iterate by the solver tolerance)."""
-        c, d = self.contact, self.dissipated
+        d = self.dissipated
         res = sol.contact
         rel = relative_motion(self.model.top_positions[cand] + sol.u, v_new[self.model.top_dofs[cand]],
                               disc.pose(sol.z), disc.twist(sol.z))
         rate, v_t = rel.normal_rate, rel.slip_velocity
-        stick = res.state.active & ~res.state.sliding
+        gains = node_gains(self.contact, self.model.top_area[cand])       # per-node dampers [N s/m]
+        active = res.state.active
+        stick = active & ~res.state.sliding
         power = {"material": float(v_new @ (self.model.damping @ v_new)),
-                 "contact_dampers": float(c.r_normal * rate[res.state.active] @ rate[res.state.active]
-                                          + c.r_tangential * v_t[stick] @ v_t[stick])}
+                 "contact_dampers": float(gains.r_normal[active] @ (rate[active] * rate[active])
+                                          + gains.r_tangential[stick] @ (v_t[stick] * v_t[stick]))}
         # Simpson's rule for the material damping, with the mid-step velocity (u_new - u) / h
         v_mid = (u_new - self.u) / h
         d["material"] += h / 6.0 * (self._power["material"] + power["material"]) \
@@ -213,6 +209,10 @@ class LayerIntegrator:
         return float(max(-self.u[self.model.top_dofs[:, 1]].min(), 0.0))
 
 
+def _count(ratio: float) -> str:
+    return f"{math.ceil(ratio - 1e-9):d}" if ratio < 1e15 else f"about {ratio:.3g}"
+
+
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
                "dissipated", "_power")
 
@@ -223,7 +223,11 @@ class LayerStepper:
     Parameters
     ----------
     layer : LayerParameters; contact : ContactParameters; disc_radius : float — R [m]
-    max_substep : float — largest internal BDF2 step [s]; a step of dt is split into ceil(dt / max_substep)
+    max_substep : float — largest internal BDF2 step [s]; a step of dt is split into ceil(dt / max_substep),
+        at most MAX_SUBSTEPS
+
+    A disc centre that leaves the layer's x range [0, length] is stated once per stepper, as a
+    ``softlayer.validity.LayerEdgeWarning`` (``left_layer`` holds the statement).
     """
 
     def __init__(self, layer: LayerParameters, contact: ContactParameters, disc_radius: float, max_substep: float):
@@ -232,6 +236,7 @@ class LayerStepper:
         self.integrator = LayerIntegrator(self.model, contact, disc_radius)
         self.max_substep = max_substep
         self.wrench = np.zeros(3)
+        self.left_layer: str | None = None
 
     @property
     def n_top(self) -> int:
@@ -254,15 +259,22 @@ class LayerStepper:
     def step(self, dt: float, pose, twist) -> np.ndarray:
         """Advance by dt [s]; the disc moves from ``pose`` (x [m], y [m], theta [rad]) with constant ``twist``
         (v_x [m/s], v_y [m/s], omega [rad/s]). Returns the wrench (F_x [N], F_y [N], tau [N m]) on the disc.
-        A pose that indents the layer beyond MAX_INDENTATION of its thickness raises IndentationError."""
+        A pose that indents the layer beyond MAX_INDENTATION of its thickness raises IndentationError (naming the
+        vertical contact force of the last step, the load the layer carried); a step
+        needing more than MAX_SUBSTEPS internal steps raises ValueError, before any is taken."""
         check_range("dt", dt, "s", gt=0)
         pose, twist = np.asarray(pose, float), np.asarray(twist, float)
         for name, arr in (("pose", pose), ("twist", twist)):
             if arr.shape != (3,) or not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be 3 finite numbers, got {arr!r}")
-        for end in (pose, pose + twist * dt):
-            check_indentation(self.model.params, self.integrator.radius, end)
-        n_sub = max(1, int(np.ceil(dt / self.max_substep - 1e-9)))
+        n_sub = self.substeps(dt)
+        end_pose = pose + twist * dt
+        if not np.all(np.isfinite(end_pose)):
+            raise ValueError(f"the disc's pose at the step end, pose + twist dt = {end_pose!r}, is not finite")
+        for end in (pose, end_pose):
+            check_indentation(self.model.params, self.integrator.radius, end,
+                              load=f"under a contact force F_y = {self.wrench[1]:.4g} N at the last step")
+        self._check_over_layer(end_pose)
         h = dt / n_sub
         for k in range(n_sub):
             start = pose + twist * (k * h)
@@ -270,6 +282,21 @@ class LayerStepper:
             sol = self.integrator.advance(h, DiscUnknowns.given(end, twist), start)
         self.wrench = sol.contact.wrench.copy()
         return self.wrench.copy()
+
+    def substeps(self, dt: float) -> int:
+        """Internal BDF2 steps of a step of dt [s]: ceil(dt / max_substep); ValueError beyond MAX_SUBSTEPS."""
+        ratio = dt / self.max_substep
+        if not ratio - 1e-9 <= MAX_SUBSTEPS:
+            raise ValueError(
+                f"dt = {dt!r} s needs {_count(ratio)} internal steps of at most max_substep = {self.max_substep:g} s, "
+                f"more than the {MAX_SUBSTEPS} a step may take: dt must be <= {MAX_SUBSTEPS * self.max_substep:g} s")
+        return max(1, int(math.ceil(ratio - 1e-9)))
+
+    def _check_over_layer(self, pose) -> None:
+        """State once, as a LayerEdgeWarning, that the disc centre has left the layer's x range."""
+        if self.left_layer is None and not over_layer(self.model.params, pose[0]):
+            self.left_layer = off_layer_message(self.model.params, pose)
+            warnings.warn(self.left_layer, LayerEdgeWarning, stacklevel=3)
 
     # observables of the FMU
     contact_node_count = property(lambda self: self.integrator.contact_node_count)

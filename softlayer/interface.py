@@ -10,15 +10,16 @@ reference. The disc's own equations come from a callback.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .contact import ContactModes, ContactResult, ContactState, DiscMotion, NodeMotion, evaluate_contact
 from .parameters import ContactParameters
 
-__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "SurfaceStep", "solve_interface",
-           "solve_surface", "within"]
+__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "SurfaceSolution", "SurfaceStep",
+           "solve_interface", "solve_surface", "within"]
 
 
 class ConvergenceError(RuntimeError):
@@ -62,7 +63,8 @@ class SurfaceStep:
     X0 : (n, 2) undeformed positions [m]; X_prev : (n, 2) positions at the step start [m];
     velocity_gain [1/s], velocity_offset (n, 2) [m/s]: node velocities V = velocity_gain u + velocity_offset
     (both zero in statics); state : ContactState at the step start;
-    pose_prev : disc pose at the step start (x [m], y [m], theta [rad]).
+    pose_prev : disc pose at the step start (x [m], y [m], theta [rad]);
+    area : (n,) tributary contact area of each node [m^2] (``LayerModel.top_area``).
     """
 
     u_free: np.ndarray
@@ -72,22 +74,40 @@ class SurfaceStep:
     velocity_offset: np.ndarray
     state: ContactState
     pose_prev: np.ndarray
+    area: np.ndarray
 
     def take(self, idx) -> "SurfaceStep":
         """The same step restricted to the nodes idx."""
         return SurfaceStep(self.u_free[idx], self.X0[idx], self.X_prev[idx], self.velocity_gain,
-                           self.velocity_offset[idx], self.state.take(idx), self.pose_prev)
+                           self.velocity_offset[idx], self.state.take(idx), self.pose_prev, self.area[idx])
 
 
 @dataclass(frozen=True)
 class InterfaceSolution:
     """u : (m, 2) displacement of the candidate nodes [m]; z : (k,) disc unknowns; contact : the interface at
-    (u, z); iterations : Newton iterations in all."""
+    (u, z); iterations : Newton iterations in all; rounds : active-set rounds (Newton solves with frozen modes)."""
 
     u: np.ndarray
     z: np.ndarray
     contact: ContactResult
     iterations: int
+    rounds: int = 1
+
+
+class SurfaceSolution(NamedTuple):
+    """The interface solved over the whole top surface (``solve_surface``).
+
+    solution : the InterfaceSolution on the candidates; candidates : their top-node indices (m,);
+    u_top : (n_top, 2) top-surface displacement [m]; response : (n_free,) the free-DOF displacement by the
+    contact forces, A^-1 E f [m] (the step's displacement is the free response plus this); passes : candidate
+    sets tried (more than one when a node outside the first set ended up inside the disc).
+    """
+
+    solution: InterfaceSolution
+    candidates: np.ndarray
+    u_top: np.ndarray
+    response: np.ndarray
+    passes: int
 
 
 def within(positions: np.ndarray, centre, distance: float) -> np.ndarray:
@@ -97,32 +117,33 @@ def within(positions: np.ndarray, centre, distance: float) -> np.ndarray:
 
 
 def solve_surface(contact: ContactParameters, radius: float, operator, step: SurfaceStep, disc: DiscUnknowns, *,
-                  u_guess: np.ndarray, near: np.ndarray,
-                  tol: float) -> tuple[InterfaceSolution, np.ndarray, np.ndarray]:
+                  u_guess: np.ndarray, near: np.ndarray, tol: float) -> SurfaceSolution:
     """Solve the interface over the whole top surface, on a candidate set that grows as needed.
 
     ``step`` covers all n_top top nodes, as do the guess ``u_guess`` (n_top, 2) [m] and the initial candidate
-    mask ``near``; ``operator`` is the condensed step operator (a ``CondensedOperator``); radius R [m];
+    mask ``near``; ``operator`` is the condensed step operator (a ``CondensedOperator``): the compliance between
+    the candidates, and one banded solve for the displacement the contact forces cause; radius R [m];
     tol : Newton tolerance [m]. A node outside the candidate set that ends up inside the disc joins it, and
-    the solve is redone. Returns (solution on the candidates, their indices, the top-surface displacement
-    (n_top, 2) [m]).
+    the solve is redone. Returns a ``SurfaceSolution``.
     """
     near = near.copy()
+    passes = 0
     while True:
+        passes += 1
         cand = np.flatnonzero(near)
-        cols = operator.columns(cand)
-        sol = solve_interface(contact, radius, operator.compliance[np.ix_(cols, cols)], step.take(cand), disc,
+        sol = solve_interface(contact, radius, operator.compliance(cand), step.take(cand), disc,
                               u_guess=u_guess[cand], tol=tol)
-        u_top = step.u_free + (operator.compliance[:, cols] @ sol.contact.force.ravel()).reshape(-1, 2)
+        response = operator.response(cand, sol.contact.force)
+        u_top = step.u_free + response[operator.top_dofs]
         inside = within(step.X0 + u_top, disc.pose(sol.z), radius) & ~near
         if not inside.any():
-            return sol, cand, u_top
+            return SurfaceSolution(sol, cand, u_top, response, passes)
         near |= inside
 
 
 def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, step: SurfaceStep,
                     disc: DiscUnknowns, *, u_guess: Optional[np.ndarray] = None, tol: float = 1e-12,
-                    max_iter: int = 40, max_rounds: int = 8) -> InterfaceSolution:
+                    max_iter: int = 40) -> InterfaceSolution:
     """Solve ``u = u_free + G f(u, z)`` and the disc equations for the m nodes of ``step``.
 
     compliance : (2m, 2m) G [m/N]; radius R [m]; u_guess : (m, 2) [m] (default u_free);
@@ -130,8 +151,16 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
 
     An active-set method: Newton's method with each node's contact, stick/slip mode and slip direction
     frozen (a smooth problem), starting from the modes at the initial guess; then the modes are updated
-    from the solution, at most ``max_rounds`` times, until they agree with the contact and friction laws.
-    A node that still toggles is left in contact as frozen, slipping at its friction bound (see below).
+    from the solution until they agree with the contact and friction laws. A node that still toggles is left
+    in contact as frozen, slipping at its friction bound (see below).
+
+    Releasing contact is not left to the rounds alone: where the laws release some nodes (in tension after a
+    round), the round's factorised Newton matrix predicts the interface without them, which may put more
+    nodes in tension, and those are released too, until the linearised interface has none (each prediction
+    costs a few back-substitutions, see ``_predict_release``). A contact set that starts too wide by any
+    width is so released in one round, and the next round confirms it. There is no fixed limit on the
+    rounds: every round that does not end the solve changes some node that had not changed before, so there
+    are at most m + 2 (in practice one to three).
     """
     args = (contact, radius, compliance, step, disc)
     state = step.state
@@ -146,17 +175,20 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
                          np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
                          np.full(m, contact.mu_kinetic))
     toggled = np.zeros(m, bool)
-    for _ in range(max_rounds):
-        u, z, res, converged, its = _newton(*args, u, z, modes, tol, max_iter)
-        iterations += its
-        if not converged:
+    rounds = 0
+    while True:
+        rounds += 1
+        newton = _newton(*args, u, z, modes, tol, max_iter)
+        u, z, res = newton.u, newton.z, newton.result
+        iterations += newton.iterations
+        if not newton.converged:
             break
         natural = ContactModes(*(a.copy() for a in res.natural))
         slipping = natural.touching & ~natural.sticking
         changed = ((natural.touching != modes.touching) | (natural.sticking != modes.sticking)
                    | (slipping & (natural.slip_sign != modes.slip_sign)))
         if not changed.any():
-            return InterfaceSolution(u, z, res, iterations)
+            return InterfaceSolution(u, z, res, iterations, rounds)
         if np.all(toggled[changed]):
             # The laws jump there (the damper term at contact entry; mu_s > mu_k at breakaway; the slip
             # direction at vanishing slip), so this step has no exact solution. Keep contact as frozen and
@@ -167,59 +199,220 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
             natural.sticking[changed] = res.within_bound[changed] & modes.touching[changed]
             was_sliding = state.active & state.sliding
             natural.slip_mu[changed] = np.where(was_sliding[changed], contact.mu_kinetic, contact.mu_static)
-            u, z, res, converged, its = _newton(*args, u, z, natural, tol, max_iter)
-            iterations += its
-            if converged:
-                return InterfaceSolution(u, z, res, iterations)
+            rounds += 1
+            newton = _newton(*args, u, z, natural, tol, max_iter)
+            iterations += newton.iterations
+            if newton.converged:
+                return InterfaceSolution(newton.u, newton.z, newton.result, iterations, rounds)
+            res = newton.result
             break
         toggled |= changed
+        release = modes.touching & ~natural.touching
+        if release.any() and newton.linear is not None:
+            # release, besides, the nodes that the linearised interface puts in tension once these are released
+            # (not counted as changed: the next round checks them like any other)
+            more = _predict_release(*args, newton, modes, release)
+            natural.touching[more] = natural.sticking[more] = False
         modes = natural
-    raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations, "
-                           f"{m} candidate nodes, {int(res.state.active.sum())} in contact)")
+    raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations in {rounds} "
+                           f"active-set rounds, {m} candidate nodes, {int(res.state.active.sum())} in contact)")
+
+
+class _Linear(NamedTuple):
+    """The last factorised Newton matrix J of a frozen-mode solve (``_newton``), over the touching nodes' DOFs
+    ``dofs`` (into the candidates' 2m) and the k disc unknowns: ``lu``, ``piv`` (LAPACK getrf) and its last k
+    rows ``z_rows`` (k, nt + k)."""
+
+    lu: np.ndarray
+    piv: np.ndarray
+    dofs: np.ndarray
+    z_rows: np.ndarray
+
+
+class _Newton(NamedTuple):
+    u: np.ndarray
+    z: np.ndarray
+    result: ContactResult
+    converged: bool
+    iterations: int
+    linear: Optional[_Linear]
 
 
 def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z, modes: ContactModes, tol,
-            max_iter):
-    """Newton's method with the modes frozen (a smooth problem); returns (u, z, result, converged, iterations).
+            max_iter) -> _Newton:
+    """Newton's method with the modes frozen (a smooth problem).
+
+    Only the nodes that touch under the frozen modes carry forces, so the dense system is solved for their
+    displacements and z alone; the other nodes' rows of the Newton system are explicit (u = u_free + G f
+    with no dependence of f on them), so they follow from the touching nodes' correction, with the same
+    iterates as a solve on all m nodes.
 
     Convergence: a correction below ``tol``, or one whose square over the length scale of the nonlinearity
     (the error it leaves) is below ``tol``; the final evaluation then skips the Jacobians.
     """
     m, k = len(step.X0), len(disc.z0)
     gain = step.velocity_gain
-    eye = np.eye(2 * m)
-    size_prev, final = None, False
+    dofs_t = _pair(np.flatnonzero(modes.touching))          # DOFs of the nodes that carry force
+    dofs_n = _pair(np.flatnonzero(~modes.touching))
+    nt = dofs_t.size
+    g_tt = compliance[np.ix_(dofs_t, dofs_t)]
+    g_nt = compliance[np.ix_(dofs_n, dofs_t)]
+    u_free = step.u_free.ravel()
+    eye = np.eye(nt)
+    size_prev, final, linear = None, False, None
     for iteration in range(1, max_iter + 1):
-        nodes = NodeMotion(step.X0 + u, gain * u + step.velocity_offset, step.X_prev)
-        res = evaluate_contact(contact, radius, nodes, DiscMotion(disc.pose(z), disc.twist(z), step.pose_prev),
-                               step.state, modes=modes, derivatives=not final, disc_derivatives=k > 0)
+        res = _evaluate(contact, radius, step, disc, u, z, modes, derivatives=not final)
         if final:
-            return u, z, res, True, iteration
-        r_u = u.ravel() - step.u_free.ravel() - compliance @ res.force.ravel()
+            return _Newton(u, z, res, True, iteration, linear)
+        flat, f_t = u.ravel(), res.force.ravel()[dofs_t]
+        r_t = flat[dofs_t] - u_free[dofs_t] - g_tt @ f_t
+        r_n = flat[dofs_n] - u_free[dofs_n] - g_nt @ f_t
         d_u = res.dfdX + gain * res.dfdV                                   # (m, 2, 2) diagonal blocks
-        jac = np.empty((2 * m + k, 2 * m + k))
-        jac[:2 * m, :2 * m] = eye - np.matmul(compliance.reshape(2 * m, m, 1, 2), d_u).reshape(2 * m, 2 * m)
+        d_ut = d_u[modes.touching]
+        jac = np.empty((nt + k, nt + k))
+        jac[:nt, :nt] = eye - _times_blocks(g_tt, d_ut)
         if k:
             d_z = res.force_jacobian(disc.P, disc.T)
-            dW_du, dW_dz = res.wrench_jacobians(d_u, d_z, disc.P)
-            r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
-            jac[:2 * m, 2 * m:] = -compliance @ d_z.reshape(2 * m, k)
-            jac[2 * m:, :2 * m] = j_zu
-            jac[2 * m:, 2 * m:] = j_zz
+            r_z, jac[nt:, :nt], jac[nt:, nt:] = _disc_rows(disc, z, res, d_u, d_z, dofs_t)
+            d_zt = d_z.reshape(2 * m, k)[dofs_t]
+            jac[:nt, nt:] = -g_tt @ d_zt
         else:
             r_z = np.zeros(0)
-        try:
-            delta = np.linalg.solve(jac, -np.concatenate([r_u, r_z]))
-        except np.linalg.LinAlgError:
-            raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
-                                   f"({int(res.state.active.sum())} of {m} candidate nodes in contact)") from None
-        u = u + delta[:2 * m].reshape(m, 2)
-        z = z + delta[2 * m:]
-        size = float(np.max(np.abs(delta), initial=0.0))
+        if nt + k == 0:                          # nothing touches and the disc is given: u = u_free
+            delta, linear = np.zeros(0), None
+        else:
+            z_rows = jac[nt:].copy()
+            lu, piv, info = lapack.dgetrf(jac)
+            if info != 0:
+                raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
+                                       f"({int(res.state.active.sum())} of {m} candidate nodes in contact)")
+            linear = _Linear(lu, piv, dofs_t, z_rows)
+            delta = _lu_solve(linear, -np.concatenate([r_t, r_z]))
+        delta_t, delta_z = delta[:nt], delta[nt:]
+        d_f = np.matmul(d_ut, delta_t.reshape(-1, 2, 1)).ravel()           # linearised force change
+        if k:
+            d_f += d_zt @ delta_z
+        step_u = np.empty(2 * m)
+        step_u[dofs_t] = delta_t
+        step_u[dofs_n] = g_nt @ d_f - r_n
+        u = u + step_u.reshape(m, 2)
+        z = z + delta_z
+        size = max(float(np.max(np.abs(step_u), initial=0.0)), float(np.max(np.abs(delta_z), initial=0.0)))
         # Newton's error after a step of this size is about size^2 / (length scale of the nonlinearity):
         # the previous step in the quadratic regime, or at least the disc radius (the contact geometry)
         scale = radius if size_prev is None else min(radius, size_prev)
         final = size < tol or size * size / scale < tol
         size_prev = size
-    return u, z, res, False, max_iter
+    return _Newton(u, z, res, False, max_iter, linear)
 
+
+def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, newton: _Newton,
+                     modes: ContactModes, release: np.ndarray) -> np.ndarray:
+    """The nodes, besides ``release``, that the linearised interface puts in tension once those are released.
+
+    ``newton`` is the converged round with the frozen ``modes`` (its state and factorised Newton matrix J over
+    its touching nodes S and the disc unknowns). Releasing a set R of S, the Newton system of
+    the others is J with R's rows and columns removed and the disc rows replaced (the disc no longer feels
+    R): it is solved through J's factors, A_ss^-1 = B_ss - B_sr B_rr^-1 B_rs with B = J^-1 (a back-substitution
+    per DOF of R), and a rank-k update for the disc rows. Nodes whose predicted normal force is negative join R,
+    until none does. Returns the mask of the nodes added to ``release``.
+    """
+    lin, u, z = newton.linear, newton.u, newton.z
+    m, k = len(step.X0), len(disc.z0)
+    nt = lin.dofs.size
+    touching = modes.touching                                        # the round's touching set S
+    nodes_s = np.flatnonzero(touching)
+    released = release.copy()
+    gain = step.velocity_gain
+    u_free = step.u_free.ravel()
+    centre = disc.pose(z)[:2]
+    normal = step.X0 + u - centre
+    normal /= np.hypot(normal[:, 0], normal[:, 1])[:, None]
+    b_cols: dict[int, np.ndarray] = {}                                  # J^-1 e_j for the DOFs j of R
+    while True:
+        trial = ContactModes(modes.touching & ~released, modes.sticking & ~released, modes.slip_sign,
+                             modes.slip_mu)
+        keep = touching & ~released                                     # S' = S minus R
+        if not keep.any() and k == 0:
+            break
+        res = _evaluate(contact, radius, step, disc, u, z, trial, derivatives=True)
+        dofs_keep = _pair(np.flatnonzero(keep))
+        f = res.force.ravel()
+        r_u = u.ravel()[dofs_keep] - u_free[dofs_keep] - compliance[np.ix_(dofs_keep, dofs_keep)] @ f[dofs_keep]
+        d_u = res.dfdX + gain * res.dfdV
+        in_s = np.repeat(keep[nodes_s], 2)                               # S' among J's node DOFs
+        s_idx = np.concatenate([np.flatnonzero(in_s), nt + np.arange(k)])
+        r_idx = np.flatnonzero(~in_s)
+        if k:
+            d_z = res.force_jacobian(disc.P, disc.T)
+            r_z, j_zu, j_zz = _disc_rows(disc, z, res, d_u, d_z, dofs_keep)
+            delta_rows = np.hstack([j_zu, j_zz]) - lin.z_rows[:, s_idx]     # new disc rows minus J's
+        else:
+            r_z = np.zeros(0)
+        missing = [j for j in r_idx if j not in b_cols]
+        if missing:
+            units = np.zeros((nt + k, len(missing)))
+            units[missing, np.arange(len(missing))] = 1.0
+            b_cols.update(zip(missing, _lu_solve(lin, units).T))
+        b_r = np.column_stack([b_cols[j] for j in r_idx]) if r_idx.size else np.zeros((nt + k, 0))
+        b_rr = b_r[r_idx]
+
+        def solve_sub(rhs):                      # A_ss x = rhs, A_ss = J with R's rows and columns removed
+            padded = np.zeros((nt + k,) + rhs.shape[1:])
+            padded[s_idx] = rhs
+            y = _lu_solve(lin, padded)
+            if not r_idx.size:
+                return y[s_idx]
+            return y[s_idx] - b_r[s_idx] @ np.linalg.solve(b_rr, y[r_idx])
+
+        try:
+            x = solve_sub(-np.concatenate([r_u, r_z]))
+            if k:                                # Woodbury: the disc rows replaced, A' = A_ss + E_z delta_rows
+                n_s = s_idx.size
+                units = np.zeros((n_s, k))
+                units[n_s - k + np.arange(k), np.arange(k)] = 1.0
+                x_z = solve_sub(units)
+                x = x - x_z @ np.linalg.solve(np.eye(k) + delta_rows @ x_z, delta_rows @ x)
+        except np.linalg.LinAlgError:
+            break
+        n_keep = dofs_keep.size
+        d_f = np.matmul(d_u[keep], x[:n_keep].reshape(-1, 2, 1)).reshape(-1, 2)
+        if k:
+            d_f += (d_z[keep] @ x[n_keep:])
+        f_normal = np.einsum("ij,ij->i", normal[keep], res.force[keep] + d_f)
+        tension = np.flatnonzero(keep)[f_normal < 0.0]
+        if not tension.size:
+            break
+        released[tension] = True
+    return released & ~release
+
+
+def _evaluate(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, modes, derivatives: bool):
+    gain = step.velocity_gain
+    nodes = NodeMotion(step.X0 + u, gain * u + step.velocity_offset, step.X_prev, step.area)
+    return evaluate_contact(contact, radius, nodes, DiscMotion(disc.pose(z), disc.twist(z), step.pose_prev),
+                            step.state, modes=modes, derivatives=derivatives,
+                            disc_derivatives=derivatives and len(disc.z0) > 0)
+
+
+def _disc_rows(disc: DiscUnknowns, z, res: ContactResult, d_u, d_z, dofs):
+    """The disc equations' residual (k,) and their Jacobian rows over the node DOFs ``dofs`` and z."""
+    dW_du, dW_dz = res.wrench_jacobians(d_u, d_z, disc.P)
+    r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
+    return r_z, j_zu[:, dofs], j_zz
+
+
+def _times_blocks(g: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+    """G D for a block-diagonal D of 2 x 2 ``blocks`` (n, 2, 2): (G D)[:, 2j + b] = sum_a G[:, 2j + a] D[j, a, b]."""
+    g3 = g.reshape(g.shape[0], -1, 2)
+    return (g3[:, :, 0, None] * blocks[None, :, 0, :] + g3[:, :, 1, None] * blocks[None, :, 1, :]).reshape(g.shape)
+
+
+def _lu_solve(linear: _Linear, rhs: np.ndarray) -> np.ndarray:
+    x, info = lapack.dgetrs(linear.lu, linear.piv, rhs)
+    return x
+
+
+def _pair(nodes: np.ndarray) -> np.ndarray:
+    """The (x, y) DOF indices 2 i, 2 i + 1 of nodes i, interleaved."""
+    return (2 * np.asarray(nodes, int)[:, None] + np.arange(2)).ravel()

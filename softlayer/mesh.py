@@ -71,6 +71,17 @@ class QuadMesh:
         return self.node_id(np.arange(self.nx + 1), self.ny)
 
     @cached_property
+    def top_tributary_length(self) -> np.ndarray:
+        """Each top node's share of the surface length [m], (x_{i+1} - x_{i-1}) / 2, half an element at the
+        ends; they sum to the length."""
+        x = self.nodes[self.top_nodes, 0]
+        gaps = np.diff(x)
+        share = np.empty_like(x)
+        share[0], share[-1] = 0.5 * gaps[0], 0.5 * gaps[-1]
+        share[1:-1] = 0.5 * (x[2:] - x[:-2])
+        return share
+
+    @cached_property
     def bottom_nodes(self) -> np.ndarray:
         """Nodes of the bottom surface, held by the flow source Sf = 0."""
         return self.node_id(np.arange(self.nx + 1), 0)

@@ -16,12 +16,24 @@ __all__ = ["LayerModel", "CondensedOperator"]
 
 
 class CondensedOperator:
-    """A sparse SPD operator A over the free DOFs, factorised once, with its response to unit forces at
-    the top-surface DOFs precomputed: ``phi = A^-1 E`` and the top-surface compliance ``G = E^T A^-1 E``.
+    """A sparse SPD operator A over the free DOFs, factorised once, condensed onto top-surface nodes on demand.
 
-    The DOF numbering keeps A banded (half-bandwidth about 2 (ny + 2)), so a banded Cholesky factor
-    (LAPACK pbtrf/pbtrs through scipy.linalg) solves in O(n b) per right-hand side.
+    The DOF numbering keeps A banded (half-bandwidth about 2 (ny + 2)), so a banded Cholesky factor (LAPACK
+    pbtrf/pbtrs through scipy.linalg) holds O(n b) numbers and solves in O(n b) per right-hand side. Nothing
+    dense over the whole top surface is built or kept:
+
+    * ``compliance(nodes)``: the block of G = E^T A^-1 E between the (u_x, u_y) DOFs of some top nodes, the
+      only part of G the contact solve needs. A node's columns are two banded solves on unit vectors, done once
+      and kept in a small pool with the block between the pooled nodes; a rolling disc adds a node or two per
+      step, so a step costs O(n b) per new candidate, and the pool keeps O(m^2) numbers for m candidates.
+    * ``response(nodes, forces)``: the free-DOF displacement A^-1 E f under forces at some top nodes, one
+      banded solve.
+
+    ``column_solves`` counts the nodes whose columns were solved for.
     """
+
+    #: nodes whose columns are solved in one batch (bounds the temporary n_free x 2 batch array)
+    batch = 32
 
     def __init__(self, matrix: sp.spmatrix, top_dofs: np.ndarray):
         coo = sp.coo_matrix(matrix)
@@ -30,18 +42,89 @@ class CondensedOperator:
         banded = np.zeros((bandwidth + 1, matrix.shape[0]))
         banded[bandwidth + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]   # upper form
         self._factor = (la.cholesky_banded(banded, lower=False), False)
+        self.n_free = matrix.shape[0]
         self.top_dofs = top_dofs                         # (n_top, 2) indices into the free vector
-        unit = np.zeros((matrix.shape[0], top_dofs.size))
-        unit[top_dofs.ravel(), np.arange(top_dofs.size)] = 1.0
-        self.phi = self.solve(unit)                      # (n_free, 2 n_top)
-        self.compliance = self.phi[top_dofs.ravel()]     # (2 n_top, 2 n_top)
+        self._slot = np.full(len(top_dofs), -1)           # pool slot of each top node, -1 if not pooled
+        self._node = np.zeros(0, int)                     # top node in each slot, -1 if free
+        self._used = np.zeros(0, int)                     # when each slot's node was last asked for
+        self._block = np.zeros((0, 0))                    # G between the slots' DOFs, (2 slots, 2 slots)
+        self._clock = 0
+        self.column_solves = 0
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the banded factor and the compliance pool."""
+        return int(self._factor[0].nbytes + self._block.nbytes + self._slot.nbytes + self._node.nbytes
+                   + self._used.nbytes)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         return la.cho_solve_banded(self._factor, rhs, check_finite=False)
 
-    def columns(self, nodes: np.ndarray) -> np.ndarray:
-        """Column indices of ``phi`` / ``compliance`` for the (x, y) DOFs of the given top nodes."""
-        return (2 * np.asarray(nodes)[:, None] + np.arange(2)).ravel()
+    def response(self, nodes: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """A^-1 E f (n_free,) [m]: the free-DOF displacement under ``forces`` (m, 2) [N] at top ``nodes``."""
+        load = np.zeros(self.n_free)
+        load[self.top_dofs[np.asarray(nodes, int)].ravel()] = np.asarray(forces, float).ravel()
+        return self.solve(load)
+
+    def compliance(self, nodes: np.ndarray) -> np.ndarray:
+        """G between the (u_x, u_y) DOFs of top ``nodes`` (m,), in that order: (2 m, 2 m) [m/N]."""
+        nodes = np.asarray(nodes, int)
+        self._clock += 1
+        new = np.unique(nodes[self._slot[nodes] < 0])
+        if new.size:
+            self._admit(new, nodes)
+        slots = self._slot[nodes]
+        self._used[slots] = self._clock
+        dofs = _pair(slots)
+        return self._block[np.ix_(dofs, dofs)]
+
+    def _admit(self, new: np.ndarray, wanted: np.ndarray) -> None:
+        """Pool the ``new`` nodes: solve for their columns and fill their rows and columns of the block. Free
+        slots are used first, then those of the least recently used nodes not ``wanted``; the pool grows to
+        2 |wanted| + 32 slots when that is not enough."""
+        free = np.flatnonzero(self._node < 0)
+        if free.size < new.size:
+            idle = np.flatnonzero((self._node >= 0) & ~np.isin(self._node, wanted))
+            idle = idle[np.argsort(self._used[idle], kind="stable")]
+            take = idle[:new.size - free.size]
+            self._slot[self._node[take]] = -1
+            self._node[take] = -1
+            free = np.sort(np.concatenate([free, take]))
+        if free.size < new.size:
+            self._grow(max(2 * wanted.size + 32, self._node.size + new.size - free.size))
+            free = np.flatnonzero(self._node < 0)
+        slots = free[:new.size]
+        self._node[slots], self._slot[new] = new, slots
+        self._used[slots] = self._clock
+        pooled = np.flatnonzero(self._node >= 0)
+        rows = self.top_dofs[self._node[pooled]].ravel()
+        pooled_dofs = _pair(pooled)
+        for start in range(0, new.size, self.batch):
+            chunk, chunk_slots = new[start:start + self.batch], slots[start:start + self.batch]
+            unit = np.zeros((self.n_free, 2 * chunk.size))
+            unit[self.top_dofs[chunk].ravel(), np.arange(2 * chunk.size)] = 1.0
+            columns = self.solve(unit)[rows]                     # (2 p, 2 c): G at every pooled DOF
+            cols = _pair(chunk_slots)
+            self._block[np.ix_(pooled_dofs, cols)] = columns
+            self._block[np.ix_(cols, pooled_dofs)] = columns.T   # G is symmetric
+        fresh = _pair(slots)
+        within = self._block[np.ix_(fresh, fresh)]
+        self._block[np.ix_(fresh, fresh)] = 0.5 * (within + within.T)
+        self.column_solves += int(new.size)
+
+    def _grow(self, size: int) -> None:
+        """Enlarge the pool to ``size`` slots, keeping the pooled nodes in their slots."""
+        old = self._node.size
+        block = np.zeros((2 * size, 2 * size))
+        block[:2 * old, :2 * old] = self._block
+        self._block = block
+        self._node = np.concatenate([self._node, np.full(size - old, -1)])
+        self._used = np.concatenate([self._used, np.zeros(size - old, int)])
+
+
+def _pair(positions: np.ndarray) -> np.ndarray:
+    """The (x, y) DOF indices 2 p, 2 p + 1 of node positions p, interleaved."""
+    return (2 * np.asarray(positions, int)[:, None] + np.arange(2)).ravel()
 
 
 class LayerModel:
@@ -49,7 +132,8 @@ class LayerModel:
 
     Attributes: ``mesh``; ``stiffness``, ``mass``, ``damping`` (free x free, CSR) [N/m, kg, N s/m];
     ``top_dofs`` (n_top, 2) free-vector indices of (u_x, u_y) of the top nodes; ``top_positions``
-    (n_top, 2) undeformed top-node coordinates [m].
+    (n_top, 2) undeformed top-node coordinates [m]; ``top_area`` (n_top,) tributary contact area of each top
+    node [m^2], its share of the surface length times the width b (the contact law is per unit area).
     """
 
     def __init__(self, params: LayerParameters = LayerParameters()):
@@ -66,6 +150,7 @@ class LayerModel:
         top = self.mesh.top_nodes
         self.top_dofs = np.column_stack([position[2 * top], position[2 * top + 1]])
         self.top_positions = self.mesh.nodes[top]
+        self.top_area = self.mesh.top_tributary_length * params.width
 
     @property
     def n_free(self) -> int:

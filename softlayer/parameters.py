@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["LayerParameters", "ContactParameters", "check_range"]
+__all__ = ["DEFAULT_NODE_AREA_M2", "LayerParameters", "ContactParameters", "check_range"]
 
 # Out-of-plane width b fitted to Table I for R = 0.05 m by `softroll calibrate --radius 0.05`
 # (least squares on the ten non-zero rows, default mesh and penalty, see softlayer/calibration.py).
@@ -71,26 +71,42 @@ class LayerParameters:
         check_range("rayleigh_beta", self.rayleigh_beta, "s", ge=0)
 
 
+#: Tributary area [m^2] of an interior top node of the default mesh: a 1.25 mm element (0.25 m / 200) times
+#: the default width b = 35.52 mm, 4.44e-5 m^2. The penalty defaults per unit area are the former per-node
+#: values (2e6 N/m, 1 N s/m) over this area, to 11 digits, so that nx = 200 keeps its results.
+DEFAULT_NODE_AREA_M2 = 0.25 / 200 * DEFAULT_WIDTH_M
+
+
 @dataclass(frozen=True)
 class ContactParameters:
-    """The penalty interface of Fig. 3: per contact node, a normal spring K28 and damper R29
-    (compression only) and a tangential spring K23 and damper R24 limited by Coulomb friction."""
+    """The penalty interface of Fig. 3: a normal spring K28 and damper R29 (compression only) and a tangential
+    spring K23 and damper R24 limited by Coulomb friction, given per unit contact area.
 
-    k_normal: float = _param(2.0e6, "N/m", "normal penalty spring K28 per contact node",
-                             "choice: penetration < 5 % of the layer deformation at 98.1 N")
-    r_normal: float = _param(1.0, "N.s/m", "normal penalty damper R29 per contact node",
-                             "choice: damps the node-on-spring mode without a large entry jump")
-    k_tangential: float = _param(2.0e6, "N/m", "tangential penalty spring K23 per contact node",
+    Each top node carries them over its tributary area: its share of the surface length,
+    (x_{i+1} - x_{i-1}) / 2 (half an element at the ends), times the width b (``LayerModel.top_area``). The
+    total interface stiffness of a contact patch is then independent of the mesh, so the penetration and the
+    contact-entry behaviour converge as the mesh is refined. (The gains used to be per contact node, 2e6 N/m
+    and 1 N s/m: the defaults here times an interior node's area at nx = 200, DEFAULT_NODE_AREA_M2. A
+    per-node stiffness made the interface stiffen with the mesh.)
+    """
+
+    k_normal: float = _param(4.5045045045e10, "N/m3", "normal penalty stiffness K28 per unit contact area",
+                             "choice: 2e6 N/m per 1.25 mm x 35.52 mm node; penetration < 5 % of the layer "
+                             "deformation at 98.1 N")
+    r_normal: float = _param(2.25225225225e4, "N.s/m3", "normal penalty damping R29 per unit contact area",
+                             "choice: 1 N s/m per 1.25 mm x 35.52 mm node; damps the node-on-spring mode "
+                             "without a large entry jump")
+    k_tangential: float = _param(4.5045045045e10, "N/m3", "tangential penalty stiffness K23 per unit contact area",
                                  "choice: equal to K28")
-    r_tangential: float = _param(1.0, "N.s/m", "tangential penalty damper R24 per contact node",
+    r_tangential: float = _param(2.25225225225e4, "N.s/m3", "tangential penalty damping R24 per unit contact area",
                                  "choice: equal to R29")
     mu_static: float = _param(0.8, "1", "static friction coefficient mu_s", "choice: rubber on steel")
     mu_kinetic: float = _param(0.6, "1", "kinetic friction coefficient mu_k", "choice: rubber on steel")
 
     def __post_init__(self) -> None:
-        check_range("k_normal", self.k_normal, "N/m", gt=0)
-        check_range("r_normal", self.r_normal, "N.s/m", ge=0)
-        check_range("k_tangential", self.k_tangential, "N/m", gt=0)
-        check_range("r_tangential", self.r_tangential, "N.s/m", ge=0)
+        check_range("k_normal", self.k_normal, "N/m3", gt=0)
+        check_range("r_normal", self.r_normal, "N.s/m3", ge=0)
+        check_range("k_tangential", self.k_tangential, "N/m3", gt=0)
+        check_range("r_tangential", self.r_tangential, "N.s/m3", ge=0)
         check_range("mu_static", self.mu_static, "", ge=0)
         check_range("mu_kinetic", self.mu_kinetic, "", ge=0, le=self.mu_static)

@@ -4,6 +4,9 @@ The weight is applied in load increments, as when a disc is set down gently, bec
 springs remember the path: each increment solves the disc height and the layer displacement by
 Newton's method on the condensed interface (the layer is linear, K u = f_contact). The disc is held at
 its x and at theta = 0; the horizontal force and the moment that this needs are reported.
+
+A load that sinks the disc beyond the small-strain range of the layer (``softlayer.validity``) is refused
+at the first increment that does, with a ``ModelRangeError`` naming the load.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from .contact import ContactState
 from .interface import ConvergenceError, DiscUnknowns, SurfaceStep, solve_surface, within
 from .model import LayerModel
 from .parameters import ContactParameters, check_range
+from .validity import check_sinkage
 
 __all__ = ["StaticSolution", "solve_static", "contact_width"]
 
@@ -51,7 +55,10 @@ def contact_width(x_positions: np.ndarray, active: np.ndarray) -> float:
 
 def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x: float, weight: float,
                  load_steps: int = 8, margin: float = 5e-4) -> StaticSolution:
-    """Equilibrium of a disc of radius [m] at horizontal position x [m] under weight [N] (>= 0)."""
+    """Equilibrium of a disc of radius [m] at horizontal position x [m] under weight [N] (>= 0).
+
+    Raises ``softlayer.validity.IndentationError`` (a ``ModelRangeError``, a ValueError) naming the weight
+    where it sinks the disc beyond MAX_INDENTATION of the layer's thickness."""
     p = model.params
     check_range("radius", radius, "m", gt=0)
     check_range("weight", weight, "N", ge=0)
@@ -88,9 +95,12 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         near = state.active | within(top0 + u_top, (x, y), radius + margin)
         # u = K^-1 E f: with every loaded node among the candidates, the free response is zero
         step = SurfaceStep(u_free=np.zeros((n_top, 2)), X0=top0, X_prev=X_prev, velocity_gain=0.0,
-                           velocity_offset=np.zeros((n_top, 2)), state=state, pose_prev=pose_prev)
-        sol, cand, u_top = solve_surface(contact, radius, op, step, disc, u_guess=u_top, near=near, tol=1e-15)
+                           velocity_offset=np.zeros((n_top, 2)), state=state, pose_prev=pose_prev,
+                           area=model.top_area)
+        sol, cand, u_top, u, _ = solve_surface(contact, radius, op, step, disc, u_guess=u_top, near=near,
+                                               tol=1e-15)
         y = sol.z[0]
+        check_sinkage(p, p.thickness + radius - y, weight, reached=load)
         f_top = np.zeros((n_top, 2))
         f_top[cand] = sol.contact.force
         new_state = ContactState.empty(n_top)
@@ -99,7 +109,8 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         X_prev = top0 + u_top
         pose_prev = np.array([x, y, 0.0])
 
-    u = op.solve(_top_load(model, f_top))
+    if weight == 0.0:
+        u = np.zeros(model.n_free)
     residual = np.linalg.norm(model.stiffness @ u - _top_load(model, f_top)) / max(np.linalg.norm(f_top), 1e-300)
     normal = np.zeros(n_top)
     tangential = np.zeros(n_top)

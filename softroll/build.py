@@ -31,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterable, Optional, Sequence
 
@@ -234,13 +235,32 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
     return written
 
 
+@contextmanager
+def _build_lock(folder: Path):
+    """An exclusive lock on ``folder`` while it is checked and built, so that processes sharing it (Dask
+    workers on one machine) never build into it at the same time."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".build.lock", "w") as lock:
+        try:
+            import fcntl
+        except ImportError:             # not POSIX: no lock
+            yield
+            return
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None) -> Path:
     """The FMU folder (default :func:`default_fmu_dir`), rebuilt first where :func:`is_stale` says so."""
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
-    if is_stale(fmu_dir):
-        if log:
-            log(f"building the FMUs into {fmu_dir} ...")
-        build_all(fmu_dir, log=log)
+    with _build_lock(fmu_dir):
+        if is_stale(fmu_dir):
+            if log:
+                log(f"building the FMUs into {fmu_dir} ...")
+            build_all(fmu_dir, log=log)
     return fmu_dir
 
 

@@ -5,9 +5,11 @@ reference's code (:func:`config_key`), so a changed parameter or solver never re
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from .scenarios import RollConfig
 __all__ = ["cache_dir", "cached_reference", "config_key"]
 
 _SNAPSHOT_FIELDS = ("x", "ux", "uy", "Fn", "Ft", "pose")
+_log = logging.getLogger("softroll.cache")
 
 
 def cache_dir() -> Path:
@@ -52,6 +55,9 @@ def config_key(config: RollConfig) -> str:
 
 
 def _save(result: RollResult, path: Path) -> None:
+    """Write ``result`` to ``path`` (npz) through a temporary file, so that a reader never sees half of it."""
+    from .output import replacing
+
     arrays = {f"series/{k}": np.asarray(v, dtype=float) for k, v in result.series.items()}
     for group, snaps in (("snapshot", result.snapshots), ("frame", result.frames)):
         arrays[f"{group}/t"] = np.array([s.t for s in snaps], dtype=float)
@@ -60,23 +66,33 @@ def _save(result: RollResult, path: Path) -> None:
     meta = {"energy": dataclasses.asdict(result.energy), "wall_s": result.wall_s, "steps": result.steps,
             "engine": result.engine}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    tmp = path.with_name(path.name + ".part.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
+    with replacing(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def _snapshots(data, group: str) -> list[Snapshot]:
-    if f"{group}/t" not in data:
+    """The snapshots of ``group``; each npz member is decompressed once (indexing ``data[key]`` decompresses
+    the whole member every time), and each snapshot's arrays are rows of those members."""
+    if f"{group}/t" not in data.files:
         return []
-    return [Snapshot(float(t), *(data[f"{group}/{name}"][k] for name in _SNAPSHOT_FIELDS))
-            for k, t in enumerate(data[f"{group}/t"])]
+    times = data[f"{group}/t"]
+    if not len(times):
+        return []
+    columns = [data[f"{group}/{name}"] for name in _SNAPSHOT_FIELDS]
+    if any(c.ndim != 2 or len(c) != len(times) for c in columns):
+        raise ValueError(f"{group}: arrays of {[c.shape for c in columns]} for {len(times)} times")
+    return [Snapshot(float(t), *(c[k] for c in columns)) for k, t in enumerate(times)]
 
 
 def _load(config: RollConfig, path: Path) -> RollResult:
+    """The cached run at ``path``; ValueError, KeyError, OSError, zipfile.BadZipFile, EOFError or zlib.error
+    (among others) where the file is damaged."""
     with np.load(path) as data:
         meta = json.loads(bytes(data["meta"]).decode())
         series = {key.split("/", 1)[1]: data[key] for key in data.files if key.startswith("series/")}
         snapshots, frames = _snapshots(data, "snapshot"), _snapshots(data, "frame")
+    if "t" not in series or any(v.shape != series["t"].shape for v in series.values()):
+        raise ValueError("the series have different lengths")
     return RollResult(config=config, series=series, snapshots=snapshots, frames=frames,
                       energy=EnergyAccount(**meta["energy"]), wall_s=meta["wall_s"], steps=meta["steps"],
                       engine=meta["engine"], cached=True, cache_file=str(path))
@@ -94,10 +110,16 @@ def cached_reference(config: RollConfig, cache_dir: str | Path, progress=None) -
     if path.is_file():
         try:
             return _load(config, path)
-        except (OSError, ValueError, KeyError, TypeError):
-            path.unlink(missing_ok=True)          # a damaged entry is recomputed
+        except Exception as exc:              # noqa: BLE001 - whatever a damaged file raises, it is recomputed
+            _log.warning("cache file %s is damaged (%s: %s); recomputing the reference", path,
+                         type(exc).__name__, exc)
+            with contextlib.suppress(OSError):
+                path.unlink(missing_ok=True)
     result = run_reference(config, progress)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    _save(result, path)
+    try:
+        _save(result, path)
+    except OSError as exc:
+        _log.warning("cannot write the cache file %s (%s); the reference is not cached", path, exc)
+        return result
     result.cache_file = str(path)
     return result

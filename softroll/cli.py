@@ -1,18 +1,32 @@
 """The ``softroll`` command line: one subcommand per job, each calling one library function.
 
-Exit codes: 0 success, 1 a check failed or a solver did not converge, 2 bad usage or invalid parameters.
+Exit codes: 0 success; 1 a run failed or diverged, or a check failed; 2 bad usage, an invalid parameter or
+an output path that cannot be written (checked before anything is computed); 130 interrupted (Ctrl-C).
+Every error is one line on stderr, ``softroll <command>: <what>``; ``--debug`` adds the traceback.
+
+Files are written under a temporary name and renamed; a command's summary (``--json``, the demo's
+``summary.json`` and ``README.md``) is removed before its new files are written and written last, so that
+an interrupted run never leaves a summary beside files it does not describe.
 """
 from __future__ import annotations
 
 import argparse
+import logging
+import math
 import os
+import re
+import signal
 import sys
+import threading
+import time
+import traceback
+import warnings
+from contextlib import contextmanager
 from dataclasses import fields, replace
 from pathlib import Path
 
 from cosim import ALGORITHMS
 from softlayer import ContactParameters, LayerParameters
-from softlayer.interface import ConvergenceError
 
 from .scenarios import (CONVERGENCE_STEPS, CONVERGENCE_STOP_TIME, COSIM_STEP, DEFAULT_ALGORITHM, DISC_RADIUS, ENERGY_MAX_STEPS, ENERGY_TOLERANCE,
                         ITERATIVE_TOLERANCE, RollConfig, SettleConfig)
@@ -21,6 +35,46 @@ __all__ = ["build_parser", "main"]
 
 _ROLL, _SETTLE = RollConfig(), SettleConfig()
 _ENERGY_TOL = f"{ENERGY_TOLERANCE:g} (step / {COSIM_STEP['energy'] * 1e3:g} ms)^2"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a usage error in one line (exit 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _finite_float(text: str) -> float:
+    """An option's float value: a finite number, else an error that argparse prefixes with the option."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+
+
+def _override_value(name: str, kind: type, text: str):
+    """The value of ``--set name=text`` for a field of type ``kind``: booleans (true/false, yes/no, on/off,
+    1/0), integers and finite floats parse strictly; the error names the parameter."""
+    text = text.strip()
+    if kind is bool:
+        if text.lower() in _TRUE + _FALSE:
+            return text.lower() in _TRUE
+        raise ValueError(f"--set {name}: expected true or false, got {text!r}")
+    if kind is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError(f"--set {name}: expected an integer, got {text!r}") from None
+    try:
+        return _finite_float(text)
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f"--set {name}: {exc}") from None
 
 
 def _parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -34,14 +88,7 @@ def _parse_overrides(items: list[str]) -> dict[str, dict]:
         if not sep or group is None:
             known = ", ".join(sorted(groups["layer"]) + sorted(groups["contact"]))
             raise ValueError(f"--set expects NAME=VALUE with NAME one of: {known}; got {item!r}")
-        kind = type(groups[group][name].default)
-        if kind is bool:
-            value = text.lower() in ("1", "true", "yes", "on")
-        elif kind is int:
-            value = int(text)
-        else:
-            value = float(text)
-        out[group][name] = value
+        out[group][name] = _override_value(name, type(groups[group][name].default), text)
     return out
 
 
@@ -59,6 +106,13 @@ def _write_json(data: dict, target: str | None) -> None:
     write_json(data, target)
 
 
+def _discard_summary(args) -> None:
+    """Remove the old ``--json`` summary before a command writes its first file (it is written last)."""
+    from .output import discard
+
+    discard(getattr(args, "json", None))
+
+
 class _Progress:
     """A tqdm bar over simulated time on stderr; silent with --quiet."""
 
@@ -72,8 +126,9 @@ class _Progress:
         self.done = 0.0
 
     def __call__(self, t: float, total: float) -> None:
+        _checkpoint()
         if self.bar is not None and (t - self.done >= 0.01 * total or t >= total - 1e-9):
-            self.bar.update(round(t - self.done, 6))
+            self.bar.update(min(round(t, 6), self.bar.total) - self.bar.n)     # never past the total
             self.done = t
 
     def close(self) -> None:
@@ -96,6 +151,7 @@ def cmd_table1(args) -> int:
     result = run_table1(Table1Config(layer, contact, args.radius))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    _discard_summary(args)
     fig = plot_fig5(result, out / "fig5_force_deformation.png")
     _say(args, format_table1(result))
     _say(args, f"penetration of the penalty springs at {result.rows[-1].force_N:.1f} N: "
@@ -134,6 +190,7 @@ def cmd_settle(args) -> int:
         progress.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    _discard_summary(args)
     fig = plot_settle(result, out / "settle_sinkage.png")
     summary = {"weight_N": result.weight_N, "settled_mm": result.settled_mm, "static_mm": result.static_mm,
                "rel_diff": result.rel_diff, "wall_s": result.wall_s}
@@ -154,7 +211,18 @@ def _roll_config(args) -> RollConfig:
                       **({"step": args.step} if args.step is not None and args.engine == "reference" else {}))
 
 
+def _energy_text(energy: dict) -> str:
+    """The energy line of a roll: the residual relative to the input work, or absolute where that is at
+    round-off (``residual_rel`` None: a disc at rest)."""
+    if energy.get("residual_rel") is None:
+        residual = f"{energy['residual_J']:.3g} J (no input work: absolute)"
+    else:
+        residual = f"{energy['residual_rel'] * 100:.3f} % of it"
+    return f"energy: input {energy['input_work_J']:.5g} J, residual {residual}"
+
+
 def cmd_roll(args) -> int:
+    from .compare import format_error
     from .output import roll_summary, write_roll_outputs
 
     config = _roll_config(args)
@@ -172,9 +240,10 @@ def cmd_roll(args) -> int:
             progress.close()
             result, _, extra_json = run_cosim_against_reference(
                 config, args.algorithm, args.step, args.tolerance, out,
-                lambda total, label: _Progress(args, total, label))
+                lambda total, label: _Progress(args, total, label), stale=(args.json,))
     finally:
         progress.close()
+    _discard_summary(args)
     paths = write_roll_outputs(result, out, prefix=f"roll_{args.engine}", animate=not args.no_animation)
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(extra_json)
@@ -183,13 +252,15 @@ def cmd_roll(args) -> int:
                f"{summary['wall_s']:.2f} s wall, {summary['steps']} steps\n"
                f"final x = {f['x_m']:.6f} m, theta = {f['theta_rad']:.4f} rad, sinkage = {f['sinkage_mm']:.4f} mm; "
                f"max tracking error {summary['controller']['max_tracking_error_m']*1e3:.3f} mm\n"
-               f"energy: input {summary['energy']['input_work_J']:.5f} J, residual "
-               f"{summary['energy']['residual_rel']*100:.3f} % of it")
+               + _energy_text(summary["energy"]))
     if "vs_reference" in summary:
         e = summary["vs_reference"]
-        _say(args, f"against the reference: x {e['x_rel']*100:.3f} %, sinkage {e['sinkage_rel']*100:.3f} %, "
-                   f"theta {e['theta_rel']*100:.3f} %, L_z {e['Lz_rel']*100:.3f} %, p_x {e['px_rel']*100:.3f} %, "
-                   f"contact force {e['contact_force_rel']*100:.3f} % ({summary['macro_steps']} macro steps of "
+        _say(args, f"against the reference: x {format_error(e, 'x_rel')}, sinkage {format_error(e, 'sinkage_rel')}, "
+                   f"theta {format_error(e, 'theta_rel')}, L_z {format_error(e, 'Lz_rel')}, "
+                   f"p_x {format_error(e, 'px_rel')}, contact wrench {format_error(e, 'contact_wrench_rel')} "
+                   f"(mean {format_error(e, 'contact_wrench_mean_rel', 4)}); "
+                   f"nodal forces at the Fig. 7 times: normal {format_error(e, 'normal_force_rel')}, tangential "
+                   f"{format_error(e, 'tangential_force_rel')} ({summary['macro_steps']} macro steps of "
                    f"{summary['macro_step_s']*1e3:.3f} ms on average, {summary['rejected_steps']} rejected)")
         paths["overlay"] = summary["overlay_png"]
     for kind, path in paths.items():
@@ -199,23 +270,40 @@ def cmd_roll(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    from .compare import format_error
     from .report import run_demo
 
     log = (lambda *a, **k: None) if args.json == "-" else print
+    _discard_summary(args)
     result = run_demo(Path(args.out), lambda total, label: _Progress(args, total, label), log=log)
     s = result["case2"]
     err = s["vs_reference"]
     _say(args, f"\nCase 2 co-simulation ({s['algorithm']}, macro step {s['macro_step_s']*1e3:.3f} ms): "
                f"{s['duration_s']:g} s simulated in {s['wall_s']:.2f} s wall\n"
-               f"against the reference: x {err['x_rel']*100:.3f} %, sinkage {err['sinkage_rel']*100:.3f} %, "
-               f"L_z {err['Lz_rel']*100:.3f} %, contact force {err['contact_force_rel']*100:.3f} %\n"
+               f"against the reference: x {format_error(err, 'x_rel')}, sinkage {format_error(err, 'sinkage_rel')}, "
+               f"L_z {format_error(err, 'Lz_rel')}, contact wrench {format_error(err, 'contact_wrench_rel')} (mean "
+               f"{format_error(err, 'contact_wrench_mean_rel', 4)}); nodal "
+               f"forces at the Fig. 7 times: normal {format_error(err, 'normal_force_rel')}, tangential "
+               f"{format_error(err, 'tangential_force_rel')}\n"
                f"report: {result['report']}")
     _write_json(result, args.json)
     return 0
 
 
-def _numbers(text: str | None) -> tuple[float, ...] | None:
-    return tuple(float(v) for v in text.split(",") if v.strip()) if text else None
+def _numbers(text: str | None, option: str) -> tuple[float, ...] | None:
+    """The comma-separated finite numbers of ``option`` (None where the option is not given)."""
+    if text is None:
+        return None
+    values = []
+    for item in (v.strip() for v in text.split(",")):
+        if item:
+            try:
+                values.append(_finite_float(item))
+            except argparse.ArgumentTypeError as exc:
+                raise ValueError(f"{option}: {exc}") from None
+    if not values:
+        raise ValueError(f"{option}: expected comma-separated numbers, got {text!r}")
+    return tuple(values)
 
 
 def cmd_convergence(args) -> int:
@@ -223,23 +311,117 @@ def cmd_convergence(args) -> int:
     run that fails or goes unstable is a data point of the study (marked in the table), not a failure of it."""
     from .cache import cache_dir
     from .convergence import ALGORITHM_NAMES, convergence_study, markdown_table, missing_orders, write_report
-    from .output import write_json
 
-    algorithms = tuple(a.strip() for a in args.algorithms.split(",") if a.strip()) if args.algorithms \
-        else ALGORITHM_NAMES
+    algorithms = ALGORITHM_NAMES
+    if args.algorithms is not None:
+        algorithms = tuple(a.strip() for a in args.algorithms.split(",") if a.strip())
+        if not algorithms:
+            raise ValueError(f"--algorithms: expected comma-separated names, got {args.algorithms!r}")
+    steps = _numbers(args.steps, "--steps")
     quiet = args.quiet or args.json == "-"
-    study = convergence_study(RollConfig(stop_time=args.stop_time or CONVERGENCE_STOP_TIME), algorithms,
-                              _numbers(args.steps) or CONVERGENCE_STEPS, _numbers(args.tolerances), cache_dir(),
-                              log=None if quiet else print)
+    config = RollConfig(stop_time=CONVERGENCE_STOP_TIME if args.stop_time is None else args.stop_time)
+    study = convergence_study(config, algorithms, CONVERGENCE_STEPS if steps is None else steps,
+                              _numbers(args.tolerances, "--tolerances"), cache_dir(), log=None if quiet else print,
+                              progress=_checkpoint)
+    _discard_summary(args)
     paths = write_report(study, args.out)
     _say(args, markdown_table(study))
     _say(args, f"figure: {paths['png']}\ntable: {paths['md']}")
-    write_json(study, args.json)
+    _write_json(study, args.json)
     missing = missing_orders(study)
     if missing:
         print(f"softroll convergence: no observed order for {', '.join(missing)} (fewer than two stable runs)",
               file=sys.stderr)
     return 1 if missing else 0
+
+
+def _study(args):
+    """The study of ``softroll sweep``: ``--study FILE``, or ``--vary`` grids on top of the fixed options."""
+    from .study import Study
+
+    fixed: dict = {"engine": args.engine}
+    for name, value in (("algorithm", args.algorithm), ("cosim_step", args.step), ("tolerance", args.tolerance),
+                        ("stop_time", args.stop_time)):
+        if value is not None:
+            fixed[name] = value
+    for item in args.set or []:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        fixed[name.strip()] = text.strip()
+    vary: dict = {}
+    for item in args.vary or []:
+        name, sep, text = item.partition("=")
+        values = [v.strip() for v in text.split(",") if v.strip()]
+        if not sep or not name or not values:
+            raise ValueError(f"--vary expects NAME=V1,V2,..., got {item!r}")
+        vary[name.strip()] = tuple(values)
+    if args.study:
+        if vary:
+            raise ValueError("--vary and --study exclude each other: put the grid in the study file")
+        study = Study.load(args.study)
+        return Study(study.name, study.vary, study.cases, {**fixed, **study.fixed})
+    if not vary:
+        raise ValueError("sweep needs --vary NAME=V1,V2,... or --study FILE")
+    return Study(args.name, vary=vary, fixed=fixed)
+
+
+@contextmanager
+def _dask_client(args):
+    """None with --serial; a client of the cluster at --scheduler; else a LocalCluster of --workers
+    single-threaded worker processes (default: one per core)."""
+    if args.serial:
+        yield None
+        return
+    from dask.distributed import Client, LocalCluster
+
+    if args.scheduler:
+        with Client(args.scheduler, timeout="30s") as client:
+            yield client
+        return
+    workers = args.workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def cmd_sweep(args) -> int:
+    """Exit 0 when every case ran; 1 when a case failed (the others complete, and the table records it)."""
+    from .study import run, study_cases
+
+    study = _study(args)
+    if args.write_study:
+        study.dump(args.write_study)
+        _say(args, f"study: {args.write_study}")
+    total = len(study_cases(study))
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=f"sweep {study.name}", unit="case", file=sys.stderr)
+
+    def progress(done: int, total: int, failed: int) -> None:
+        _checkpoint()
+        if bar is not None:
+            bar.update(done - bar.n)
+            bar.set_postfix(failed=failed)
+
+    try:
+        with _dask_client(args) as client:
+            table = run(study, client, progress=progress, cached=not args.rerun)
+    finally:
+        if bar is not None:
+            bar.close()
+    _discard_summary(args)
+    paths = table.write(Path(args.out))
+    _say(args, f"{len(table.rows)} cases ({table.ran} run, {len(table.rows) - table.ran} cached, "
+               f"{len(table.failed)} failed) in {table.wall_s:.1f} s\ntable: {paths['csv']}\nsummary: {paths['md']}")
+    for row in table.failed:
+        print(f"softroll sweep: case {', '.join(f'{k}={row[k]}' for k in study.varied if k in row)} failed: "
+              f"{row['error']}", file=sys.stderr)
+    _write_json({"study": study.to_dict(), "rows": table.rows, "files": {k: str(v) for k, v in paths.items()
+                                                                          if k != "figures"}}, args.json)
+    return 1 if table.failed else 0
 
 
 def cmd_build(args) -> int:
@@ -252,48 +434,59 @@ def cmd_build(args) -> int:
 
 
 def _add_physics_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--radius", type=float, default=DISC_RADIUS, help=f"disc radius R [m] (default {DISC_RADIUS:g})")
-    p.add_argument("--width", type=float, default=None, help="out-of-plane width b [m] (default: Table I fit)")
+    p.add_argument("--radius", type=_finite_float, default=DISC_RADIUS,
+                   help=f"disc radius R [m] (default {DISC_RADIUS:g})")
+    p.add_argument("--width", type=_finite_float, default=None, help="out-of-plane width b [m] (default: Table I fit)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any layer or contact parameter, e.g. --set nx=100 --set mu_static=0.5")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE ('-' for stdout only)")
 
 
+_DEBUG_HELP = "show the traceback of an error (and the FMUs' log messages)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="softroll", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="softroll", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
+    common = argparse.ArgumentParser(add_help=False)      # --debug after the subcommand, too
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=_DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("table1", help="Case 1 statics: Table I and Fig. 5")
+    def add(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, parents=[common])
+
+    p = add("table1", help="Case 1 statics: Table I and Fig. 5")
     _add_physics_options(p)
     p.add_argument("--out", default="out", help="folder for the figure (default out/)")
     p.set_defaults(func=cmd_table1)
 
-    p = sub.add_parser("calibrate", help="fit the out-of-plane width b to Table I for a disc radius")
+    p = add("calibrate", help="fit the out-of-plane width b to Table I for a disc radius")
     _add_physics_options(p)
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)")
+    p = add("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)")
     _add_physics_options(p)
-    p.add_argument("--weight", type=float, default=_SETTLE.weight, help=f"disc weight W [N] (default {_SETTLE.weight:g})")
-    p.add_argument("--x", type=float, default=None, help="position on the layer [m] (default: the centre)")
-    p.add_argument("--duration", type=float, default=_SETTLE.duration,
+    p.add_argument("--weight", type=_finite_float, default=_SETTLE.weight,
+                   help=f"disc weight W [N] (default {_SETTLE.weight:g})")
+    p.add_argument("--x", type=_finite_float, default=None, help="position on the layer [m] (default: the centre)")
+    p.add_argument("--duration", type=_finite_float, default=_SETTLE.duration,
                    help=f"simulated time [s] (default {_SETTLE.duration:g})")
-    p.add_argument("--step", type=float, default=_SETTLE.step, help=f"time step [s] (default {_SETTLE.step:g})")
+    p.add_argument("--step", type=_finite_float, default=_SETTLE.step, help=f"time step [s] (default {_SETTLE.step:g})")
     p.add_argument("--out", default="out", help="folder for the plot (default out/)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_settle)
 
-    p = sub.add_parser("roll", help="Case 2: the disc rolls along the trajectory (reference or co-simulation)")
+    p = add("roll", help="Case 2: the disc rolls along the trajectory (reference or co-simulation)")
     _add_physics_options(p)
     p.add_argument("--engine", choices=("reference", "cosim"), default="cosim",
                    help="monolithic reference or FMU co-simulation (default cosim)")
     p.add_argument("--algorithm", default=DEFAULT_ALGORITHM, choices=tuple(ALGORITHMS),
                    help=f"co-simulation algorithm (default {DEFAULT_ALGORITHM})")
     steps = ", ".join(f"{name} {step:g}" for name, step in COSIM_STEP.items())
-    p.add_argument("--step", type=float, default=None,
+    p.add_argument("--step", type=_finite_float, default=None,
                    help=f"reference time step / co-simulation macro step [s] (default {_ROLL.step:g} / per "
                         f"algorithm: {steps}; energy's is its nominal step, its steps reach {ENERGY_MAX_STEPS} times it)")
-    p.add_argument("--tolerance", type=float, default=None,
+    p.add_argument("--tolerance", type=_finite_float, default=None,
                    help=f"energy: absolute [J] and relative energy-residual tolerance (default {_ENERGY_TOL}); "
                         f"iterative: relative convergence tolerance (default {ITERATIVE_TOLERANCE:g})")
     for option, name, unit, text in (("--mass", "mass", "kg", "disc mass"), ("--x0", "x0", "m", "start position"),
@@ -303,32 +496,61 @@ def build_parser() -> argparse.ArgumentParser:
                                      ("--stop-time", "stop_time", "s", "simulated time"),
                                      ("--kp", "kp", "N/m", "K39 = Kp"), ("--kd", "kd", "N s/m", "R40 = Kd")):
         default = _ROLL.disc.mass if name == "mass" else getattr(_ROLL, name)
-        p.add_argument(option, type=float, default=default, help=f"{text} [{unit}] (default {default:g})")
+        p.add_argument(option, type=_finite_float, default=default, help=f"{text} [{unit}] (default {default:g})")
     p.add_argument("--out", default="out", help="folder for CSV, figures and GIF (default out/)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_roll)
 
-    p = sub.add_parser("convergence", help="error against the reference as the macro step halves, per algorithm")
+    p = add("convergence", help="error against the reference as the macro step halves, per algorithm")
     p.add_argument("--algorithms", default=None,
                    help=f"comma-separated (default: {','.join(ALGORITHMS)}; about 4 min in all)")
     p.add_argument("--steps", default=None, help="comma-separated macro steps [s] (default "
                    f"{','.join(f'{h:g}' for h in CONVERGENCE_STEPS)})")
     p.add_argument("--tolerances", default=None,
                    help=f"comma-separated energy tolerances (abs [J] and rel), one per step (default {_ENERGY_TOL})")
-    p.add_argument("--stop-time", type=float, default=None, help=f"simulated time [s] (default {CONVERGENCE_STOP_TIME:g})")
+    p.add_argument("--stop-time", type=_finite_float, default=None,
+                   help=f"simulated time [s] (default {CONVERGENCE_STOP_TIME:g})")
     p.add_argument("--out", default="out/convergence", help="folder for the plot, table and JSON")
     p.add_argument("--json", metavar="FILE", help="write the study as JSON to FILE ('-' for stdout only)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_convergence)
 
-    p = sub.add_parser("demo", help="the main job: build if stale, Table I, Case 2 co-simulation vs reference")
+    p = add("sweep", help="a parameter study of Case 2 over a grid or a list of cases, on Dask")
+    p.add_argument("--vary", action="append", metavar="NAME=V1,V2,...",
+                   help="a parameter and its values (repeatable; every combination is a case): any RollConfig "
+                        "field (x0, travel, duration, stop_time, kp, kd, step), mass, radius, any layer or contact "
+                        "parameter, or engine, algorithm, cosim_step, tolerance")
+    p.add_argument("--study", metavar="FILE", help="the study as a TOML or JSON file (name, vary or cases, fixed)")
+    p.add_argument("--write-study", metavar="FILE", help="write the study as TOML or JSON (by the suffix)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a parameter held fixed in every case")
+    p.add_argument("--name", default="study", help="the study's name, for its files (default study)")
+    p.add_argument("--engine", choices=("reference", "cosim"), default="reference",
+                   help="monolithic reference or FMU co-simulation (default reference; sweepable)")
+    p.add_argument("--algorithm", default=None, choices=tuple(ALGORITHMS),
+                   help=f"co-simulation algorithm (default {DEFAULT_ALGORITHM}; sweepable)")
+    p.add_argument("--step", type=_finite_float, default=None,
+                   help="co-simulation macro step [s] (default per algorithm; sweepable as cosim_step)")
+    p.add_argument("--tolerance", type=_finite_float, default=None, help="as for roll (sweepable)")
+    p.add_argument("--stop-time", type=_finite_float, default=None,
+                   help=f"simulated time [s] (default {_ROLL.stop_time:g})")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask cluster at ADDRESS (tcp://host:8786); default: a LocalCluster here")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--serial", action="store_true", help="no Dask: run the cases one after the other here")
+    p.add_argument("--rerun", action="store_true", help="ignore the cached cases and run every one")
+    p.add_argument("--out", default="out/sweep", help="folder for the table, figures and summary (default out/sweep)")
+    p.add_argument("--json", metavar="FILE", help="write the rows as JSON to FILE ('-' for stdout only)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+    p = add("demo", help="the main job: build if stale, Table I, Case 2 co-simulation vs reference")
     p.add_argument("--out", default="report", help="report folder (default report/)")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON to FILE ('-' for stdout only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
+    p = add("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
     p.add_argument("--out", default=None, help="output folder (default dist/fmu)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--json", metavar="FILE", help="write the list of files as JSON")
@@ -336,20 +558,172 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+#: run failures that are ValueErrors by their base (a model driven out of its range by a diverging run)
+_RUN_FAILURES = {"IndentationError", "ModelRangeError", "DivergenceError", "ConvergenceError", "FmuCallError"}
+_OWN_PACKAGES = {"softlayer", "softroll", "cosim", "disc", "controller"}
+
+
+def _is_run_failure(exc: BaseException) -> bool:
+    return isinstance(exc, RuntimeError) or any(
+        c.__name__ in _RUN_FAILURES and c.__module__.split(".")[0] in _OWN_PACKAGES for c in type(exc).__mro__)
+
+
+def _one_line(text: str) -> str:
+    return re.sub(r"\s*\n\s*", "; ", str(text).strip())
+
+
+def _failure(exc: BaseException, interrupted: bool) -> tuple[int, str]:
+    """(exit code, message) of an exception that ended a command.
+
+    ======================================================================  ====  ==========================
+    exception                                                               exit  message
+    ======================================================================  ====  ==========================
+    KeyboardInterrupt (Ctrl-C), or any exception once Ctrl-C was pressed    130   interrupted
+    ConvergenceError, FmuCallError, DivergenceError, ModelRangeError,       1     failed: ...
+    softlayer's IndentationError, any RuntimeError (a failed or diverged
+    run); MemoryError; any other unexpected exception (internal error)
+    ValueError (bad parameter, SystemDefinitionError, OutputPathError),     2     error: ...
+    OverflowError (an input out of range), OSError (a path)
+    ======================================================================  ====  ==========================
+    """
+    if interrupted or isinstance(exc, KeyboardInterrupt):
+        return 130, "interrupted"
+    if _is_run_failure(exc):
+        return 1, f"failed: {type(exc).__name__}: {_one_line(exc)}"
+    if isinstance(exc, OverflowError):
+        detail = exc.args[-1] if exc.args else exc
+        return 2, f"error: numerical overflow ({detail}): an input is out of range"
+    if isinstance(exc, ValueError):
+        return 2, f"error: {_one_line(exc)}"
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return 2, f"error: {where}{exc.strerror or _one_line(exc)}"
+    if isinstance(exc, MemoryError):
+        return 1, "failed: out of memory"
+    return 1, f"failed: internal error: {type(exc).__name__}: {_one_line(exc)} (--debug shows the traceback)"
+
+
+def _in_fmi_call(frame) -> bool:
+    """Whether ``frame`` runs inside an FMI call (some frame of its stack is in ``cosim.fmu``)."""
+    import cosim.fmu
+
+    while frame is not None:
+        if frame.f_code.co_filename == cosim.fmu.__file__:
+            return True
+        frame = frame.f_back
+    return False
+
+
+class _Interrupts:
+    """Ctrl-C (SIGINT) while a command runs: a KeyboardInterrupt, at once, except inside an FMI call.
+
+    Raised inside an FMI call, it would reach the FMU's own code, which reports it as a failed step
+    ("fmi2DoStep returned Error/Fatal") and leaves the instance failed. There it is deferred to the next
+    :func:`_checkpoint` (the runs' progress callbacks, between macro steps), so that the master frees the
+    FMUs as after any error; a second Ctrl-C more than PATIENCE_S later raises at once. ``requested`` tells
+    that Ctrl-C was pressed, whatever exception it became; a Ctrl-C while the first one unwinds is ignored,
+    so that the clean-up completes. SIGINT ignored by the parent (a background job) stays ignored.
+    """
+
+    PATIENCE_S = 5.0
+
+    def __init__(self):
+        self.requested = self.pending = self._raised = False
+        self._first = 0.0
+        self._previous = None
+
+    def __enter__(self) -> "_Interrupts":
+        if threading.current_thread() is threading.main_thread() \
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+            _ACTIVE.append(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            _ACTIVE.remove(self)
+            signal.signal(signal.SIGINT, self._previous)
+
+    def _handle(self, signum, frame) -> None:
+        if self._raised:
+            return
+        if not self.requested:
+            self.requested, self._first = True, time.monotonic()
+        if _in_fmi_call(frame) and time.monotonic() - self._first < self.PATIENCE_S:
+            self.pending = True
+            return
+        self.raise_now()
+
+    def raise_now(self) -> None:
+        self._raised, self.pending = True, False
+        raise KeyboardInterrupt
+
+
+_ACTIVE: list[_Interrupts] = []
+
+
+def _checkpoint(*_) -> None:
+    """Raise a Ctrl-C deferred out of an FMI call; the runs' progress callbacks call it between steps."""
+    if _ACTIVE and _ACTIVE[-1].pending:
+        _ACTIVE[-1].raise_now()
+
+
+@contextmanager
+def _session(debug: bool):
+    """While a command runs: Ctrl-C handling (:class:`_Interrupts`), log warnings as one line
+    ``softroll: <message>`` on stderr (the FMUs' own messages, which an FmuCallError repeats, only with
+    ``--debug``), and Python warnings as one line (in full with ``--debug``)."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setLevel(logging.WARNING)
+    handler.setFormatter(logging.Formatter("softroll: %(message)s"))
+    if not debug:
+        handler.addFilter(lambda record: not record.name.startswith("cosim.fmu"))
+    root = logging.getLogger()
+    root.addHandler(handler)
     try:
-        return args.func(args)
-    except ValueError as exc:
-        print(f"softroll {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except ConvergenceError as exc:
-        print(f"softroll {args.command}: solver failed: {exc}", file=sys.stderr)
-        return 1
-    except BrokenPipeError:          # e.g. piped into `head`: stop quietly
-        sys.stdout = open(os.devnull, "w")
-        return 0
+        with warnings.catch_warnings(), _Interrupts() as interrupts:
+            if not debug:
+                warnings.showwarning = lambda message, category, *a, **k: print(
+                    f"softroll: warning: {category.__name__}: {_one_line(message)}", file=sys.stderr)
+            yield interrupts
+    finally:
+        root.removeHandler(handler)
+
+
+def _check_paths(args) -> None:
+    """The output paths, before anything is computed: ``--out`` a folder (or creatable), ``--json`` a file."""
+    from .output import OutputPathError, check_output_dir, check_output_file
+
+    out, target = getattr(args, "out", None), getattr(args, "json", None)
+    if out is not None:
+        check_output_dir(out, "--out")
+        if target not in (None, "-") and Path(target).resolve() == Path(out).resolve():
+            raise OutputPathError(f"--json {target}: is the --out folder")
+    check_output_file(target, "--json")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv``; returns the exit code (module docstring, :func:`_failure`)."""
+    command, debug = "", False
+    try:
+        args = build_parser().parse_args(argv)
+        command, debug = args.command, args.debug
+        with _session(debug) as interrupts:
+            try:
+                _check_paths(args)
+                return args.func(args)
+            except BrokenPipeError:          # e.g. piped into `head`: stop quietly
+                sys.stdout = open(os.devnull, "w")
+                return 0
+            except (Exception, KeyboardInterrupt) as exc:
+                code, message = _failure(exc, interrupts.requested)
+                if debug:
+                    traceback.print_exc()
+                print(f"softroll {command}: {message}", file=sys.stderr)
+                return code
+    except KeyboardInterrupt:                # before the command started, or while reporting
+        print(f"{f'softroll {command}'.strip()}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

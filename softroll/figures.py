@@ -1,4 +1,7 @@
-"""Figures of the paper (Fig. 5, 6, 7) and of the co-simulation checks, written as PNG/GIF files."""
+"""Figures of the paper (Fig. 5, 6, 7) and of the co-simulation checks, written as PNG/GIF files.
+
+Each file is written under a temporary name and renamed (:func:`softroll.output.replacing`): an interrupted
+run never leaves a truncated PNG or a GIF of a few frames."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,14 +12,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay", "plot_convergence"]
+from .output import replacing  # noqa: E402
+
+__all__ = ["save_figure", "plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay", "plot_convergence"]
 
 
-def _save(fig, path: Path, dpi: int) -> Path:
-    """Lay out, write and close a figure; returns its path."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+def save_figure(fig, path: Path, dpi: int) -> Path:
+    """Lay out, write (through a temporary file) and close a figure; returns its path."""
+    try:
+        fig.tight_layout()
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
@@ -32,7 +40,7 @@ def plot_fig5(result, path: Path) -> Path:
     ax.set_title(f"Fig. 5: disc R = {result.parameters['radius_m']*1e3:.0f} mm on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path, dpi=120)
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_settle(result, path: Path) -> Path:
@@ -49,7 +57,7 @@ def plot_settle(result, path: Path) -> Path:
     ax.set_title(f"Case 1: disc of {result.weight_N:.2f} N released on the layer")
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path, dpi=120)
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("softroll", "reference")) -> Path:
@@ -68,7 +76,7 @@ def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("so
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, path, dpi=120)
+    return save_figure(fig, path, dpi=120)
 
 
 def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, scale: float, window: float) -> None:
@@ -112,7 +120,7 @@ def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: flo
         axes[2 * r + 1, c].axis("off")
     axes[1, 0].legend(fontsize=7)
     fig.suptitle(f"Fig. 7: layer deformation (scaled ×{scale:g}), disc and nodal forces", fontsize=10)
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def animate_roll(frames, radius: float, thickness: float, path: Path, scale: float = 3.0,
@@ -150,8 +158,11 @@ def animate_roll(frames, radius: float, thickness: float, path: Path, scale: flo
         title.set_text(f"t = {snap.t:.2f} s   x = {xc * 1e3:.1f} mm")
         return surface, disc, normal, tangential, title
 
-    FuncAnimation(fig, draw, frames=len(frames), blit=False).save(path, writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    try:
+        with replacing(path) as tmp:
+            FuncAnimation(fig, draw, frames=len(frames), blit=False).save(tmp, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
@@ -174,7 +185,7 @@ def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simu
             ax.tick_params(labelsize=8)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{label} against the monolithic reference", fontsize=10)
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_convergence(study: dict, path: Path) -> Path:
@@ -183,7 +194,8 @@ def plot_convergence(study: dict, path: Path) -> Path:
     infinite error) are crosses, clamped to the scale of the stable runs; failed runs are left out."""
     from matplotlib.ticker import FuncFormatter, NullFormatter
 
-    runs = [r for r in study["runs"] if not r["failed"]]
+    runs = [{**r, **{k: np.nan for k in ("x_rel", "sinkage_rel") if r[k] is None}}
+            for r in study["runs"] if not r["failed"]]            # None: the reference at rest, no relative error
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.2), sharex=True)
     steps_ms = sorted({round(r["macro_step_s"] * 1e3, 6) for r in runs})
     nominal_ms = sorted({round(r["step_s"] * 1e3, 6) for r in runs})
@@ -219,4 +231,4 @@ def plot_convergence(study: dict, path: Path) -> Path:
     fig.suptitle(f"Case 2 co-simulation against the monolithic reference, {study['config']['stop_time']:g} s")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return _save(fig, path, dpi=120)
+    return save_figure(fig, path, dpi=120)

@@ -6,8 +6,15 @@ unknowns, with the same BDF2 coefficients as the layer. The physics code is the 
 (``softlayer``, ``disc``, ``controller``); only the coupling differs. It sits in the application, beside
 the co-simulation it checks, because it is the one place that couples the three physics packages
 directly, as the master couples their FMUs.
+
+The layer's range of validity (``softlayer.validity``) is checked at every step, as in the SoftLayer FMU: a
+disc that indents the layer beyond the small-strain range stops the run (``IndentationError``, naming the
+time and the load on the disc), and a disc centre that leaves the layer's x range is stated once, as a
+``LayerEdgeWarning``.
 """
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -17,6 +24,7 @@ from softlayer import ContactParameters, LayerModel, LayerParameters
 from softlayer.dynamics import LayerIntegrator
 from softlayer.interface import DiscUnknowns
 from softlayer.parameters import check_range
+from softlayer.validity import LayerEdgeWarning, check_indentation, off_layer_message, over_layer
 
 from .results import EnergyAccount
 from .series import RECORDED
@@ -47,6 +55,7 @@ class MonolithicReference:
         self.work = {"controller": 0.0, "gravity": 0.0}
         self.wrench = np.zeros(3)
         self.actuator_force = 0.0
+        self.left_layer: str | None = None         # the statement that the disc left the layer, once
 
     # -- initial states ------------------------------------------------------------------------------
     def start_at_equilibrium(self, x: float) -> None:
@@ -119,6 +128,18 @@ class MonolithicReference:
         self.q_prev, self.qd_prev, self.q, self.qd, self.t = self.q, self.qd, q_new, qd_new, t_new
         self.wrench = sol.contact.wrench.copy()
         self.actuator_force = force
+        self._check_validity()
+
+    def _check_validity(self) -> None:
+        """The layer's range of validity at the new pose: IndentationError beyond the small-strain range (the
+        message names the time and the loads on the disc); a LayerEdgeWarning, once, off the layer's ends."""
+        params = self.model.params
+        controller = "" if self.controller is None else f", actuator force {self.actuator_force:.4g} N"
+        check_indentation(params, self.disc.radius, self.q,
+                          load=f"at t = {self.t:.6g} s, the disc of weight {self.disc.weight:.6g} N{controller}")
+        if self.left_layer is None and not over_layer(params, self.q[0]):
+            self.left_layer = off_layer_message(params, self.q, self.t)
+            warnings.warn(self.left_layer, LayerEdgeWarning, stacklevel=3)
 
     # -- records -------------------------------------------------------------------------------------
     def record(self) -> dict[str, float]:
@@ -127,7 +148,7 @@ class MonolithicReference:
         x_d = np.nan if self.controller is None else self.controller.trajectory.position(self.t)
         lay = self.layer
         values = (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
-                  lay.max_deformation, *self.wrench)
+                  lay.max_deformation, *self.wrench, lay.dissipated_energy)
         return dict(zip(RECORDED, values))
 
     def energy(self) -> EnergyAccount:

@@ -1,24 +1,113 @@
-"""Files a run leaves behind: the CSV time series, the JSON summary, Fig. 6, Fig. 7 and the animation."""
+"""Files a run leaves behind: the CSV time series, the JSON summary, Fig. 6, Fig. 7 and the animation.
+
+Every file is written under a temporary name beside its target and renamed onto it (:func:`replacing`), so
+a reader never sees a half-written file, and an interrupted run leaves the old file or the new one. JSON
+has no NaN or Infinity: a non-finite number is written as ``null`` (:func:`dumps`). The output paths of a
+command are checked before it computes anything (:func:`check_output_dir`, :func:`check_output_file`).
+"""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
+import math
+import os
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
-from .figures import animate_roll, plot_fig6, plot_fig7
 from .results import RollResult
 from .series import COLUMNS
 
-__all__ = ["roll_summary", "to_json", "write_json", "write_roll_outputs", "write_series_csv"]
+__all__ = ["OutputPathError", "check_output_dir", "check_output_file", "discard", "dumps", "replacing",
+           "roll_summary", "to_json", "write_json", "write_roll_outputs", "write_series_csv", "write_text"]
+
+_TEMP_NAMES = itertools.count()
+
+
+class OutputPathError(ValueError):
+    """An output path cannot be written: an existing file where a folder is wanted, a folder where a file is
+    wanted, or a parent that is not a writable folder."""
+
+
+def _writable_ancestor(path: Path, option: str) -> None:
+    """The nearest existing ancestor of ``path`` must be a writable folder (the rest is created)."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputPathError(f"{option} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {path}: {parent} is not writable")
+
+
+def check_output_dir(path: str | Path, option: str = "--out") -> Path:
+    """``path`` as a folder a run can write into (existing or to be created); OutputPathError naming
+    ``option`` otherwise. Nothing is created."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise OutputPathError(f"{option} {path}: exists and is not a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise OutputPathError(f"{option} {path}: the folder is not writable")
+        return path
+    _writable_ancestor(path, option)
+    return path
+
+
+def check_output_file(path: str | Path | None, option: str = "--json") -> None:
+    """``path`` as a file a run can write (None and '-', stdout, pass); OutputPathError naming ``option``
+    otherwise. Nothing is created."""
+    if path is None or str(path) == "-":
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"{option} {path}: is a folder, not a file")
+    if path.exists() or path.is_symlink():
+        if not os.access(path.parent, os.W_OK | os.X_OK):
+            raise OutputPathError(f"{option} {path}: its folder {path.parent} is not writable")
+        return
+    _writable_ancestor(path, option)
+
+
+@contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` (same suffix, so that writers choosing a format by suffix work) that
+    replaces ``path`` when the block succeeds and is removed when it fails: ``path`` is never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{next(_TEMP_NAMES)}.part{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file (:func:`replacing`)."""
+    with replacing(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def discard(*paths: str | Path | None) -> None:
+    """Remove the files ``paths`` (None and '-' skipped): a run removes its old summary before it writes
+    anything, so that an interrupted run never leaves new files beside a summary that claims them."""
+    for path in paths:
+        if path is not None and str(path) != "-":
+            Path(path).unlink(missing_ok=True)
 
 
 def write_series_csv(series: dict, path: Path) -> Path:
     """CSV with a header row "name [unit]" (the columns of :mod:`softroll.series`) and one row per step."""
     data = np.column_stack([series[c.name] for c in COLUMNS])
     header = ",".join(f"{c.name} [{c.unit}]" for c in COLUMNS)
-    np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.10g")
+    with replacing(path) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.10g")
     return Path(path)
 
 
@@ -29,11 +118,23 @@ def _parameters(config) -> dict:
             "kp_N_per_m": config.kp, "kd_N_s_per_m": config.kd, "reference_step_s": config.step}
 
 
+def _energy(result: RollResult) -> dict:
+    """The energy account of the summary; ``residual_rel`` (residual over the input work) is None where the
+    input work is at round-off (a disc at rest): ``residual_J`` is the measure then."""
+    from .compare import at_roundoff, natural_scales
+
+    e = result.energy
+    if e is None:
+        return {}
+    out = {k: getattr(e, k) for k in ("input_work_J", "kinetic_J", "elastic_J", "dissipated_J", "residual_J")}
+    at_rest = at_roundoff(e.input_work_J, natural_scales(result.config)["energy"])
+    out["residual_rel"] = None if at_rest else e.residual_rel
+    return out
+
+
 def roll_summary(result: RollResult, series_csv: str | None = None) -> dict:
     """The JSON summary of a Case 2 run; its keys are stable (other tools read them)."""
-    s, e = result.series, result.energy
-    energy = {} if e is None else {k: getattr(e, k) for k in ("input_work_J", "kinetic_J", "elastic_J",
-                                                               "dissipated_J", "residual_rel")}
+    s = result.series
     return {
         "engine": result.engine,
         "algorithm": result.algorithm,
@@ -43,7 +144,7 @@ def roll_summary(result: RollResult, series_csv: str | None = None) -> dict:
         "parameters": _parameters(result.config),
         "final": {"x_m": float(s["x"][-1]), "y_m": float(s["y"][-1]), "theta_rad": float(s["theta"][-1]),
                   "sinkage_mm": float(s["sinkage"][-1] * 1e3)},
-        "energy": energy,
+        "energy": _energy(result),
         "controller": {"max_tracking_error_m": float(np.max(np.abs(s["x_d"] - s["x"])))},
         "series_csv": series_csv,
     }
@@ -51,6 +152,8 @@ def roll_summary(result: RollResult, series_csv: str | None = None) -> dict:
 
 def write_roll_outputs(result: RollResult, out_dir: Path, prefix: str = "roll", animate: bool = True) -> dict:
     """CSV, Fig. 6, Fig. 7 and (optionally) the GIF into ``out_dir``; returns {kind: path}."""
+    from .figures import animate_roll, plot_fig6, plot_fig7
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = result.config
@@ -75,16 +178,33 @@ def to_json(data) -> object:
         return data.tolist()
     if isinstance(data, np.generic):
         return data.item()
+    if isinstance(data, Path):
+        return str(data)
     return data
 
 
-def write_json(data, target: str | None) -> None:
-    """JSON of ``data`` (dataclasses included) to a file, or to stdout for '-'."""
+def _finite(data):
+    """``data`` (JSON types) with every non-finite float as None."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: _finite(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_finite(v) for v in data]
+    return data
+
+
+def dumps(data) -> str:
+    """Strict JSON of ``data`` (:func:`to_json`), indented; a NaN or an infinity is written as ``null``."""
+    return json.dumps(_finite(to_json(data)), indent=2, allow_nan=False)
+
+
+def write_json(data, target: str | Path | None) -> None:
+    """JSON of ``data`` (:func:`dumps`) to a file (through a temporary one), or to stdout for '-'."""
     if target is None:
         return
-    text = json.dumps(to_json(data), indent=2)
-    if target == "-":
+    text = dumps(data)
+    if str(target) == "-":
         print(text)
     else:
-        Path(target).parent.mkdir(parents=True, exist_ok=True)
-        Path(target).write_text(text + "\n")
+        write_text(target, text + "\n")

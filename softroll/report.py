@@ -1,16 +1,20 @@
-"""The co-simulation runs of the CLI: Case 2 against the cached reference, and the demo's report folder."""
+"""The co-simulation runs of the CLI: Case 2 against the cached reference, and the demo's report folder.
+
+The demo's summary (``summary.json`` and ``README.md``) is removed first and written last, every file
+through a temporary one: an interrupted demo never leaves a folder whose summary claims files it did not
+write.
+"""
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Callable, Optional
 
 from .build import ensure_fmus
 from .cache import cache_dir, cached_reference
-from .compare import compare
+from .compare import compare, format_error
 from .figures import plot_fig5, plot_overlay
-from .output import roll_summary, to_json, write_roll_outputs
+from .output import discard, dumps, roll_summary, to_json, write_roll_outputs, write_text
 from .results import Table1Result
 from .run_cosim import algorithm_for, run_cosim
 from .scenarios import DEFAULT_ALGORITHM, RollConfig
@@ -22,8 +26,9 @@ ProgressFactory = Callable[[float, str], Callable]
 
 
 def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float, tolerance: Optional[float],
-                                out_dir: Path, progress: Optional[ProgressFactory] = None) -> tuple:
-    """Co-simulate Case 2, compare it with the (cached) reference and plot the overlay.
+                                out_dir: Path, progress: Optional[ProgressFactory] = None, stale=()) -> tuple:
+    """Co-simulate Case 2, compare it with the (cached) reference and plot the overlay; the files ``stale``
+    (a summary that is written last) are removed before the overlay is written.
 
     Returns (cosim RollResult, reference RollResult, the JSON keys the co-simulation adds to a roll summary).
     """
@@ -38,8 +43,9 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
     finally:
         if bar is not None:
             bar.close()
-    errors = compare(result, reference)
+    errors = compare(result, reference, absolute=True)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
+    discard(*stale)
     overlay = plot_overlay(result.series, reference.series, Path(out_dir) / f"roll_cosim_{algorithm}_vs_reference.png",
                            label=f"co-simulation ({algorithm})")
     stats = result.cosim
@@ -75,12 +81,15 @@ Algorithm `{summary['algorithm']}`, macro step {summary['macro_step_s']*1e3:.3f}
 
 | measure | value |
 |---|---:|
-| x_rel = max abs(x − x_ref) / X_T | {err['x_rel']*100:.3f} % |
-| sinkage_rel = max abs(s − s_ref) / mean(s_ref) | {err['sinkage_rel']*100:.3f} % |
-| theta_rel | {err['theta_rel']*100:.3f} % |
-| Lz_rel | {err['Lz_rel']*100:.3f} % |
-| px_rel | {err['px_rel']*100:.3f} % |
-| contact_force_rel (Fig. 7 snapshots) | {err['contact_force_rel']*100:.3f} % |
+| x_rel = max abs(x − x_ref) / X_T | {format_error(err, 'x_rel')} |
+| sinkage_rel = max abs(s − s_ref) / mean(s_ref) | {format_error(err, 'sinkage_rel')} |
+| theta_rel | {format_error(err, 'theta_rel')} |
+| Lz_rel | {format_error(err, 'Lz_rel')} |
+| px_rel | {format_error(err, 'px_rel')} |
+| contact_wrench_rel = max(abs(ΔF_x), abs(ΔF_y), abs(Δτ)/R) / (m g), largest over the run | {format_error(err, 'contact_wrench_rel')} |
+| contact_wrench_mean_rel = the same, time mean over the run | {format_error(err, 'contact_wrench_mean_rel')} |
+| normal_force_rel = max_i abs(ΔF_N,i) / max_i F_N,ref,i (Fig. 7 times) | {format_error(err, 'normal_force_rel')} |
+| tangential_force_rel = max_i abs(ΔF_t,i) / max_i F_N,ref,i (Fig. 7 times) | {format_error(err, 'tangential_force_rel')} |
 
 Final x = {summary['final']['x_m']:.6f} m, theta = {summary['final']['theta_rad']:.4f} rad, sinkage =
 {summary['final']['sinkage_mm']:.4f} mm; largest tracking error {summary['controller']['max_tracking_error_m']*1e3:.3f} mm.
@@ -100,11 +109,12 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     """The main job: build the FMUs if stale, Table I, Case 2 co-simulated against the reference, report."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    discard(out_dir / "summary.json", out_dir / "README.md")       # written last, when all else is there
     start = time.perf_counter()
     ensure_fmus(log=log)
     table1 = run_table1()
     figures = {"fig5": plot_fig5(table1, out_dir / "fig5_force_deformation.png")}
-    (out_dir / "table1.json").write_text(json.dumps(to_json(table1), indent=2) + "\n")
+    write_text(out_dir / "table1.json", dumps(table1) + "\n")
     log(format_table1(table1))
     config = RollConfig()
     result, reference, keys = run_cosim_against_reference(config, algorithm, step, None, out_dir, progress)
@@ -116,6 +126,6 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(keys)
     summary["demo_wall_s"] = time.perf_counter() - start
-    (out_dir / "summary.json").write_text(json.dumps(to_json({"table1": table1, "case2": summary}), indent=2) + "\n")
-    (out_dir / "README.md").write_text(_markdown(table1, summary, figures))
+    write_text(out_dir / "summary.json", dumps({"table1": table1, "case2": summary}) + "\n")
+    write_text(out_dir / "README.md", _markdown(table1, summary, figures))
     return {"table1": to_json(table1), "case2": summary, "report": str(out_dir / "README.md")}

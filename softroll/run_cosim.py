@@ -5,6 +5,11 @@
 onto the columns of :mod:`softroll.series`, so that :func:`softroll.compare.compare` can put it beside the
 monolithic reference.
 
+The run is watched (:class:`CaseWatch`, the master's ``Experiment.monitor``, and the master's energy watch
+on the power bonds): a co-simulation that leaves the physics stops with ``cosim.DivergenceError``, whose
+one-line message names the algorithm, the time, the macro step and what diverged, instead of returning
+impossible results.
+
 Example::
 
     result = run_cosim(RollConfig(), "jacobi", step=1e-3)
@@ -12,14 +17,16 @@ Example::
 """
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Mapping, Optional
 
 import numpy as np
 
-from cosim import ALGORITHMS, AlgorithmConfig, CosimResult, Experiment, System, simulate
+from cosim import ALGORITHMS, AlgorithmConfig, BondReport, CosimResult, Experiment, System, simulate
 from cosim.algorithms import EnergyConfig, GaussSeidelConfig, IterativeConfig, JacobiConfig, to_ns
+from softlayer.validity import pose_cause
 
 from .build import ensure_fmus
 from .fmus import case2_system
@@ -29,11 +36,83 @@ from .scenarios import (COSIM_STEP, DEFAULT_ALGORITHM, ENERGY_MAX_STEPS, ENERGY_
                         SWEEP_ORDER, RollConfig)
 from .series import RECORDED, fmu_variables
 
-__all__ = ["algorithm_for", "energy_tolerance", "fmu_series", "run_cosim"]
+__all__ = ["BOND_CREATED_FLOOR", "BOND_CREATED_FRACTION", "CREATED_ENERGY_FRACTION", "CaseWatch", "algorithm_for",
+           "energy_tolerance", "fmu_series", "run_cosim"]
 
 Progress = Optional[Callable[[float, float], None]]
 ENERGY_VARIABLES = ("disc.kinetic_energy", "layer.elastic_energy", "layer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
+
+#: the physics watch (:class:`CaseWatch`): the most energy a run may create, as a fraction of its energy budget
+#: (the layer's strain energy at the start, the disc's kinetic energy at the trajectory's peak speed and the
+#: largest |work| of the controller and gravity so far). The converged runs of every algorithm create at most
+#: 1.5 % of it (energy at a 10 ms nominal step; 0.3 % at the default steps), the diverging ones pass 100 %
+#: (Jacobi from 2 ms, Gauss-Seidel from 10 ms, energy from 20 ms, whose layer dissipates 5 J)
+CREATED_ENERGY_FRACTION = 0.1
+#: the master's energy watch on each power bond (``Experiment.max_created_energy``): the energy a bond's
+#: coupling may create, as a fraction of the energy it carried, beyond BOND_CREATED_FLOOR x the disc's weight x
+#: the layer's thickness [J]. The default runs stay below 0.12 on every bond, the diverging ones pass 0.5
+BOND_CREATED_FRACTION = 0.5
+BOND_CREATED_FLOOR = 0.01
+
+
+class CaseWatch:
+    """The physics watch of a Case 2 co-simulation, the master's ``Experiment.monitor``: after every accepted
+    macro step, the cause of a divergence or None.
+
+    * the disc's pose outside what the layer model covers (``softlayer.validity.pose_cause``): not finite,
+      the disc centre off the layer's x range [0, length] (the trajectory stays on it: RollConfig), or the
+      disc flown off the layer;
+    * an energy that is not finite;
+    * energy created: the disc's kinetic energy, plus the change in the layer's strain energy, plus what the
+      layer dissipated, beyond the work of the controller (the ``actuator`` bond) and of gravity, by more than
+      CREATED_ENERGY_FRACTION of the run's energy budget: the strain energy at the start, the kinetic energy
+      of the disc rolling at the trajectory's peak speed, and the largest |work| put in so far. This bounds the
+      disc's kinetic energy by the work put in plus the energy stored at the start; the layer's kinetic energy
+      and its penalty springs are no FMU outputs (their share is small).
+
+    The values are those of ``run_cosim``'s observed variables; the first call (the start time) sets the
+    initial energies.
+    """
+
+    def __init__(self, config: RollConfig, fraction: float = CREATED_ENERGY_FRACTION):
+        self.config, self.fraction = config, fraction
+        self.start: dict[str, float] | None = None
+        self.given = 0.0            # largest |work in| so far [J]
+        traj, disc = config.trajectory(), config.disc
+        times = traj.t_start + traj.duration * np.linspace(0.0, 1.0, 1001)
+        peak = float(np.max(np.abs(traj.velocity(times))))
+        self.move = 0.5 * (disc.mass + disc.inertia / disc.radius**2) * peak**2   # rolling at the peak speed [J]
+
+    def __call__(self, t: float, values: Mapping[str, float], bonds: Mapping[str, BondReport]) -> str | None:
+        pose = tuple(values[name] for name in POSE_VARIABLES)
+        cause = pose_cause(self.config.layer, self.config.disc.radius, pose)
+        if cause:
+            return cause
+        energies = {name: values[name] for name in ENERGY_VARIABLES}
+        bad = [f"{name} = {v!r}" for name, v in energies.items() if not math.isfinite(v)]
+        if bad:
+            return f"not finite: {', '.join(bad)}"
+        if self.start is None:
+            self.start = {**energies, "y": pose[1]}
+            return None
+        s = self.start
+        controller = bonds["actuator"].energy if "actuator" in bonds else 0.0
+        gravity = -self.config.disc.weight * (pose[1] - s["y"])
+        work = controller + gravity
+        self.given = max(self.given, abs(work))
+        kinetic = energies["disc.kinetic_energy"] - s["disc.kinetic_energy"]
+        strain = energies["layer.elastic_energy"] - s["layer.elastic_energy"]
+        dissipated = energies["layer.dissipated_energy"] - s["layer.dissipated_energy"]
+        created = kinetic + strain + dissipated - work
+        budget = s["layer.elastic_energy"] + self.move + self.given
+        if created > self.fraction * budget:
+            return (f"energy created: {created:.4g} J, more than {self.fraction:.0%} of the run's energy budget "
+                    f"{budget:.4g} J (strain energy at the start {s['layer.elastic_energy']:.4g} J, rolling at the peak "
+                    f"speed {self.move:.4g} J, work in up to {self.given:.4g} J): the disc's kinetic energy changed by "
+                    f"{kinetic:+.4g} J, the layer's strain energy by {strain:+.4g} J and it dissipated {dissipated:.4g} J, "
+                    f"for {work:+.4g} J of work by the controller and gravity")
+        return None
 
 
 def energy_tolerance(step: float) -> float:
@@ -82,9 +161,15 @@ def _surface_variables(n_top: int) -> tuple[str, ...]:
 
 
 def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORITHM, step: float | None = None,
-              tolerance: float | None = None, fmu_dir: Path | None = None, progress: Progress = None) -> RollResult:
+              tolerance: float | None = None, fmu_dir: Path | None = None, progress: Progress = None,
+              watch: bool = True) -> RollResult:
     """Co-simulate Case 2 with the master's ``algorithm`` at macro step ``step`` [s] (default
     ``COSIM_STEP[algorithm]``; ``tolerance`` as in :func:`algorithm_for`).
+
+    With ``watch`` (the default) the run is watched by :class:`CaseWatch` and by the master's energy watch on
+    the power bonds (BOND_CREATED_FRACTION): a run that diverges raises ``cosim.DivergenceError`` (a
+    RuntimeError) with a one-line cause; the layer FMU refuses a disc pose beyond its small-strain range
+    (``cosim.FmuCallError`` naming its ``IndentationError``).
 
     Returns a RollResult (engine ``"cosim"``) with the columns of :mod:`softroll.series` at the start and at
     the end of every accepted macro step, the snapshots at ``config.snapshot_times`` from the layer's surface
@@ -102,10 +187,13 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     fmu_dir = ensure_fmus(fmu_dir)
     system = case2_system(fmu_dir, config)
     surface = _surface_variables(_n_top(system))
+    watching = {"monitor": CaseWatch(config), "max_created_energy": BOND_CREATED_FRACTION,
+                "created_energy_floor": BOND_CREATED_FLOOR * config.disc.weight * config.layer.thickness} \
+        if watch else {}
     experiment = Experiment(stop_time=config.stop_time,
                             observe=tuple(fmu_variables().values()) + ENERGY_VARIABLES, record_steps=True,
                             snapshot_times=tuple(config.snapshot_times) + config.frame_times,
-                            snapshot_observe=surface + POSE_VARIABLES)
+                            snapshot_observe=surface + POSE_VARIABLES, **watching)
     first: list[float] = []
 
     def report(t: float, stop: float) -> None:

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim import System, read_osp
+from cosim import DivergenceError, System, read_osp
+from softlayer.validity import FLY_OFF_CLEARANCE, pose_cause
 
 from .build import ensure_fmus
 from .fmus import OSP_FILE, case2_system, write_osp_file
@@ -31,6 +32,10 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
     power bond per file (its bond-count check runs inside the loop over the bonds). The series hold every
     communication point; no snapshots (libcosim does not land on the snapshot times); ``cosim`` holds the
     macro steps and their sizes.
+
+    libcosim runs the whole experiment at once, so its result is checked afterwards: the first communication
+    point whose disc pose lies outside what the layer model covers (``softlayer.validity.pose_cause``: not
+    finite, off the layer, flown off) raises ``cosim.DivergenceError`` (without a partial result).
     """
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
@@ -53,10 +58,25 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
         del execution
     series = fmu_series(config, data.pop("t"), data)
     sizes = np.diff(series["t"])
+    _check_poses(config, series, f"libcosim-{algorithm}", step)
     stats = CosimStats(algorithm=f"libcosim-{algorithm}", macro_step_s=float(np.mean(sizes)),
                        macro_steps=len(sizes), rejected_steps=0, bonds=[], step_sizes=sizes)
     return RollResult(config=config, series=series, snapshots=[], frames=[], energy=None, wall_s=wall,
                       steps=len(sizes), engine="libcosim", algorithm=stats.algorithm, cosim=stats)
+
+
+def _check_poses(config: RollConfig, series: dict[str, np.ndarray], algorithm: str, step: float) -> None:
+    """DivergenceError at the first communication point whose pose ``pose_cause`` refuses."""
+    layer, radius = config.layer, config.disc.radius
+    x, y, theta = series["x"], series["y"], series["theta"]
+    with np.errstate(invalid="ignore"):
+        suspect = ~(np.isfinite(x) & np.isfinite(y) & np.isfinite(theta) & (x >= 0.0) & (x <= layer.length)
+                    & (y - layer.thickness - radius <= FLY_OFF_CLEARANCE * layer.thickness))
+    for k in np.flatnonzero(suspect):
+        cause = pose_cause(layer, radius, (x[k], y[k], theta[k]))
+        if cause:
+            t = series["t"]
+            raise DivergenceError(algorithm, float(t[k]), float(t[k] - t[k - 1]) if k else 0.0, step, cause)
 
 
 def _ecco_execution(system: System, step: float, tolerance: float):

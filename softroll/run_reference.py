@@ -39,6 +39,10 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
     Snapshots at ``config.snapshot_times`` interpolate linearly between the two steps around each time;
     animation frames are taken every ``config.frame_interval``. ``progress(t, stop_time)`` is called every
     step.
+
+    The layer's range of validity is checked at the start and at every step (``softlayer.validity``): a disc
+    weight or pose beyond the small-strain range raises ``IndentationError`` (a ``ModelRangeError``) naming
+    the load; a disc centre that leaves the layer's x range is stated once, as a ``LayerEdgeWarning``.
     """
     ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
     ref.start_at_equilibrium(config.x0)

@@ -21,8 +21,10 @@ from softlayer.paper_data import FIG7_TIMES_S
 from softlayer.parameters import check_range
 
 __all__ = ["CONVERGENCE_STEPS", "CONVERGENCE_STOP_TIME", "COSIM_STEP", "DEFAULT_ALGORITHM", "DISC_RADIUS", "ENERGY_MAX_STEPS", "ENERGY_TOLERANCE",
-           "FMU_STEP", "ITERATIVE_TOLERANCE", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config"]
+           "FMU_STEP", "ITERATIVE_TOLERANCE", "MAX_STEPS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config"]
 
+#: most time steps a run may take (1e7 steps is about three hours of the reference)
+MAX_STEPS = 1e7
 #: disc radius R [m]: the paper gives none; the layer's width b is fitted to Table I for this R
 DISC_RADIUS = 0.05
 #: default co-simulation algorithm of Case 2, and the macro step [s] of each algorithm (nominal step for
@@ -92,6 +94,8 @@ class RollConfig:
         check_range("x0 + travel", self.x0 + self.travel, "m", gt=0, lt=length)
         check_range("stop_time", self.stop_time, "s", gt=0)
         check_range("step", self.step, "s", gt=0, le=self.stop_time)
+        check_range("stop_time / step (the number of steps)", self.stop_time / self.step, "", le=MAX_STEPS)
+        check_range("frame_interval", self.frame_interval, "s", ge=0)
         for t in self.snapshot_times:
             check_range("snapshot time", t, "s", ge=0)
         # Fig. 7 times after the stop time are dropped, so a short run keeps the defaults
@@ -136,6 +140,7 @@ class SettleConfig:
         check_range("weight", self.weight, "N", gt=0)
         check_range("duration", self.duration, "s", gt=0)
         check_range("step", self.step, "s", gt=0, le=self.duration)
+        check_range("duration / step (the number of steps)", self.duration / self.step, "", le=MAX_STEPS)
         check_range("radius", self.radius, "m", gt=0)
         check_range("gravity", self.gravity, "m/s2", gt=0)
         if self.x is not None:

@@ -42,6 +42,8 @@ COLUMNS = (
     Column("F_x", "N", "contact force on the disc along x", "layer.contact.F_x"),
     Column("F_y", "N", "contact force on the disc along y", "layer.contact.F_y"),
     Column("tau", "N.m", "contact moment on the disc about its centre", "layer.contact.tau"),
+    Column("dissipated", "J", "energy dissipated in the layer since the start (material damping, contact "
+           "dampers, friction)", "layer.dissipated_energy"),
     Column("sinkage", "m", "descent of the disc centre from first touch on the undeformed layer, (H + R) - y"),
 )
 #: the columns a run records at every step (``sinkage`` is derived from ``y``)

@@ -17,8 +17,12 @@ __all__ = ["run_settle"]
 def run_settle(config: SettleConfig = SettleConfig(),
                progress: Optional[Callable[[float, float], None]] = None) -> SettleResult:
     """Release and settle over ``config.duration`` [s]; compare the final deformation with the static solver.
-    ``progress(t, duration)`` is called every step."""
+    ``progress(t, duration)`` is called every step.
+
+    The static solution comes first: a weight that sinks the disc beyond the layer's small-strain range
+    raises ``softlayer.validity.IndentationError`` (a ValueError) naming the weight, before the dynamics."""
     ref = MonolithicReference(config.layer, config.contact, config.disc(), controller=None)
+    static = solve_static(ref.model, config.contact, config.radius, config.position, config.weight)
     ref.start_touching(config.position)
     rows = [ref.record()]
     start = time.perf_counter()
@@ -29,7 +33,6 @@ def run_settle(config: SettleConfig = SettleConfig(),
         if progress is not None:
             progress(ref.t, config.duration)
     wall = time.perf_counter() - start
-    static = solve_static(ref.model, config.contact, config.radius, config.position, config.weight)
     series = series_from_rows(rows)
     settled = float(series["max_deformation"][-1])
     return SettleResult(config.weight, settled * 1e3, static.max_deformation * 1e3,

@@ -4,6 +4,8 @@ from __future__ import annotations
 import runpy
 from pathlib import Path
 
+import pytest
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
@@ -21,3 +23,11 @@ def test_case2_example_cosimulation_tracks_the_reference(softroll_env, capsys):
     errors = _example("case2_cosim.py")["main"](stop_time=0.3)
     assert errors["x_rel"] < 0.005
     assert "macro steps" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_study_example_rolling_resistance_grows_with_speed_and_load(softroll_env, tmp_path):
+    table = _example("study_rolling_resistance.py")["main"](tmp_path)
+    by_case = {(r["mass"], r["duration"]): r["rolling_resistance"] for r in table.rows}
+    assert by_case[(2.0, 0.5)] > by_case[(2.0, 1.0)] and by_case[(5.0, 1.0)] > by_case[(2.0, 1.0)]
+    assert (tmp_path / "rolling_resistance.md").is_file()

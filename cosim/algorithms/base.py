@@ -23,12 +23,17 @@ class RejectedStep:
     """A macro step that was computed, rejected and redone from the saved FMU states.
 
     time : float — step start [s]; step_size : float — rejected step [s];
-    error : float — normalised energy residual of the step (> 1 means above tolerance) [-]
+    error : float — normalised energy residual of the step (> 1 means above tolerance) [-];
+    created : float — energy the step's bonds created (:attr:`StepLog.created` of the step) [J];
+    reason : str — ``"residual"`` (error above 1) or ``"created"`` (the bonds created energy beyond the
+        tolerance, whatever the residual)
     """
 
     time: float
     step_size: float
     error: float
+    created: float = 0.0
+    reason: str = "residual"
 
 
 class StepLog:
@@ -39,7 +44,13 @@ class StepLog:
 
     - ``energy_effort += h u_flow (e0 + e1) / 2`` and ``energy_flow += h u_effort (f0 + f1) / 2`` [J] — the
       energy each side exchanged, trapezoidal in its own output (exact for outputs linear over the step);
-    - ``residual += h |e1 u_flow - f1 u_effort|`` [J] — ECCO's energy residual (what ``energy`` controls).
+    - ``residual += h |e1 u_flow - f1 u_effort|`` [J] — ECCO's energy residual (what ``energy`` controls);
+    - ``throughput += max(|dE_effort|, |dE_flow|)`` [J] — the energy the bond carried, the larger of the two
+      sides' accounts of the step, whatever its direction.
+
+    ``created = energy_flow - energy_effort`` [J] is the energy the coupling created on each bond: what the flow
+    side received beyond what the effort side delivered (both sides count power from the effort side to the
+    flow side); negative where the coupling lost energy.
     """
 
     def __init__(self, coupling: Coupling):
@@ -49,6 +60,7 @@ class StepLog:
         self._u = np.concatenate([coupling.f_in, coupling.e_in])    # the inputs they multiply
         self._energy = np.zeros(2 * n)
         self.residual = np.zeros(n)
+        self.throughput = np.zeros(n)
         self.times: list[int] = []
         self.sizes: list[int] = []
         self.iterations: list[int] = []
@@ -63,6 +75,16 @@ class StepLog:
     def energy_flow(self) -> np.ndarray:
         return self._energy[self._n:]
 
+    @property
+    def created(self) -> np.ndarray:
+        """Energy created by the coupling on each bond so far [J] (class docstring)."""
+        return self.energy_flow - self.energy_effort
+
+    def step_energies(self, h_ns: int, u: np.ndarray, y0: np.ndarray, y1: np.ndarray) -> np.ndarray:
+        """Each side's account of one step [J]: (dE_effort per bond, then dE_flow per bond)."""
+        held = u[self._u]
+        return (0.5 * h_ns / NS_PER_S) * (y1[self._y] * held + y0[self._y] * held)
+
     def accept(self, t_ns: int, h_ns: int, u: np.ndarray, y0: np.ndarray, y1: np.ndarray,
                iterations: int = 1) -> None:
         """Record an accepted step from ``t_ns`` over ``h_ns`` with held inputs ``u``, outputs ``y0 -> y1``."""
@@ -70,14 +92,16 @@ class StepLog:
             h = h_ns / NS_PER_S
             held = u[self._u]
             p1 = y1[self._y] * held
-            self._energy += (0.5 * h) * (p1 + y0[self._y] * held)
+            step = (0.5 * h) * (p1 + y0[self._y] * held)
+            self._energy += step
             self.residual += h * np.abs(p1[: self._n] - p1[self._n:])
+            self.throughput += np.maximum(np.abs(step[: self._n]), np.abs(step[self._n:]))
         self.times.append(t_ns)
         self.sizes.append(h_ns)
         self.iterations.append(iterations)
 
-    def reject(self, t_ns: int, h_ns: int, error: float) -> None:
-        self.rejected.append(RejectedStep(t_ns / NS_PER_S, h_ns / NS_PER_S, float(error)))
+    def reject(self, t_ns: int, h_ns: int, error: float, created: float = 0.0, reason: str = "residual") -> None:
+        self.rejected.append(RejectedStep(t_ns / NS_PER_S, h_ns / NS_PER_S, float(error), float(created), reason))
 
 
 class Algorithm(ABC):

@@ -9,6 +9,12 @@ inputs u held at their t_k values, the two sides of a power bond see the powers
 (the effort side outputs the effort and receives the flow, the flow side the reverse). The bond's energy
 residual is dE = h |P_effort - P_flow| [J], its energy level E = h max(|P_effort|, |P_flow|) [J], and the
 step error is the RMS over bonds of dE / (abs_tolerance + rel_tolerance E).
+
+The residual is blind to its sign, so a step is also checked for the energy its bonds create: what the flow
+sides received beyond what the effort sides delivered, each side's trapezoidal account of the step
+(:class:`cosim.algorithms.StepLog`), summed over the bonds. A step that creates more than the bonds'
+tolerances allow (the sum over bonds of abs_tolerance + rel_tolerance max(|dE_effort|, |dE_flow|)) is
+rejected, whatever its residual says.
 """
 from __future__ import annotations
 
@@ -36,6 +42,8 @@ class EnergyConfig:
     min_change_rate, max_change_rate : float — bounds of the step-size ratio per accepted step [-]
     p_gain, i_gain : float — PI-controller exponents [-]
     reject : bool — redo a step whose error exceeds 1 from the saved FMU states (needs canGetAndSetFMUstate)
+    reject_created : bool — with ``reject``, also redo a step whose bonds create more energy than their
+        tolerances allow, whatever its error (module docstring)
     quantize : int — 0: off; n > 0: take each step rounded down to step_size * 2^(k/n) (k an integer, n
         levels per octave), the controller keeping its continuous step: an FMU that factorises its implicit
         solver per step size (the SoftLayer FMU) then sees a few distinct steps instead of a new one at
@@ -55,6 +63,7 @@ class EnergyConfig:
     p_gain: float = 0.2
     i_gain: float = 0.15
     reject: bool = True
+    reject_created: bool = True
     quantize: int = 0
     order: tuple | None = None
     name: ClassVar[str] = "energy"
@@ -87,8 +96,9 @@ class EnergyConserving(Algorithm):
     libcosim's ECCO: ``h <- clamp(h * clamp(safety eps^-(i+p) eps_prev^p, min_rate, max_rate), h_min, h_max)``,
     unchanged while eps or eps_prev is 0. Unlike ECCO, a step with eps > 1 (and h > h_min) is rejected: all
     FMU states and outputs are restored to t_k and the step is redone with ``h * clamp(safety / eps,
-    min_change_rate, safety)``; a step at min_step_size is accepted whatever its error. A step cut short
-    to land on an output time does not update the controller.
+    min_change_rate, safety)``. So is a step with eps <= 1 whose bonds create energy E_c beyond their
+    tolerance E_tol (``reject_created``), with eps replaced by E_c / E_tol. A step at min_step_size is
+    accepted whatever its error. A step cut short to land on an output time does not update the controller.
     Differences from ECCO: one normalised residual per bond combined as RMS (ECCO sums the powers of all
     bonds), and |P| instead of signed P in the energy level.
     """
@@ -120,6 +130,18 @@ class EnergyConserving(Algorithm):
         tolerance = np.maximum(self.config.abs_tolerance + self.config.rel_tolerance * level, 1e-300)
         eps = residual / tolerance
         return float(np.sqrt(np.mean(eps**2)))
+
+    def created(self, h_ns: int, u: np.ndarray, y0: np.ndarray, y1: np.ndarray) -> tuple[float, float]:
+        """(energy the bonds created over a step [J], what their tolerances allow [J]): held inputs ``u``,
+        outputs ``y0 -> y1``, summed over the bonds (module docstring)."""
+        n = len(self.c.bond_names)
+        if not n:
+            return 0.0, 0.0
+        sides = self.log.step_energies(h_ns, u, y0, y1)
+        effort, flow = sides[:n], sides[n:]
+        level = np.maximum(np.abs(effort), np.abs(flow))
+        cfg = self.config
+        return float(np.sum(flow - effort)), float(np.sum(cfg.abs_tolerance + cfg.rel_tolerance * level))
 
     def quantized(self, h_ns: int) -> int:
         """The step taken for the controller's step ``h_ns`` [ns] (``quantize`` = n: the largest
@@ -160,12 +182,17 @@ class EnergyConserving(Algorithm):
             p_effort, p_flow = c.bond_powers(u, c.y)
             eps = self.error(p_effort, p_flow, h_ns)
             if cfg.reject:
-                if eps > 1.0 and h_ns > self.h_min:
+                created, allowed = self.created(h_ns, u, y0, c.y) if cfg.reject_created else (0.0, 0.0)
+                # NaN counts as over: a step whose bonds' accounts are not finite is no step to keep
+                over = cfg.reject_created and not created <= allowed
+                if (eps > 1.0 or over) and h_ns > self.h_min:
                     c.restore(states, t_ns)
                     c.free(states)
                     c.y[:] = y0
-                    self.log.reject(t_ns, h_ns, eps)
-                    factor = min(max(cfg.safety_factor / eps, cfg.min_change_rate), cfg.safety_factor)
+                    worst = eps if eps > 1.0 else created / max(allowed, 1e-300)
+                    worst = worst if math.isfinite(worst) else 1.0 / cfg.min_change_rate
+                    self.log.reject(t_ns, h_ns, eps, created, "residual" if eps > 1.0 else "created")
+                    factor = min(max(cfg.safety_factor / worst, cfg.min_change_rate), cfg.safety_factor)
                     self.h = max(self.h_min, int(h_ns * factor))
                     continue
                 c.free(states)

@@ -202,3 +202,13 @@ def test_invalid_inputs_raise():
         rim_velocity((1.0, 2.0), (0.0, 0.0))
     with pytest.raises(ValueError, match="r_cp"):
         rim_velocity((1.0, 2.0, 3.0), np.zeros((4, 3)))
+
+
+@pytest.mark.parametrize("dt, message", [(1e300, r"pose must be finite after the step, but a step of dt = 1e\+300 s "
+                                                 r"overflows it"),
+                                         (1e160, r"pose must be finite after the step, but a step of dt = 1e\+160 s"),
+                                         (1e154, r"pose must be 3 finite numbers")])
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_a_step_that_overflows_is_a_value_error(dt, message):
+    with pytest.raises(ValueError, match=message):
+        step(PARAMS, DiscState(), (0.0, 49.05, 0.0), 1.0, dt)

@@ -1,7 +1,11 @@
-"""Helpers of the FMU tests: an FMU instance addressed by variable names with its log captured."""
+"""Helpers of the FMU tests: an FMU instance addressed by variable names with its log captured, and a runner
+of FMI call sequences in a child interpreter (so that a crash or a hang fails a test, not the session)."""
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 from fmpy import calloc, free, read_model_description
@@ -62,6 +66,14 @@ class Slave:
         self.fmu.exitInitializationMode()
         self.time = start
 
+    def try_initialize(self, start: float = 0.0, **parameters) -> int:
+        """``initialize`` returning the status of fmi2ExitInitializationMode instead of raising."""
+        self.set_many(parameters)
+        self.fmu.setupExperiment(startTime=start)
+        self.fmu.enterInitializationMode()
+        self.time = start
+        return self.call(self.fmu.exitInitializationMode)
+
     def step(self, dt: float) -> int:
         """One doStep from the instance's time; returns the FMI status (0 = OK)."""
         status = self.call(self.fmu.doStep, self.time, dt)
@@ -79,11 +91,47 @@ class Slave:
     def errors(self) -> list[str]:
         return [m for s, m in self.logs if s == ERROR]
 
+    def record(self, function, *args) -> list:
+        """[status of ``call(function, *args)``, its log messages joined by newlines]."""
+        seen = len(self.logs)
+        status = self.call(function, *args)
+        return [status, "\n".join(m for _, m in self.logs[seen:])]
+
     def close(self) -> None:
-        self.fmu.terminate()
+        """Terminate (refused, and ignored, where the instance is not initialised) and free."""
+        self.call(self.fmu.terminate)
         self.fmu.freeInstance()
 
 
 def assert_close(actual, expected, rel=1e-12, abs_=1e-12) -> None:
     for a, e in zip(actual, expected, strict=True):
         assert math.isclose(a, e, rel_tol=rel, abs_tol=abs_), (actual, expected)
+
+
+#: Prepended to every child script: this folder on sys.path, ``Slave`` and the status codes imported,
+#: ``emit(result)`` prints the result (JSON) for ``run_child``.
+CHILD_PRELUDE = f"""
+import json, math, sys
+from pathlib import Path
+sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})
+from fmu_helpers import DISCARD, ERROR, FATAL, OK, WARNING, Slave
+
+def emit(result):
+    print("RESULT " + json.dumps(result))
+"""
+
+
+def run_child(script: str, *args: str, cwd: Path, timeout: float = 60.0) -> dict:
+    """Run ``CHILD_PRELUDE + script`` (its arguments in sys.argv[1:]) in a fresh interpreter in ``cwd``;
+    assert that it exits 0 within ``timeout`` [s] having written nothing to stderr (no traceback, no warning)
+    and emitted one result; return that result."""
+    try:
+        run = subprocess.run([sys.executable, "-c", CHILD_PRELUDE + script, *map(str, args)], cwd=cwd,
+                             capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"the child hung for more than {timeout} s:\n{exc.stdout}\n{exc.stderr}") from None
+    assert run.returncode == 0 and run.stderr == "", \
+        f"exit {run.returncode}\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}"
+    lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
+    assert len(lines) == 1 and "Traceback" not in run.stdout, run.stdout[-3000:]
+    return json.loads(lines[0][len("RESULT "):])

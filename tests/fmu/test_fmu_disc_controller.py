@@ -10,7 +10,7 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.util import read_csv
 
-from fmu_helpers import DISCARD, OK, assert_close
+from fmu_helpers import DISCARD, ERROR, OK, assert_close
 
 DISC_OUT = ("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega",
             "actuator.x", "actuator.v", "p_x", "p_y", "L_z", "kinetic_energy")
@@ -116,11 +116,13 @@ def test_state_save_restore_gives_identical_outputs(open_slave, model):
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")       # the overflow that makes the physics raise
 def test_exception_in_do_step_is_an_error_with_its_cause_not_fatal(open_slave):
     d = _disc_running(open_slave)
+    before = d.outputs()
     d.set_many({"contact.F_x": 1e308, "actuator.F": 1e308})   # finite inputs, infinite acceleration
-    assert d.step(0.01) == DISCARD                            # pythonfmu's status for do_step -> False
+    assert d.step(0.01) == DISCARD                            # do_step -> False: the step failed
     cause = d.errors()[-1]
     assert "do_step failed" in cause and "ValueError" in cause and "pose must be" in cause
-    assert d.step(0.01) == DISCARD and "failed earlier" in d.errors()[-1]
+    assert d.outputs() == before                              # undone: back at the step's start
+    assert d.step(0.01) == ERROR and "not allowed in state 'step failed'" in d.errors()[-1]
 
 
 @pytest.mark.parametrize("model, name, value, expected", [
@@ -130,19 +132,19 @@ def test_exception_in_do_step_is_an_error_with_its_cause_not_fatal(open_slave):
 ])
 def test_invalid_parameter_refused_at_initialization(open_slave, model, name, value, expected):
     s = open_slave(model)
-    s.initialize(**{name: value})                # exit-initialisation logs, the FMI call itself returns OK
+    assert s.try_initialize(**{name: value}) == ERROR
     assert any(expected in m and "invalid parameter" in m for m in s.errors()), s.logs
-    assert s.step(0.01) == DISCARD and "failed earlier" in s.errors()[-1]
+    assert s.step(0.01) == ERROR and "not allowed in state 'error'" in s.errors()[-1]
+    assert expected in s.errors()[-1]                          # the refusal repeats the cause
 
 
 def test_nan_input_refused_with_its_name(open_slave):
     d = _disc_running(open_slave)
     before = d.outputs()
-    d.set_many({"contact.F_y": float("nan")})
-    assert d.step(0.01) == DISCARD
-    assert "non-finite input contact.F_y = nan" in d.errors()[-1]
-    assert d.outputs() == before                  # state untouched: the refusal is not terminal
-    d.set_many({"contact.F_y": 20.0})
+    vr = d.vars["contact.F_y"].valueReference
+    assert d.call(d.fmu.setReal, [vr], [float("nan")]) == ERROR
+    assert "input contact.F_y must be finite, got nan" in d.errors()[-1]
+    assert d.get("contact.F_y") == [20.0] and d.outputs() == before    # nothing changed
     assert d.step(0.01) == OK
 
 

@@ -108,14 +108,17 @@ def test_layer_accepts_the_case2_start_pose(open_slave):
     assert slave.get("contact.F_y")[0] == pytest.approx(WEIGHT, rel=1e-3)
 
 
-def test_fmpy_simulate_ssp_starts_every_input_at_zero_and_the_layer_refuses_it(fmu_dir):
+def test_fmpy_simulate_ssp_starts_every_input_at_zero_and_the_layer_refuses_it(fmu_dir, capfd):
     """fmpy's simulate_ssp sets every connector to 0 before the first step (it ignores the start values),
-    so the layer sees the disc at (0, 0), 50 mm deep in a 5 mm layer: it refuses the step."""
+    so the layer sees the disc at (0, 0), 50 mm deep in a 5 mm layer: it refuses the step, with the cause
+    in the FMI log, instead of answering thousands of newtons."""
     from fmpy.fmi1 import FMICallException
     from fmpy.ssp.simulation import simulate_ssp
 
-    with pytest.raises(FMICallException):
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
         simulate_ssp(str(fmu_dir / SSP_FILE), stop_time=10 * FMU_STEP, step_size=FMU_STEP)
+    log = capfd.readouterr().out
+    assert "layer: do_step failed at t = 0 s" in log and "x = 0 m, y = 0 m indents the layer surface" in log
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -128,3 +131,17 @@ def test_each_fmu_carries_its_documentation_page(fmu_dir, model):
             assert f"<code>{v.name}</code>" in page, v.name
     for text in ("Power ports", "Allowed parameter ranges", "numpy", "scipy", "How to run it"):
         assert text in page
+
+
+def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_with_a_one_line_warning(fmu_dir, tmp_path,
+                                                                                    monkeypatch):
+    from fmu_src import native
+
+    fmu = tmp_path / "Disc.fmu"
+    fmu.write_bytes((fmu_dir / "Disc.fmu").read_bytes())
+    before = fmu.read_bytes()
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    with pytest.warns(RuntimeWarning, match="no C compiler") as caught:
+        assert native.install(fmu) is False
+    assert len(caught) == 1 and "\n" not in str(caught[0].message)
+    assert fmu.read_bytes() == before

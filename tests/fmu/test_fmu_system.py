@@ -12,7 +12,7 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from fmu_helpers import OK
+from fmu_helpers import ERROR, OK
 from softroll.fmus import BONDS, FMUS, OSP_FILE, SSP_FILE
 
 SR = "{urn:softroll:powerbonds:1}"
@@ -22,12 +22,12 @@ def test_layer_refuses_structural_nx_and_bad_interface_parameter(open_slave):
     layer = open_slave("SoftLayer")
     n_top = sum(v.name.startswith("surface.uy[") for v in layer.md.modelVariables)
     assert {f"surface.{q}[{n_top}]" for q in ("uy", "Fn", "Ft")} <= set(layer.vars)
-    layer.initialize(**{"layer.nx": 100})
+    assert layer.try_initialize(**{"layer.nx": 100}) == ERROR
     assert any("layer.nx is structural" in m and str(n_top) in m for m in layer.errors()), layer.logs
     other = open_slave("SoftLayer")
-    other.initialize(**{"interface.mu_kinetic": 0.9})            # above mu_static = 0.8
+    assert other.try_initialize(**{"interface.mu_kinetic": 0.9}) == ERROR    # above mu_static = 0.8
     assert any("interface.mu_kinetic must be >= 0 and <= 0.8" in m for m in other.errors()), other.logs
-    assert other.step(1e-4) != OK
+    assert other.step(1e-4) == ERROR
 
 
 def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from softroll.cli import main
-from softroll.compare import ERROR_KEYS
+from softroll.compare import ABSOLUTE_KEYS, ERROR_KEYS
 from softroll.convergence import convergence_study, observed_order, write_report
 from softroll.run_cosim import algorithm_for, energy_tolerance
 from softroll.scenarios import RollConfig
@@ -33,7 +33,7 @@ def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_pat
     assert cosim["engine"] == "cosim" and cosim["algorithm"] == "energy"
     assert [b["name"] for b in cosim["bonds"]] == ["contact_x", "contact_y", "contact_rz", "actuator"]
     assert all(set(b) == {"name", "energy_J", "residual_J"} for b in cosim["bonds"])
-    assert set(cosim["vs_reference"]) == set(ERROR_KEYS)
+    assert set(cosim["vs_reference"]) == set(ERROR_KEYS + ABSOLUTE_KEYS)
     assert 0 < cosim["vs_reference"]["x_rel"] < 0.005 and cosim["vs_reference"]["sinkage_rel"] < 0.02
     assert cosim["macro_steps"] * cosim["macro_step_s"] == pytest.approx(0.2, rel=1e-9)
     assert not cosim["reference"]["cached"]              # `--engine reference` runs it; the co-simulation caches it
@@ -111,16 +111,17 @@ def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
 @pytest.mark.slow
 def test_convergence_exits_1_when_an_algorithm_has_no_stable_runs_to_fit(tmp_path, capsys):
     # Jacobi goes unstable from 2 ms on (README): the study reports the runs, and draws them, but has no order.
-    # At 4 ms the diverging disc sinks past the small-strain range of the layer, which refuses the step
-    # (softlayer.dynamics.IndentationError): a failed run, a data point of the study like the unstable one
+    # A diverging run is stopped (cosim's DivergenceError, or the layer FMU refuses the step past the
+    # small-strain range: FmuCallError of softlayer's IndentationError) or left unstable: a data point either way
     target = tmp_path / "study.json"
     assert main(["convergence", "--algorithms", "jacobi", "--steps", "4e-3,3e-3", "--stop-time", "0.3",
                  "--out", str(tmp_path), "--json", str(target), "--quiet"]) == 1
     captured = capsys.readouterr()
-    assert "| jacobi failed | 4 ms |" in captured.out and "| jacobi unstable | 3 ms |" in captured.out
-    failed, unstable = json.loads(target.read_text())["runs"]
-    assert failed["failed"].startswith("FmuCallError") and "IndentationError" in failed["failed"]
-    assert failed["unstable"] and unstable["unstable"] and unstable["failed"] is None
+    runs = json.loads(target.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))["runs"]
+    assert runs[0]["failed"] and all(r["unstable"] for r in runs)
+    for run, step in zip(runs, ("4 ms", "3 ms")):
+        assert f"| jacobi {'failed' if run['failed'] else 'unstable'} | {step} |" in captured.out
+        assert not run["failed"] or run["failed"].startswith(("DivergenceError", "FmuCallError"))
     assert "no observed order for jacobi (fewer than two stable runs)" in captured.err
     assert (tmp_path / "convergence.png").stat().st_size > 0
 

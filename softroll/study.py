@@ -1,0 +1,476 @@
+"""Parameter studies: Case 2 over a grid or a list of cases, run on Dask, from one machine to a cluster.
+
+A :class:`Study` names its cases: a grid of values for any scenario parameter (``vary``), or an explicit
+list (``cases``), on top of fixed values (``fixed``). Every case is a full :class:`RollConfig` plus its run
+options (engine, algorithm, macro step), and yields one row of named measures with units (:data:`MEASURES`).
+
+:func:`run` computes the missing rows, serially in this process (``client=None``) or as one Dask task per
+case (``client`` a ``dask.distributed.Client``: a ``LocalCluster`` or an existing scheduler). Each row is
+cached under a key that hashes the case's full configuration and the code's version (:func:`case_key`), so
+a stopped study reruns only what is missing, and a case that fails is recorded with its message while the
+others go on. Each case is deterministic, so the table does not depend on where it ran.
+
+Example::
+
+    study = Study("speed", vary={"duration": (0.5, 1.0, 2.0), "mass": (2.0, 5.0)}, fixed={"stop_time": 2.5})
+    table = run(study)                  # serial; run(study, Client(LocalCluster())) on Dask
+    table.write(Path("out/speed"))      # CSV, JSON, figures, Markdown summary
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Optional, Sequence
+
+import numpy as np
+
+from disc import DiscParameters
+from softlayer import ContactParameters, LayerParameters
+
+from .scenarios import DEFAULT_ALGORITHM, RollConfig
+
+__all__ = ["ENGINES", "MEASURES", "Measure", "Study", "StudyTable", "case_config", "case_key", "config_case",
+           "fmu_dir_for", "kelvin_voigt_resistance", "run", "run_case", "study_cases"]
+
+ENGINES = ("reference", "cosim")
+#: run options a case may vary besides the scenario's parameters
+RUN_OPTIONS = {"engine": str, "algorithm": str, "cosim_step": float, "tolerance": float}
+_ROLL = {f.name for f in fields(RollConfig)} - {"layer", "contact", "disc", "snapshot_times"}
+_LAYER = {f.name: f for f in fields(LayerParameters)}
+_CONTACT = {f.name: f for f in fields(ContactParameters)}
+_DISC = {"mass", "radius"}
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One column of a study's table: ``name``, SI ``unit`` and ``description``."""
+
+    name: str
+    unit: str
+    description: str
+
+
+MEASURES = (
+    Measure("mean_speed", "m/s", "mean speed of the move, X_T / T"),
+    Measure("final_x", "m", "x of the disc centre at the stop time"),
+    Measure("mean_sinkage", "m", "mean sinkage of the disc centre over the run"),
+    Measure("max_sinkage", "m", "largest sinkage of the disc centre"),
+    Measure("peak_speed", "m/s", "largest speed of the disc centre along x"),
+    Measure("rolling_resistance", "N", "dissipation rate divided by the speed, at peak speed"),
+    Measure("kelvin_voigt_resistance", "N", "thin Kelvin-Voigt Winkler layer estimate at the same speed and load"),
+    Measure("dissipation_per_metre", "J/m", "energy dissipated in the layer during the move per metre rolled"),
+    Measure("contact_width", "m", "contact width at peak speed"),
+    Measure("peak_p_x", "kg.m/s", "largest linear momentum of the disc along x"),
+    Measure("max_tracking_error", "m", "largest |x_d - x|"),
+    Measure("energy_residual", "J", "residual of the energy account at the stop time"),
+    Measure("x_rel", "1", "cosim: max |x - x_ref| / X_T against the monolithic reference"),
+    Measure("sinkage_rel", "1", "cosim: max |s - s_ref| / mean s_ref against the reference"),
+    Measure("Lz_rel", "1", "cosim: max |L_z - L_z,ref| / max |L_z,ref| against the reference"),
+    Measure("macro_steps", "1", "cosim: accepted macro steps"),
+    Measure("wall_s", "s", "wall time of the case's run (of the run that filled the cache, for a cached reference)"),
+)
+
+
+# ---------------------------------------------------------------------------------------------- cases
+def _parse(name: str, value):
+    """A case value with the type its parameter has."""
+    if name in RUN_OPTIONS:
+        return RUN_OPTIONS[name](value)
+    kind = type(_LAYER[name].default) if name in _LAYER else type(_CONTACT[name].default) if name in _CONTACT \
+        else float
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if text not in ("true", "false", "1", "0"):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return text in ("true", "1")
+    if kind is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        return int(value)
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return number
+
+
+def _check_name(name: str) -> None:
+    known = _ROLL | set(_LAYER) | set(_CONTACT) | _DISC | set(RUN_OPTIONS)
+    if name not in known:
+        raise ValueError(f"study parameter must be one of {', '.join(sorted(known))}; got {name!r}")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study of Case 2: ``vary`` (parameter -> values, every combination is a case) or ``cases`` (a list
+    of parameter -> value), each on top of ``fixed`` values; ``name`` labels its outputs.
+
+    Parameters are RollConfig fields (``x0``, ``travel``, ``duration``, ``t_start``, ``stop_time``, ``kp``,
+    ``kd``, ``step``, ``frame_interval``), the disc's ``mass`` and ``radius``, any layer or contact parameter
+    (``nx``, ``mu_static``, ``rayleigh_beta``, ...) and the run options ``engine`` (reference or cosim),
+    ``algorithm``, ``cosim_step`` [s] and ``tolerance``.
+    """
+
+    name: str = "study"
+    vary: Mapping[str, Sequence] = field(default_factory=dict)
+    cases: Sequence[Mapping[str, object]] = ()
+    fixed: Mapping[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if bool(self.vary) == bool(self.cases):
+            raise ValueError("a study needs either vary (a grid) or cases (a list), not both or neither")
+        for name, values in self.vary.items():
+            if isinstance(values, (str, bytes)) or not len(values):
+                raise ValueError(f"vary {name} needs a non-empty list of values, got {values!r}")
+        for name in [*self.vary, *self.fixed, *(k for c in self.cases for k in c)]:
+            _check_name(name)
+        # the values with their parameters' types (a study from the command line or a file holds text)
+        object.__setattr__(self, "vary", {k: tuple(_parse(k, v) for v in vs) for k, vs in self.vary.items()})
+        object.__setattr__(self, "fixed", {k: _parse(k, v) for k, v in self.fixed.items()})
+        object.__setattr__(self, "cases", tuple({k: _parse(k, v) for k, v in c.items()} for c in self.cases))
+        study_cases(self)           # every case must make a valid configuration
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "Study":
+        """A study from its JSON / TOML form: ``{"name", "vary" | "cases", "fixed"}``."""
+        unknown = set(data) - {"name", "vary", "cases", "fixed"}
+        if unknown:
+            raise ValueError(f"study file keys must be name, vary, cases and fixed; got {', '.join(sorted(unknown))}")
+        return cls(name=str(data.get("name", "study")), vary={k: tuple(v) for k, v in data.get("vary", {}).items()},
+                   cases=tuple(dict(c) for c in data.get("cases", ())), fixed=dict(data.get("fixed", {})))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Study":
+        """A study from a ``.toml`` or ``.json`` file."""
+        path = Path(path)
+        try:
+            if path.suffix == ".toml":
+                try:
+                    import tomllib
+                except ImportError:          # Python 3.10
+                    import tomli as tomllib
+
+                data = tomllib.loads(path.read_text(encoding="utf-8"))
+            else:
+                data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"cannot read the study file {path}: {exc}") from exc
+        return cls.from_dict(data)
+
+    def dump(self, path: str | Path) -> Path:
+        """Write the study as ``.toml`` or ``.json`` (by the suffix); :meth:`load` reads it back."""
+        path = Path(path)
+        data = self.to_dict()
+        if path.suffix == ".toml":
+            lines = [f"name = {json.dumps(data['name'])}"]
+            for table in ("fixed", "vary"):
+                if table in data:
+                    lines += ["", f"[{table}]"] + [f"{k} = {json.dumps(v)}" for k, v in data[table].items()]
+            for case in data.get("cases", ()):
+                lines += ["", "[[cases]]"] + [f"{k} = {json.dumps(v)}" for k, v in case.items()]
+            text = "\n".join(lines) + "\n"
+        else:
+            text = json.dumps(data, indent=2) + "\n"
+        path.write_text(text, encoding="utf-8")
+        return path
+
+    def to_dict(self) -> dict:
+        out: dict = {"name": self.name}
+        if self.vary:
+            out["vary"] = {k: list(v) for k, v in self.vary.items()}
+        else:
+            out["cases"] = [dict(c) for c in self.cases]
+        if self.fixed:
+            out["fixed"] = dict(self.fixed)
+        return out
+
+    @property
+    def varied(self) -> tuple[str, ...]:
+        """The parameters that change from case to case."""
+        if self.vary:
+            return tuple(self.vary)
+        return tuple(dict.fromkeys(k for c in self.cases for k in c))
+
+
+def study_cases(study: Study) -> list[dict[str, object]]:
+    """Every case of ``study`` as parameter -> value (fixed values included), in a stable order."""
+    if study.vary:
+        names = list(study.vary)
+        raw = [dict(zip(names, values)) for values in itertools.product(*(study.vary[n] for n in names))]
+    else:
+        raw = [dict(c) for c in study.cases]
+    cases = []
+    for case in raw:
+        merged = {**study.fixed, **case}
+        parsed = {k: _parse(k, v) for k, v in merged.items()}
+        case_config(parsed)
+        cases.append(parsed)
+    return cases
+
+
+def case_config(case: Mapping[str, object]) -> tuple[RollConfig, dict]:
+    """(the RollConfig of ``case``, its run options engine, algorithm, cosim_step, tolerance)."""
+    base = RollConfig()
+    layer = replace(base.layer, **{k: v for k, v in case.items() if k in _LAYER})
+    contact = replace(base.contact, **{k: v for k, v in case.items() if k in _CONTACT})
+    disc = DiscParameters(mass=float(case.get("mass", base.disc.mass)), radius=float(case.get("radius", base.disc.radius)),
+                          gravity=base.disc.gravity)
+    config = replace(base, layer=layer, contact=contact, disc=disc, **{k: v for k, v in case.items() if k in _ROLL})
+    options = {"engine": case.get("engine", "reference"), "algorithm": case.get("algorithm", DEFAULT_ALGORITHM),
+               "cosim_step": case.get("cosim_step"), "tolerance": case.get("tolerance")}
+    if options["engine"] not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {options['engine']!r}")
+    if options["engine"] == "cosim":
+        from .run_cosim import algorithm_for
+
+        algorithm_for(options["algorithm"], options["cosim_step"], options["tolerance"])
+    return config, options
+
+
+def config_case(config: RollConfig) -> dict[str, object]:
+    """The case (parameter -> value) whose :func:`case_config` is ``config``: its differences from Case 2."""
+    base = RollConfig()
+    case: dict[str, object] = {name: getattr(config, name) for name in sorted(_ROLL)
+                               if getattr(config, name) != getattr(base, name)}
+    for group, names in (("layer", _LAYER), ("contact", _CONTACT)):
+        case.update({n: getattr(getattr(config, group), n) for n in names
+                     if getattr(getattr(config, group), n) != getattr(getattr(base, group), n)})
+    case.update({n: getattr(config.disc, n) for n in sorted(_DISC) if getattr(config.disc, n) != getattr(base.disc, n)})
+    if case_config(case)[0] != config:
+        raise ValueError("the configuration differs from Case 2 in more than the study parameters "
+                         "(snapshot times or gravity): it cannot be a study case")
+    return case
+
+
+def _code_version() -> str:
+    """A digest of softroll's own code and the physics it runs: a change to either invalidates the cache."""
+    import controller
+    import cosim
+    import disc
+    import fmu_src
+    import softlayer
+
+    h = hashlib.sha256()
+    for package in (softlayer, disc, controller, cosim, fmu_src, sys.modules[__package__]):
+        root = Path(package.__file__).parent
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def case_key(case: Mapping[str, object], version: str | None = None) -> str:
+    """Cache key [hex] of a case: a hash of its full configuration, its run options and the code version."""
+    config, options = case_config(case)
+    text = json.dumps({"config": dataclasses.asdict(config), "options": options}, sort_keys=True, default=repr)
+    return hashlib.sha256((text + (version or _code_version())).encode()).hexdigest()[:24]
+
+
+# ---------------------------------------------------------------------------------------------- measures
+def kelvin_voigt_resistance(config: RollConfig, speed: float) -> float:
+    """Rolling resistance [N] of a rigid cylinder on a thin Kelvin-Voigt Winkler layer at ``speed`` [m/s].
+
+    The layer is a bed of springs k = E / ((1 - nu^2) H) [N/m^3] over the width b, with the stiffness-
+    proportional damping beta of the FE layer (stress k (delta + beta delta')); to first order in
+    beta v / a, the rear half recovers as the front loads and the dissipation per metre is
+    k b beta v integral (delta')^2 dx = (2/3) k b beta v a^3 / R^2, with the contact half-width a = sqrt(2 R d)
+    and the sinkage d of the static load m g = (4 sqrt(2) / 3) k b sqrt(R) d^(3/2).
+    """
+    layer, radius = config.layer, config.disc.radius
+    k = layer.youngs_modulus / ((1.0 - layer.poisson_ratio**2) * layer.thickness)
+    sinkage = (config.disc.weight / (4.0 * math.sqrt(2.0) / 3.0 * k * layer.width * math.sqrt(radius))) ** (2.0 / 3.0)
+    half_width = math.sqrt(2.0 * radius * sinkage)
+    return 2.0 / 3.0 * k * layer.width * layer.rayleigh_beta * abs(speed) * half_width**3 / radius**2
+
+
+def measures(result, reference=None) -> dict[str, float]:
+    """The :data:`MEASURES` of a :class:`RollResult` (the ``cosim`` ones against ``reference``)."""
+    s, config = result.series, result.config
+    peak = int(np.argmax(np.abs(s["vx"])))
+    t, dissipated = s["t"], s["dissipated"]
+    rate = np.gradient(dissipated, t)
+    t0, t1 = config.t_start, config.t_start + config.duration
+    moved = np.interp(t1, t, dissipated) - np.interp(t0, t, dissipated)
+    row = {"mean_speed": abs(config.travel) / config.duration, "final_x": float(s["x"][-1]), "mean_sinkage": float(np.mean(s["sinkage"])),
+           "max_sinkage": float(np.max(s["sinkage"])), "peak_speed": float(abs(s["vx"][peak])),
+           "rolling_resistance": float(rate[peak] / abs(s["vx"][peak])) if s["vx"][peak] else float("nan"),
+           "kelvin_voigt_resistance": kelvin_voigt_resistance(config, float(s["vx"][peak])),
+           "dissipation_per_metre": float(moved / abs(config.travel)) if config.travel else float("nan"),
+           "contact_width": float(s["contact_width"][peak]), "peak_p_x": float(np.max(np.abs(s["p_x"]))),
+           "max_tracking_error": float(np.max(np.abs(s["x_d"] - s["x"]))),
+           "energy_residual": float(result.energy.residual_J) if result.energy is not None else float("nan"),
+           "wall_s": float(result.wall_s)}
+    if result.cosim is not None and reference is not None:
+        from .compare import compare
+
+        errors = compare(result, reference)
+        row.update({k: float(errors[k]) for k in ("x_rel", "sinkage_rel", "Lz_rel")},
+                   macro_steps=float(result.cosim.macro_steps))
+    return row
+
+
+# ---------------------------------------------------------------------------------------------- one case
+def fmu_dir_for(expected: Mapping[str, str] | None) -> Path:
+    """The FMUs for a cosim case on this worker: built where stale, and checked against the client's hashes."""
+    from .build import _load_manifest, default_fmu_dir, ensure_fmus
+
+    folder = ensure_fmus(default_fmu_dir())
+    if expected is not None:
+        built = _load_manifest(folder).get("fmus", {})
+        if built != dict(expected):
+            raise RuntimeError(f"the FMUs on this worker ({folder}) differ from the client's: rebuild, or install "
+                               f"the same softroll version on every worker")
+    return folder
+
+
+def run_case(case: Mapping[str, object], fmu_hashes: Mapping[str, str] | None = None,
+             progress: Optional[Callable[[float, float], None]] = None) -> dict:
+    """Run one case and return its row: the case's values, its :data:`MEASURES`, ``error`` (None, or the
+    failure's one-line cause) and ``host``. Never raises for a failing case. ``progress(t, stop_time)`` is
+    passed to the run (in-process studies only)."""
+    row: dict = {**case, "error": None, "host": platform.node()}
+    try:
+        config, options = case_config(case)
+        from .cache import cache_dir, cached_reference
+
+        reference = cached_reference(config, cache_dir(), progress)
+        result = reference
+        if options["engine"] == "cosim":
+            from .run_cosim import run_cosim
+
+            result = run_cosim(config, options["algorithm"], options["cosim_step"], options["tolerance"],
+                               fmu_dir=fmu_dir_for(fmu_hashes), progress=progress)
+        row.update(measures(result, reference if options["engine"] == "cosim" else None))
+    except Exception as exc:  # noqa: BLE001 - a failing case is a result of the study, not its end
+        frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        where = f" ({Path(frame.filename).name}:{frame.lineno})" if frame else ""
+        row["error"] = " ".join(f"{type(exc).__name__}: {exc}{where}".split())      # one line
+    return row
+
+
+# ---------------------------------------------------------------------------------------------- the table
+@dataclass
+class StudyTable:
+    """The rows of a study (one per case, in the study's order) with its definition and versions."""
+
+    study: Study
+    rows: list[dict]
+    versions: dict
+    wall_s: float = 0.0
+    ran: int = 0
+
+    @property
+    def failed(self) -> list[dict]:
+        return [r for r in self.rows if r["error"]]
+
+    def columns(self) -> list[str]:
+        names = list(dict.fromkeys(k for r in self.rows for k in r if k not in ("error", "host")))
+        return names + ["error"]
+
+    def write(self, out_dir: str | Path) -> dict[str, Path]:
+        """``<name>.csv`` (tidy, one row per case), ``<name>.json`` (definition, versions, rows), a figure per
+        measure against each varied parameter and ``<name>.md``, the summary, written last."""
+        from .study_report import write_study
+
+        return write_study(self, Path(out_dir))
+
+
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {"python": platform.python_version(), "code": _code_version()}
+    for package in ("softroll", "numpy", "scipy", "fmpy", "pythonfmu", "dask", "distributed"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = None
+    return out
+
+
+def _cache_folder(cache: Path | None) -> Path:
+    from .cache import cache_dir
+
+    return Path(cache) if cache is not None else cache_dir() / "study"
+
+
+def _load_row(path: Path) -> dict | None:
+    try:
+        row = json.loads(path.read_text(encoding="utf-8"))
+        return row if isinstance(row, dict) and "error" in row else None
+    except (OSError, ValueError):
+        return None                       # missing or damaged: the case runs again
+
+
+def _store_row(path: Path, row: dict) -> None:
+    from .output import write_text
+
+    write_text(path, json.dumps(row, allow_nan=True))      # the cache keeps NaN: it is read back by Python
+
+
+def run(study: Study, client=None, cache: str | Path | None = None,
+        progress: Optional[Callable[[int, int, int], None]] = None, cached: bool = True,
+        task: Callable[..., dict] = run_case, on_row: Optional[Callable[[int, dict], None]] = None,
+        run_progress: Optional[Callable[[float, float], None]] = None) -> StudyTable:
+    """Every case of ``study``: from the cache where there, else run, serially here (``client`` None) or as
+    Dask tasks on ``client`` (a ``dask.distributed.Client``).
+
+    ``cache`` is the folder of the per-case rows (default ``<softroll cache>/study``); ``cached=False``
+    reruns every case. ``task(case, fmu_hashes, progress=None) -> row`` computes one row (default
+    :func:`run_case`; a module-level function, so that Dask can send it; its name is part of the cache key).
+    ``progress(done, total, failed)`` is called after each case, ``on_row(index, row)`` with each new row,
+    and ``run_progress(t, stop_time)`` inside each run of an in-process study. Returns the table, rows in the
+    study's order."""
+    start = time.perf_counter()
+    cases = study_cases(study)
+    version = _code_version() + getattr(task, "__qualname__", type(task).__qualname__)
+    folder = _cache_folder(cache)
+    keys = [case_key(c, version) for c in cases]
+    rows: list[dict | None] = [(_load_row(folder / f"{k}.json") if cached else None) for k in keys]
+    missing = [i for i, r in enumerate(rows) if r is None]
+    fmu_hashes = _client_fmu_hashes(cases, missing)
+    failed = sum(1 for r in rows if r is not None and r["error"])
+
+    def finished(i: int, row: dict) -> None:
+        nonlocal failed
+        rows[i] = row
+        _store_row(folder / f"{keys[i]}.json", row)
+        failed += bool(row["error"])
+        if on_row is not None:
+            on_row(i, row)
+        if progress is not None:
+            progress(sum(r is not None for r in rows), len(rows), failed)
+
+    if progress is not None:
+        progress(len(rows) - len(missing), len(rows), failed)
+    if client is None:
+        for i in missing:
+            finished(i, task(cases[i], fmu_hashes, progress=run_progress))
+    else:
+        from dask.distributed import as_completed
+
+        futures = {client.submit(task, cases[i], fmu_hashes, key=f"softroll-case-{keys[i]}", pure=False): i
+                   for i in missing}
+        for future in as_completed(futures):
+            finished(futures[future], future.result())
+    return StudyTable(study, [r for r in rows if r is not None], _versions(), time.perf_counter() - start,
+                      len(missing))
+
+
+def _client_fmu_hashes(cases: Iterable[dict], missing: Sequence[int]) -> dict[str, str] | None:
+    """The hashes of the FMUs the client's code builds, for the workers to check theirs against."""
+    cases = list(cases)
+    if not any(case_config(cases[i])[1]["engine"] == "cosim" for i in missing):
+        return None
+    from .build import _current
+    from .fmus import FMUS
+
+    return _current(list(FMUS))[1]
