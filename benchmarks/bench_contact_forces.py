@@ -1,28 +1,32 @@
 """Benchmark: convergence of the contact forces of Case 2, the reference's own and the co-simulation's.
 
-Prints four tables, each with the measures of :func:`softroll.compare.compare` for the contact forces
-(``contact_wrench_rel``: max over the run of max(|dF_x|, |dF_y|, |d tau| / R) over m g; ``normal_force_rel``
-and ``tangential_force_rel``: max over the Fig. 7 times of the largest nodal difference over the largest nodal
-normal force) and the motion (``x_rel``, ``sinkage_rel``):
+The measures are those of :func:`softroll.compare.compare` for the contact forces: ``contact_wrench_rel``
+(max over the run of max(|dF_x|, |dF_y|, |d tau| / R) over m g), ``contact_wrench_mean_rel`` (its time mean),
+``normal_force_rel`` and ``tangential_force_rel`` (max over the Fig. 7 times of the largest nodal difference
+over the largest nodal normal force), with ``x_rel`` and ``sinkage_rel`` beside them. Tables:
 
-(1) the monolithic reference against itself under step halving (1.25, 0.625, 0.3125 ms by default): each
-    step against the finest, the successive differences and the order they give, p = log2(d_h / d_h/2); the
-    nodal errors time by time (which node, which time); and where the wrench's largest error sits;
-(2) the Gauss-Seidel co-simulation of the FMUs (``run_cosim``) at 4, 2, 1, 0.5, 0.25 ms against the reference
-    at its default step and against the finest, with the observed order of each measure (least squares in
-    log-log, :func:`softroll.convergence.observed_order`);
-(3) the coupling error behind the tangential forces at rest: an in-process replica of the same Gauss-Seidel
-    sweep (layer, disc, controller; ``softlayer.dynamics.LayerStepper``, ``disc.step``, the controller: the
-    FMUs' code), first as the FMU steps the layer (checked against the FMU run to round-off), then with the
-    layer's slip bookkeeping made continuous across macro steps (:class:`ContinuousSlipStepper`: the first
-    substep of a step starts at the pose where the layer's last step ended, so that the tangential spring
-    increments add up to the disc's motion), and, at the default step, with the layer given the disc's true
-    motion over the step (end pose and twist by fixed-point iteration: the held twist removed);
-(4) the tangential and normal nodal forces at rest (t = 1.9538 s) of each, against the reference's own
-    accuracy there.
+(1) the monolithic reference against itself under step halving (1.25, 0.625, 0.3125 ms; ``--extra-fine``
+    adds 0.15625 ms): each step against the finest, the successive differences and the order they give,
+    p = log2(d_h / d_h/2), where the wrench's largest error sits, and the nodal errors time by time;
+(2) the Gauss-Seidel co-simulation of the FMUs (``run_cosim``) at 4, 2, 1.25 (the default), 1, 0.5 and 0.25 ms
+    against the reference at its default step and against the finest, with the observed order of each
+    measure (least squares in log-log, :func:`softroll.convergence.observed_order`);
+(3) the coupling error behind the tangential forces: an in-process replica of the same sweep (layer, disc,
+    controller: ``softlayer.dynamics.LayerStepper``, ``disc.step`` and the controller, the FMUs' code),
+    checked against the FMU runs to round-off, measuring the tangential spring force that each macro step
+    leaves uncounted (:class:`ProbeStepper`); then the same sweep with the fix, :class:`SlipCarryStepper`;
+(4) the nodal forces at rest (t = 1.9538 s) of each against the finest reference, beside the reference's own
+    accuracy there, and two diagnostics at 4 ms and the default step: the whole uncounted motion put into
+    the first substep (:class:`LumpedSlipStepper`) and the layer given the disc's true motion over the step
+    (:class:`TrueMotionStepper`, no held twist: a fixed point on the disc's step end);
+(5) why the largest wrench error does not converge: one node entering contact (node 88 at t = 0.4063 s) in
+    the reference at 1.25 ms down to 0.039 ms over 0.42 s: its force reaches about 0.6 N within two steps
+    even at 0.039 ms and F_y jumps by about 1 % of m g ("--no-entry" skips it).
 
-Run from the repository root: ``python benchmarks/bench_contact_forces.py`` (about 5 minutes on 2 cores;
-``--quick`` runs 1.25 and 0.625 ms only). ``--json FILE`` writes every number.
+Run from the repository root: ``python benchmarks/bench_contact_forces.py`` (about 4 minutes on 2 cores;
+``--quick``: reference 1.25 and 0.625 ms, co-simulation 2 and 1 ms). ``--json FILE`` writes every number;
+``--figures DIR`` the nodal forces at 1.25 ms and the node entry; ``--cache DIR`` keeps the runs (delete it
+when ``softlayer`` changes).
 """
 from __future__ import annotations
 
@@ -51,10 +55,11 @@ from softroll.run_reference import run_reference, sinkage
 from softroll.scenarios import RollConfig
 
 REF_STEPS = (1.25e-3, 6.25e-4, 3.125e-4)
-COSIM_STEPS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
-MEASURES = ("contact_wrench_rel", "normal_force_rel", "tangential_force_rel", "x_rel", "sinkage_rel")
-SHORT = {"contact_wrench_rel": "wrench", "normal_force_rel": "Fn", "tangential_force_rel": "Ft", "x_rel": "x",
-         "sinkage_rel": "sinkage"}
+COSIM_STEPS = (4e-3, 2e-3, 1.25e-3, 1e-3, 5e-4, 2.5e-4)
+MEASURES = ("contact_wrench_rel", "contact_wrench_mean_rel", "normal_force_rel", "tangential_force_rel", "x_rel",
+            "sinkage_rel")
+SHORT = {"contact_wrench_rel": "wrench", "contact_wrench_mean_rel": "mean", "normal_force_rel": "Fn",
+         "tangential_force_rel": "Ft", "x_rel": "x", "sinkage_rel": "sinkage"}
 REST_TIME = 1.9538
 
 
@@ -291,94 +296,182 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--stop-time", type=float, default=2.0, help="simulated time [s] (default 2)")
     parser.add_argument("--quick", action="store_true", help="reference 1.25, 0.625 ms; co-simulation 2, 1 ms")
-    parser.add_argument("--no-true-motion", action="store_true", help="skip the true-motion diagnostic (slow)")
+    parser.add_argument("--extra-fine", action="store_true", help="add a reference at 0.15625 ms (+ 20 s)")
+    parser.add_argument("--no-entry", action="store_true", help="skip (5), the node entry at fine steps (40 s)")
+    parser.add_argument("--figures", type=Path, help="write the figures into this folder")
     parser.add_argument("--cache", type=Path, help="keep the runs here as pickles (rerun the tables for free)")
     parser.add_argument("--json", type=Path, help="write every number to this JSON file")
     args = parser.parse_args(argv)
-    ref_steps = REF_STEPS[:2] if args.quick else REF_STEPS
+    ref_steps = REF_STEPS[:2] if args.quick else REF_STEPS + ((REF_STEPS[-1] / 2,) if args.extra_fine else ())
     cosim_steps = (2e-3, 1e-3) if args.quick else COSIM_STEPS
     base = RollConfig(stop_time=args.stop_time)
     fmu_dir = ensure_fmus()
     out: dict = {"stop_time_s": base.stop_time, "reference_steps_s": ref_steps, "cosim_steps_s": cosim_steps}
     started = time.perf_counter()
+    tag = f"{base.stop_time:g}"
 
     # (1) the reference against itself --------------------------------------------------------------
-    refs = {h: _runs(args.cache, f"ref_{h:g}_{base.stop_time:g}", lambda h=h: run_reference(RollConfig(
+    refs = {h: _runs(args.cache, f"ref_{h:g}_{tag}", lambda h=h: run_reference(RollConfig(
         stop_time=base.stop_time, step=h))) for h in ref_steps}
-    finest = refs[ref_steps[-1]]
-    default_ref = refs[base.step]
-    print(f"(1) the monolithic reference under step halving, {base.stop_time:g} s of Case 2 "
-          f"(wall: " + ", ".join(f"{h * 1e3:g} ms {r.wall_s:.1f} s" for h, r in refs.items()) + ")")
-    print("    " + " ".join(f"{SHORT[k]:>9s}" for k in MEASURES) + "   [%]")
-    self_rows = []
+    finest, default_ref = refs[ref_steps[-1]], refs[base.step]
+    print(f"(1) the monolithic reference under step halving, {base.stop_time:g} s of Case 2 (wall: "
+          + ", ".join(f"{h * 1e3:g} ms {r.wall_s:.1f} s" for h, r in refs.items()) + ")")
+    print(" " * 27 + " ".join(f"{SHORT[k]:>8s}" for k in MEASURES) + "   [%]   largest wrench error")
+    self_rows, successive = [], []
+    for rows, pairs in ((self_rows, [(h, ref_steps[-1]) for h in ref_steps[:-1]]),
+                        (successive, list(zip(ref_steps[:-1], ref_steps[1:])))):
+        for h, h2 in pairs:
+            e = compare(refs[h], refs[h2], absolute=True)
+            peak = wrench_peak(refs[h], refs[h2])
+            rows.append({"step_s": h, "against_s": h2, **e, "wrench_peak": peak})
+            if rows is successive and h2 == ref_steps[-1]:
+                continue                                      # printed with the rows against the finest
+            print(f"    {h * 1e3:7.5g} ms vs {h2 * 1e3:<7.5g} ms " + " ".join(f"{_pct(e[k]):>8s}" for k in MEASURES)
+                  + f"   {peak[0]} {peak[2]:.3f} N at t = {peak[1]:.4f} s")
+    orders = {k: [_order(a[k], b[k]) for a, b in zip(successive[:-1], successive[1:])] for k in MEASURES}
+    for j in range(len(successive) - 1):
+        print(f"    order log2(d_h / d_h/2) at {ref_steps[j] * 1e3:g} ms " + " ".join(
+            f"{orders[k][j]:8.2f}" for k in MEASURES))
+    print("    nodal errors against the finest, time by time: t: normal (node) / tangential [% of max Fn_ref]")
     for h in ref_steps[:-1]:
-        e = compare(refs[h], finest, absolute=True)
-        self_rows.append({"step_s": h, "against_s": ref_steps[-1], **e})
-        print(f"    {h * 1e3:6.4g} ms vs {ref_steps[-1] * 1e3:g} ms: " + " ".join(f"{_pct(e[k]):>9s}" for k in MEASURES))
-    successive = []
-    for h, h2 in zip(ref_steps[:-1], ref_steps[1:]):
-        e = compare(refs[h], refs[h2], absolute=True)
-        successive.append({"step_s": h, "against_s": h2, **e})
-        print(f"    {h * 1e3:6.4g} ms vs {h2 * 1e3:g} ms: " + " ".join(f"{_pct(e[k]):>9s}" for k in MEASURES))
-    orders = {k: _order(successive[0][k], successive[1][k]) for k in MEASURES} if len(successive) > 1 else {}
-    if orders:
-        print("    order log2(d_h / d_h/2):  " + " ".join(f"{orders[k]:9.2f}" for k in MEASURES))
-    peak = wrench_peak(default_ref, finest)
-    print(f"    the wrench's largest error at {base.step * 1e3:g} ms: {peak[0]} at t = {peak[1]:.5f} s, {peak[2]:.3f} N")
-    print("    nodal errors time by time, normal / tangential [% of max Fn_ref] (node):")
-    for h in ref_steps[:-1]:
-        rows = nodal_force_errors(refs[h], finest)
-        print(f"    {h * 1e3:6.4g} ms: " + "  ".join(
+        print(f"    {h * 1e3:7.5g} ms  " + "  ".join(
             f"{r['t']:g}: {r['normal_rel'] * 100:.2f} ({r['normal_node']}) / {r['tangential_rel'] * 100:.2f}"
-            for r in rows if r["t"] > 0))
+            for r in nodal_force_errors(refs[h], finest) if r["t"] > 0))
     out["reference"] = {"against_finest": self_rows, "successive": successive, "order": orders,
-                        "wrench_peak": peak,
-                        "nodal": {h: nodal_force_errors(refs[h], finest) for h in ref_steps[:-1]}}
+                        "nodal": {f"{h:g}": nodal_force_errors(refs[h], finest) for h in ref_steps[:-1]}}
+    references = {f"{base.step * 1e3:g} ms": default_ref, f"{ref_steps[-1] * 1e3:g} ms": finest}
 
     # (2) the co-simulation of the FMUs ----------------------------------------------------------------
     print(f"\n(2) Gauss-Seidel co-simulation of the FMUs ({fmu_dir}) against the reference")
-    fmu_runs = {h: _runs(args.cache, f"gs_{h:g}_{base.stop_time:g}", lambda h=h: run_cosim(base, "gauss-seidel", h))
+    fmu_runs = {h: _runs(args.cache, f"gs_{h:g}_{tag}", lambda h=h: run_cosim(base, "gauss-seidel", h))
                 for h in cosim_steps}
-    out["cosim"] = _table(fmu_runs, {f"{base.step * 1e3:g} ms": default_ref,
-                                     f"{ref_steps[-1] * 1e3:g} ms": finest})
+    out["cosim"] = _table(fmu_runs, references)
+    _nodal_by_time(fmu_runs[base.step] if base.step in fmu_runs else None, finest, "FMUs")
 
     # (3) the coupling error: the replica, then the fix ------------------------------------------------
-    print("\n(3) the in-process replica of the sweep (the FMUs' code) and the continuous slip bookkeeping")
-    plain = {h: _runs(args.cache, f"replica_{h:g}_{base.stop_time:g}", lambda h=h: replica(base, h))
+    print("\n(3) the in-process replica of the sweep (the FMUs' code)")
+    plain = {h: _runs(args.cache, f"probe_{h:g}_{tag}", lambda h=h: replica(base, h, ProbeStepper))
              for h in cosim_steps}
     same = max(max(float(np.max(np.abs(plain[h].series[c] - fmu_runs[h].series[c]))) for c in ("F_x", "F_y", "tau"))
                for h in cosim_steps)
     same_nodes = max(max(float(np.max(np.abs(a.Ft - b.Ft))) for a, b in zip(plain[h].snapshots, fmu_runs[h].snapshots))
                      for h in cosim_steps)
     print(f"    replica against the FMU runs: wrench within {same:.1e} N, nodal Ft within {same_nodes:.1e} N")
-    fixed = {h: _runs(args.cache, f"fixed_{h:g}_{base.stop_time:g}", lambda h=h: replica(base, h, ContinuousSlipStepper))
+    print("    tangential spring force left uncounted per macro step (k_t |t . (pose - end pose)| at the contact nodes):")
+    for h, run in plain.items():
+        p = run.probe
+        print(f"      {h * 1e3:6.4g} ms: largest {p['largest_N']:.4f} N (t = {p['at_s']:.3f} s), mean {p['mean_N']:.5f} N")
+    probe_order = observed_order(list(plain), [r.probe["largest_N"] for r in plain.values()])
+    print(f"      observed order of the largest: {probe_order:.2f}")
+    fixed = {h: _runs(args.cache, f"carry_{h:g}_{tag}", lambda h=h: replica(base, h, SlipCarryStepper))
              for h in cosim_steps}
-    print("    with ContinuousSlipStepper (the fix):")
-    out["fixed"] = _table(fixed, {f"{base.step * 1e3:g} ms": default_ref, f"{ref_steps[-1] * 1e3:g} ms": finest})
+    print("    with SlipCarryStepper (the fix):")
+    out["fixed"] = _table(fixed, references)
+    _nodal_by_time(fixed[base.step] if base.step in fixed else None, finest, "fixed")
     out["replica_vs_fmu_N"] = {"wrench": same, "Ft": same_nodes}
+    out["uncounted"] = {f"{h:g}": run.probe for h, run in plain.items()}
 
     # (4) at rest ---------------------------------------------------------------------------------------
     print(f"\n(4) the nodal forces at rest, t = {REST_TIME} s, against the reference at {ref_steps[-1] * 1e3:g} ms "
           "[N] (node)")
-    rest = {}
     cases = [(f"reference {h * 1e3:g} ms", refs[h]) for h in ref_steps[:-1]]
-    cases += [(f"FMUs, Gauss-Seidel {h * 1e3:g} ms", fmu_runs[h]) for h in cosim_steps]
-    cases += [(f"fixed, Gauss-Seidel {h * 1e3:g} ms", fixed[h]) for h in cosim_steps]
-    if not args.no_true_motion:
-        true_motion = _runs(args.cache, f"true_{base.step:g}_{base.stop_time:g}",
-                            lambda: replica(base, base.step, TrueMotionStepper))
-        cases.append((f"true motion, Gauss-Seidel {base.step * 1e3:g} ms", true_motion))
+    cases += [(f"FMUs, Gauss-Seidel {h * 1e3:g} ms", run) for h, run in fmu_runs.items()]
+    cases += [(f"fixed, Gauss-Seidel {h * 1e3:g} ms", run) for h, run in fixed.items()]
+    for h in sorted({max(cosim_steps), base.step}, reverse=True):
+        for name, stepper in (("lumped", LumpedSlipStepper), ("true motion", TrueMotionStepper)):
+            run = _runs(args.cache, f"{stepper.__name__}_{h:g}_{tag}", lambda h=h, s=stepper: replica(base, h, s))
+            e = compare(run, finest)
+            cases.append((f"{name}, Gauss-Seidel {h * 1e3:g} ms", run))
+            print(f"    ({name} at {h * 1e3:g} ms against {ref_steps[-1] * 1e3:g} ms: " + ", ".join(
+                f"{SHORT[k]} {_pct(e[k]).strip()} %" for k in MEASURES) + ")")
+    rest = {}
     for name, run in cases:
         r = at_rest(run, finest)
         rest[name] = r
         print(f"    {name:38s} |dFt| {r['tangential_abs']:.4f} ({r['tangential_node']:3d})   |dFn| "
               f"{r['normal_abs']:.4f} ({r['normal_node']:3d})")
     out["at_rest"] = rest
+    if not args.no_entry and not args.quick:
+        out["entry"] = _entry(args.cache, args.figures)
+    if args.figures:
+        from softroll.figures import plot_nodal_forces
+
+        args.figures.mkdir(parents=True, exist_ok=True)
+        for name, run in (("fmus", fmu_runs.get(base.step)), ("fixed", fixed.get(base.step))):
+            if run is not None:
+                print("figure:", plot_nodal_forces(run, finest, args.figures / f"nodal_forces_{name}_1.25ms.png",
+                                                   label=f"Gauss-Seidel 1.25 ms ({name})"))
     out["wall_s"] = time.perf_counter() - started
     print(f"\nwall {out['wall_s']:.0f} s")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1, default=_plain) + "\n")
     return out
+
+
+ENTRY_STEPS = (1.25e-3, 6.25e-4, 3.125e-4, 1.5625e-4, 7.8125e-5, 3.90625e-5)
+ENTRY_NODE, ENTRY_STOP = 88, 0.42          # the front node that enters contact at t = 0.4063 s
+
+
+def _entry(cache, figures) -> dict:
+    """(5) One node entering contact, the reference at ENTRY_STEPS over 0.42 s: the node's force at its first
+    two steps in contact, the jump of F_y there, and the largest F_y difference from the finest over 0.3-0.42 s."""
+    from softroll.monolithic import MonolithicReference
+
+    def run(h):
+        config = RollConfig(step=h, stop_time=ENTRY_STOP)
+        ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
+        ref.start_at_equilibrium(config.x0)
+        t, fy, fn = [0.0], [ref.wrench[1]], [ref.layer.normal[ENTRY_NODE]]
+        for _ in range(config.n_steps):
+            ref.step(min(h, config.stop_time - ref.t))
+            t.append(ref.t), fy.append(ref.wrench[1]), fn.append(ref.layer.normal[ENTRY_NODE])
+        return np.array(t), np.array(fy), np.array(fn)
+
+    runs = {h: _runs(cache, f"entry_{h:g}", lambda h=h: run(h)) for h in ENTRY_STEPS}
+    t_f, fy_f, _ = runs[ENTRY_STEPS[-1]]
+    print(f"\n(5) node {ENTRY_NODE} entering contact (t = 0.4063 s), the reference at fine steps [N]")
+    rows = []
+    for h, (t, fy, fn) in runs.items():
+        k = int(np.argmax(fn > 0))
+        window = t > 0.3
+        diff = float(np.max(np.abs(fy - np.interp(t, t_f, fy_f))[window]))
+        rows.append({"step_s": h, "entry_s": float(t[k]), "first_N": float(fn[k]), "second_N": float(fn[k + 1]),
+                     "F_y_jump_N": float(fy[k] - fy[k - 1]), "max_dF_y_N": diff})
+        print(f"    {h * 1e3:9.6g} ms: enters at t = {t[k]:.6f} s, node force {fn[k]:.3f} then {fn[k + 1]:.3f}; F_y "
+              f"jumps {fy[k] - fy[k - 1]:+.3f} N ({(fy[k] - fy[k - 1]) / 49.05 * 100:+.2f} % of m g); largest "
+              f"|F_y - F_y(finest)| over 0.3-0.42 s {diff:.3f} N")
+    if figures:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        figures.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.5), sharex=True)
+        for h, (t, fy, fn) in runs.items():
+            sel = (t > 0.4045) & (t < 0.4085)
+            axes[0].plot(t[sel] * 1e3, fy[sel], ".-", ms=3, lw=0.8, label=f"{h * 1e3:g} ms")
+            axes[1].plot(t[sel] * 1e3, fn[sel], ".-", ms=3, lw=0.8)
+        axes[0].set_ylabel("F_y on the disc [N]")
+        axes[1].set_ylabel(f"normal force of node {ENTRY_NODE} [N]")
+        axes[1].set_xlabel("t [ms]")
+        axes[0].legend(fontsize=7, title="reference step", title_fontsize=7)
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        fig.suptitle("A node entering contact: F_y jumps within < 0.08 ms at every step", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(figures / "node_entry_F_y.png", dpi=110)
+        plt.close(fig)
+        print("figure:", figures / "node_entry_F_y.png")
+    return {"node": ENTRY_NODE, "runs": rows}
+
+
+def _nodal_by_time(run, finest, label) -> None:
+    if run is None:
+        return
+    print(f"    {label} at the default step against the finest, time by time: t: normal (node) / tangential [%]")
+    print("      " + "  ".join(f"{r['t']:g}: {r['normal_rel'] * 100:.2f} ({r['normal_node']}) / "
+                              f"{r['tangential_rel'] * 100:.2f} ({r['tangential_node']})"
+                              for r in nodal_force_errors(run, finest) if r["t"] > 0))
 
 
 def _plain(value):
@@ -388,21 +481,21 @@ def _plain(value):
 
 
 def _table(runs: dict, references: dict) -> dict:
-    """Print each run's measures against each reference, and the observed orders."""
+    """Print each run's measures against each reference, and the observed order of each measure."""
     table = {}
     for label, ref in references.items():
-        print(f"    against the reference at {label}:  " + " ".join(f"{SHORT[k]:>9s}" for k in MEASURES) + "   [%]"
-              "   wrench peak")
+        print(f"    against the reference at {label}:" + " " * (13 - len(label))
+              + " ".join(f"{SHORT[k]:>8s}" for k in MEASURES) + "   [%]   largest wrench error")
         rows = []
         for h, run in runs.items():
             e = compare(run, ref, absolute=True)
             peak = wrench_peak(run, ref)
             rows.append({"step_s": h, **e, "wrench_peak": peak, "wall_s": run.wall_s})
-            print(f"      {h * 1e3:6.4g} ms {' ' * 20}" + " ".join(f"{_pct(e[k]):>9s}" for k in MEASURES)
-                  + f"   {peak[0]} t = {peak[1]:.4f} s")
+            print(f"      {h * 1e3:6.4g} ms {' ' * 25}" + " ".join(f"{_pct(e[k]):>8s}" for k in MEASURES)
+                  + f"   {peak[0]} {peak[2]:.3f} N at t = {peak[1]:.4f} s")
         order = {k: observed_order([r["step_s"] for r in rows], [np.nan if r[k] is None else r[k] for r in rows])
                  for k in MEASURES}
-        print(f"      observed order {' ' * 17}" + " ".join(f"{order[k]:9.2f}" for k in MEASURES))
+        print(f"      observed order {' ' * 23}" + " ".join(f"{order[k]:8.2f}" for k in MEASURES))
         table[label] = {"runs": rows, "order": order}
     return table
 

@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         print(f"    co-simulation {name:22s} {run.cosim.macro_step_s * 1e3:5.2f} ms: wall {run.wall_s:6.2f} s "
               f"(setup {run.cosim.setup_s:.2f} s), {total:6.2f} s in all; {run.wall_s / reference.wall_s:4.2f} x "
               f"the reference; x {err['x_rel'] * 100:.3f} %, sinkage {err['sinkage_rel'] * 100:.3f} %, "
-              f"Lz {err['Lz_rel'] * 100:.3f} %, Fn {err['contact_force_rel'] * 100:.2f} %")
+              f"Lz {err['Lz_rel'] * 100:.3f} %, wrench {err['contact_wrench_rel'] * 100:.3f} %, Fn {err['normal_force_rel'] * 100:.2f} %, Ft {err['tangential_force_rel'] * 100:.2f} %")
         out[f"cosim_{name.split()[0]}"] = {"wall_s": run.wall_s, "total_s": total, "errors": err,
                                 "macro_step_s": run.cosim.macro_step_s}
     out["reference"] = {"wall_s": reference.wall_s, "total_s": ref_total}

@@ -9,6 +9,7 @@ q = (x [m], y [m], theta [rad]) and twist qd, tangential spring elongation s [m]
   s_i' = sign_i mu_k k_n delta_dot_i / k_t    slipping node: s stays at the slip limit mu_k F_N / k_t
   s_i' = 0                     node out of contact
 
+k_n, r_n, k_t, r_t are node i's penalty gains: the per-area law of ``ContactParameters`` over its tributary area.
 The forces come from ``softlayer.evaluate_contact`` itself, evaluated with no increment over the step
 (X_prev = X, pose_prev = pose), so the tangential trial force is k_t s + r_t v_t.  The contact modes
 (touching; sticking or slipping; slip direction) are discrete states, as in ``softlayer.contact``: they are
@@ -39,6 +40,7 @@ from scipy.integrate import BDF, solve_ivp
 
 from softlayer import (ContactModes, ContactState, DiscMotion, LayerModel, NodeMotion, evaluate_contact,
                        solve_static)
+from softlayer.contact import node_gains
 from softroll.scenarios import RollConfig
 
 __all__ = ["IvpRollModel", "IvpResult", "MassMatrixBDF", "integrate"]
@@ -102,6 +104,8 @@ class IvpRollModel:
         self.size = 2 * n + 6 + self.n_top
         self.top = m.top_dofs                                    # (n_top, 2) free-vector indices
         self.X0 = m.top_positions
+        # the penalty gains of each top node [N/m, N s/m]: the per-area law over its tributary area
+        self.k_n, self.r_n, self.k_t, self.r_t = node_gains(config.contact, m.top_area)
         self.mass_solve = _banded_cholesky(m.mass)
         d = config.disc
         self.disc_mass = np.array([d.mass, d.mass, d.inertia])
@@ -163,8 +167,8 @@ class IvpRollModel:
         slide = self.sliding[idx]
         previous = ContactState(ones, slide, s[idx])
         modes = ContactModes(ones, ~slide, self.sign[idx] * slide, np.full(idx.size, self.contact.mu_kinetic))
-        res = evaluate_contact(self.contact, self.radius, NodeMotion(X, V, X), DiscMotion(q, qd, q), previous,
-                               modes=modes, derivatives=derivatives)
+        res = evaluate_contact(self.contact, self.radius, NodeMotion(X, V, X, self.model.top_area[idx]),
+                               DiscMotion(q, qd, q), previous, modes=modes, derivatives=derivatives)
         return idx, res
 
     # -- right-hand side -----------------------------------------------------------------------------
@@ -183,7 +187,7 @@ class IvpRollModel:
         if idx.size:
             rate, vt = self._kinematics(y, idx)[7:]
             slide = self.sliding[idx]
-            sdot[idx] = np.where(slide, self.sign[idx] * c.mu_kinetic * c.k_normal * rate / c.k_tangential, vt)
+            sdot[idx] = np.where(slide, self.sign[idx] * c.mu_kinetic * self.k_n[idx] * rate / self.k_t[idx], vt)
         return np.concatenate([v, self.mass_solve(load), qd, disc / self.disc_mass, sdot])
 
     def _desired(self, t):
@@ -218,12 +222,13 @@ class IvpRollModel:
         stick = (~slide).astype(float)
         k = idx.size
         # node force f_i: remove the step-increment terms of evaluate_contact (d f / d Delta w = t k_t t^T)
-        inc = c.k_tangential * stick[:, None, None] * tan[:, :, None] * tan[:, None, :]
+        k_t = self.k_t[idx]
+        inc = (k_t * stick)[:, None, None] * tan[:, :, None] * tan[:, None, :]
         fX = res.dfdX + inc                                              # (k, 2, 2)
         fV = res.dfdV
         fc = np.concatenate([-fX, np.zeros((k, 2, 1))], axis=2)          # d f / d pose (no theta dependence)
         ftw = res.force_jacobian(np.zeros((3, 3)), np.eye(3))            # (k, 2, 3): z = twist
-        fs = c.k_tangential * stick[:, None] * tan                       # (k, 2)
+        fs = (k_t * stick)[:, None] * tan                                # (k, 2)
         f = res.force
 
         def moment(A):      # d(r x f)/d(.) from d f/d(.) at r held: r_x A_y - r_y A_x
@@ -238,7 +243,7 @@ class IvpRollModel:
         wtw = -np.concatenate([ftw.sum(0), moment(ftw).sum(0)[None]], axis=0)
         # s' rows: v_t (stick) or sign mu_k k_n delta_dot / k_t (slip)
         omega = y[self.iqd + 2]
-        gain = (self.sign[idx] * c.mu_kinetic * c.k_normal / c.k_tangential)[:, None]
+        gain = (self.sign[idx] * c.mu_kinetic * self.k_n[idx] / k_t)[:, None]
         sX = np.where(slide[:, None], gain * (vt[:, None] * tan / d[:, None] - omega * tan),
                       -rate[:, None] * tan / d[:, None] + omega * nrm)
         sV = np.where(slide[:, None], -gain * nrm, -tan)
@@ -314,13 +319,14 @@ class IvpRollModel:
         slipping); nan out of contact. Returns (gap, friction, trial force [N], F_N,lin [N]).
         """
         c = self.contact
+        k_n, r_n, k_t, r_t = self.k_n[idx], self.r_n[idx], self.k_t[idx], self.r_t[idx]
         _, _, _, _, _, _, pen, rate, vt = self._kinematics(y, idx)
-        f_lin = c.k_normal * pen + c.r_normal * rate
-        gap = np.minimum(c.k_normal * pen, f_lin)
+        f_lin = k_n * pen + r_n * rate
+        gap = np.minimum(k_n * pen, f_lin)
         s = y[self.i_s + idx]
-        trial = c.k_tangential * s + c.r_tangential * vt
+        trial = k_t * s + r_t * vt
         stick = c.mu_static * f_lin - np.abs(trial)
-        slip = c.k_tangential * self.sign[idx] * vt - c.mu_kinetic * c.k_normal * rate
+        slip = k_t * self.sign[idx] * vt - c.mu_kinetic * k_n * rate
         friction = np.where(self.sliding[idx], slip, stick)
         friction[~self.active[idx]] = np.nan
         return gap, friction, trial, f_lin
@@ -376,7 +382,7 @@ class IvpRollModel:
                     self._slip(y, node, trial[0], f_lin[0])
         elif kind == "friction":
             if self.sliding[node]:                         # re-stick at the slip limit
-                y[self.i_s + node] = self.sign[node] * c.mu_kinetic * f_lin[0] / c.k_tangential
+                y[self.i_s + node] = self.sign[node] * c.mu_kinetic * f_lin[0] / self.k_t[node]
                 self.sliding[node], self.sign[node] = False, 0.0
             else:                                          # breakaway
                 self._slip(y, node, trial[0], f_lin[0])
@@ -385,7 +391,7 @@ class IvpRollModel:
     def _slip(self, y, node, trial, f_lin):
         c = self.contact
         self.sliding[node], self.sign[node] = True, float(np.sign(trial))
-        y[self.i_s + node] = self.sign[node] * c.mu_kinetic * f_lin / c.k_tangential
+        y[self.i_s + node] = self.sign[node] * c.mu_kinetic * f_lin / self.k_t[node]
 
     def consistent(self, y, tol: float = 1e-9) -> list:
         """Nodes whose current mode contradicts the laws at y by more than tol [N] (as (node, kind))."""

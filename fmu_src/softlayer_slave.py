@@ -197,7 +197,9 @@ class SoftLayer(SoftrollSlave):
     def _flatten(state: dict) -> dict[str, np.ndarray]:
         """LayerStepper.get_state() as named arrays [SI units]: u, v, u_prev, v_prev (free DOFs [m, m/s]),
         h_prev [s] (NaN before the first step), active, sliding, elongation [m] (ContactState per top node),
-        normal, tangential [N], spring_energy [J], dissipated [J] (DISSIPATED), power [W] (POWER), wrench."""
+        normal, tangential [N], spring_energy [J], dissipated [J] (DISSIPATED), power [W] (POWER), wrench, and
+        the slip account of ``LayerStepper.step``: end_pose (NaN before the first step), pending, last_dt [s]
+        (NaN before the first step)."""
         i = state["integrator"]
         if set(i) != set(INTEGRATOR_KEYS) or set(i["dissipated"]) != set(DISSIPATED) or set(i["_power"]) != set(POWER):
             raise RuntimeError(f"LayerStepper's state has keys {sorted(i)}, the SoftLayer FMU knows "
@@ -210,7 +212,10 @@ class SoftLayer(SoftrollSlave):
                       elongation=np.array(contact.elongation, dtype=float),
                       dissipated=np.array([i["dissipated"][k] for k in DISSIPATED], dtype=float),
                       power=np.array([i["_power"][k] for k in POWER], dtype=float),
-                      wrench=np.array(state["wrench"], dtype=float))
+                      wrench=np.array(state["wrench"], dtype=float),
+                      end_pose=np.full(3, np.nan) if state["end_pose"] is None else np.array(state["end_pose"], float),
+                      pending=np.array(state["pending"], dtype=float),
+                      last_dt=np.array(np.nan if state["last_dt"] is None else state["last_dt"], dtype=float))
         return fields
 
     @staticmethod
@@ -222,7 +227,9 @@ class SoftLayer(SoftrollSlave):
                           spring_energy=float(f["spring_energy"]),
                           dissipated={k: float(v) for k, v in zip(DISSIPATED, f["dissipated"])},
                           _power={k: float(v) for k, v in zip(POWER, f["power"])})
-        return {"integrator": integrator, "wrench": f["wrench"].copy()}
+        return {"integrator": integrator, "wrench": f["wrench"].copy(),
+                "end_pose": None if np.isnan(f["end_pose"]).any() else f["end_pose"].copy(),
+                "pending": f["pending"].copy(), "last_dt": None if np.isnan(f["last_dt"]) else float(f["last_dt"])}
 
     def get_model_state(self) -> dict[str, np.ndarray]:
         return self._flatten(self.stepper.get_state())
@@ -237,9 +244,12 @@ class SoftLayer(SoftrollSlave):
         stepper = self.stepper if self.stepper is not None and self._stepper_key == key else self._make_stepper()
         if stepper.n_top != len(self.uy):
             raise ValueError(f"the parameters give {stepper.n_top} top nodes, this FMU has {len(self.uy)}")
-        self.expect_fields(fields, self._flatten(stepper.get_state()), nan_allowed=("h_prev",))
-        if fields["h_prev"] <= 0.0:
-            raise ValueError(f"model field h_prev must be > 0 s or NaN, got {float(fields['h_prev'])!r}")
+        self.expect_fields(fields, self._flatten(stepper.get_state()), nan_allowed=("h_prev", "end_pose", "last_dt"))
+        for name in ("h_prev", "last_dt"):
+            if fields[name] <= 0.0:
+                raise ValueError(f"model field {name} must be > 0 s or NaN, got {float(fields[name])!r}")
+        if np.isnan(fields["end_pose"]).any() and not np.isnan(fields["end_pose"]).all():
+            raise ValueError("model field end_pose must be 3 finite numbers or 3 NaN")
         stepper.set_state(self._unflatten(fields))
         self.stepper, self._stepper_key = stepper, key
 

@@ -1,8 +1,9 @@
 """The penalty contact interface of Fig. 3, eqs. (3)-(11), vectorised over candidate top nodes.
 
-The penalty gains are per unit contact area (``ContactParameters``, N/m^3 and N s/m^3); node S_i carries them
-over its tributary area A_i [m^2], so that below k_n, r_n, k_t, r_t are the per-area gains times A_i
-(``node_gains``, N/m and N s/m). For each top node S_i at deformed position X_i, with r_i = X_i - c from the disc centre c:
+The penalty gains are per unit contact area (``ContactParameters``, N/m^3 and N s/m^3); node S_i carries
+them over its tributary area A_i [m^2], so that below k_n, r_n, k_t, r_t are the per-area gains times A_i
+(``node_gains``, N/m and N s/m).
+For each top node S_i at deformed position X_i, with r_i = X_i - c from the disc centre c:
   n_i = r_i / |r_i| (outward from the disc), t_i = z x n_i, penetration delta_i = R - |r_i|  (eq. 4).
 The disc point P_i coinciding with S_i moves at v_P = v_c + omega z x r_i (eq. 1); w_i = v_P - V_i is the
 relative velocity of eq. (3) and Delta w_i its increment over the step.

@@ -237,6 +237,15 @@ class LayerStepper:
         self.max_substep = max_substep
         self.wrench = np.zeros(3)
         self.left_layer: str | None = None
+        self._start_slip_account(None)
+
+    def _start_slip_account(self, pose) -> None:
+        """The slip account of :meth:`step`: ``end_pose``, the disc pose the last step ended at (None before
+        the first); ``pending``, the disc's motion (x [m], y [m], theta [rad]) not yet counted in the
+        tangential spring increments; ``last_dt``, the last step [s] (None before the first)."""
+        self.end_pose = None if pose is None else np.array(pose, float)
+        self.pending = np.zeros(3)
+        self.last_dt: float | None = None
 
     @property
     def n_top(self) -> int:
@@ -249,16 +258,25 @@ class LayerStepper:
     def reset(self) -> None:
         self.integrator.reset()
         self.wrench = np.zeros(3)
+        self._start_slip_account(None)
 
     def set_equilibrium(self, x: float, weight: float) -> np.ndarray:
         """Put the layer in static equilibrium with the disc at x [m] under weight [N]; returns the pose."""
         sol = self.integrator.start_at_equilibrium(x, weight)
         self.wrench = sol.wrench.copy()
+        self._start_slip_account(sol.pose)
         return sol.pose.copy()
 
     def step(self, dt: float, pose, twist) -> np.ndarray:
         """Advance by dt [s]; the disc moves from ``pose`` (x [m], y [m], theta [rad]) with constant ``twist``
         (v_x [m/s], v_y [m/s], omega [rad/s]). Returns the wrench (F_x [N], F_y [N], tau [N m]) on the disc.
+
+        The step ends at the extrapolated pose + twist dt; the disc's true pose there differs by about
+        a dt^2 / 2, and the next step starts from the true pose. That difference (``pending``) is added to the
+        tangential spring increments of the following substeps, a fraction min(1, dt / dt_last) of it per
+        step, so that the increments add up to the disc's whole motion (without it every step drops a slip
+        of order a dt^2 at each contact node and the sticking nodes' springs drift); the contact geometry
+        is the extrapolated one.
         A pose that indents the layer beyond MAX_INDENTATION of its thickness raises IndentationError (naming the
         vertical contact force of the last step, the load the layer carried); a step
         needing more than MAX_SUBSTEPS internal steps raises ValueError, before any is taken."""
@@ -276,10 +294,13 @@ class LayerStepper:
                               load=f"under a contact force F_y = {self.wrench[1]:.4g} N at the last step")
         self._check_over_layer(end_pose)
         h = dt / n_sub
+        pending = self.pending if self.end_pose is None else self.pending + (self.end_pose - pose)
+        share = pending * (1.0 if self.last_dt is None else min(1.0, dt / self.last_dt))
         for k in range(n_sub):
             start = pose + twist * (k * h)
             end = pose + twist * ((k + 1) * h)
-            sol = self.integrator.advance(h, DiscUnknowns.given(end, twist), start)
+            sol = self.integrator.advance(h, DiscUnknowns.given(end, twist), start + share / n_sub)
+        self.pending, self.end_pose, self.last_dt = pending - share, end, dt
         self.wrench = sol.contact.wrench.copy()
         return self.wrench.copy()
 
@@ -309,8 +330,13 @@ class LayerStepper:
     top_tangential_force = property(lambda self: self.integrator.tangential.copy())
 
     def get_state(self) -> dict:
-        return {"integrator": self.integrator.get_state(), "wrench": self.wrench.copy()}
+        return {"integrator": self.integrator.get_state(), "wrench": self.wrench.copy(),
+                "end_pose": None if self.end_pose is None else self.end_pose.copy(), "pending": self.pending.copy(),
+                "last_dt": self.last_dt}
 
     def set_state(self, state: dict) -> None:
         self.integrator.set_state(state["integrator"])
         self.wrench = np.array(state["wrench"], float)
+        self.end_pose = None if state["end_pose"] is None else np.array(state["end_pose"], float)
+        self.pending = np.array(state["pending"], float)
+        self.last_dt = None if state["last_dt"] is None else float(state["last_dt"])

@@ -5,7 +5,8 @@ Within one implicit step the layer is linear, so its top-surface displacement is
 (see ``CondensedOperator``). Only the candidate nodes near the disc carry contact forces, so Newton's
 method runs on their displacements, plus any disc coordinates ``z`` that are unknown too: none for a
 layer stepper driven by the disc's motion, the height for statics, the full pose for the monolithic
-reference. The disc's own equations come from a callback.
+reference. The disc's own equations come from a callback. G is needed only between the candidates (computed
+on demand by the operator); the displacement of the rest of the layer is one banded solve of the forces.
 """
 from __future__ import annotations
 
@@ -152,15 +153,16 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     An active-set method: Newton's method with each node's contact, stick/slip mode and slip direction
     frozen (a smooth problem), starting from the modes at the initial guess; then the modes are updated
     from the solution until they agree with the contact and friction laws. A node that still toggles is left
-    in contact as frozen, slipping at its friction bound (see below).
+    in contact as frozen, slipping at its friction bound (see below), unless it is in tension outside the disc.
 
     Releasing contact is not left to the rounds alone: where the laws release some nodes (in tension after a
     round), the round's factorised Newton matrix predicts the interface without them, which may put more
     nodes in tension, and those are released too, until the linearised interface has none (each prediction
     costs a few back-substitutions, see ``_predict_release``). A contact set that starts too wide by any
     width is so released in one round, and the next round confirms it. There is no fixed limit on the
-    rounds: every round that does not end the solve changes some node that had not changed before, so there
-    are at most m + 2 (in practice one to three).
+    rounds: every round that does not end the solve changes some node that had not changed before (or releases
+    one from tension outside the disc, at most twice per node), so there are at most 3 m + 2 (in practice one
+    to three).
     """
     args = (contact, radius, compliance, step, disc)
     state = step.state
@@ -175,6 +177,8 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
                          np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
                          np.full(m, contact.mu_kinetic))
     toggled = np.zeros(m, bool)
+    speculative = np.zeros(m, bool)             # released by the prediction of the last round, not by the laws
+    excused = np.zeros(m, int)                  # releases from tension outside the disc (see below)
     rounds = 0
     while True:
         rounds += 1
@@ -189,7 +193,11 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
                    | (slipping & (natural.slip_sign != modes.slip_sign)))
         if not changed.any():
             return InterfaceSolution(u, z, res, iterations, rounds)
-        if np.all(toggled[changed]):
+        # A node in tension outside the disc is released whether or not it toggled: that is no jump of the law
+        # but an overshoot of the contact set (e.g. from a start too narrow), and keeping it would glue the
+        # layer to the disc. Twice per node at most, so that the rounds stay finite.
+        outside = modes.touching & ~natural.touching & (res.penetration <= 0.0) & (res.normal < 0.0) & (excused < 2)
+        if not np.any(changed & (~toggled | outside)):
             # The laws jump there (the damper term at contact entry; mu_s > mu_k at breakaway; the slip
             # direction at vanishing slip), so this step has no exact solution. Keep contact as frozen and
             # keep friction within its bound without weakening: stick if the trial force is within
@@ -206,13 +214,16 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
                 return InterfaceSolution(newton.u, newton.z, newton.result, iterations, rounds)
             res = newton.result
             break
-        toggled |= changed
+        # a node that the laws take back after the prediction released it has not toggled
+        toggled |= changed & ~(speculative & natural.touching)
+        excused += outside
         release = modes.touching & ~natural.touching
+        speculative = np.zeros(m, bool)
         if release.any() and newton.linear is not None:
             # release, besides, the nodes that the linearised interface puts in tension once these are released
-            # (not counted as changed: the next round checks them like any other)
-            more = _predict_release(*args, newton, modes, release)
-            natural.touching[more] = natural.sticking[more] = False
+            # (the next round checks them like any other)
+            speculative = _predict_release(*args, newton, modes, release)
+            natural.touching[speculative] = natural.sticking[speculative] = False
         modes = natural
     raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations in {rounds} "
                            f"active-set rounds, {m} candidate nodes, {int(res.state.active.sum())} in contact)")
@@ -220,13 +231,14 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
 
 class _Linear(NamedTuple):
     """The last factorised Newton matrix J of a frozen-mode solve (``_newton``), over the touching nodes' DOFs
-    ``dofs`` (into the candidates' 2m) and the k disc unknowns: ``lu``, ``piv`` (LAPACK getrf) and its last k
-    rows ``z_rows`` (k, nt + k)."""
+    ``dofs`` (into the candidates' 2m) and the k disc unknowns: ``lu``, ``piv`` (LAPACK getrf), its last k
+    rows ``z_rows`` (k, nt + k) and columns ``z_cols`` (nt + k, k)."""
 
     lu: np.ndarray
     piv: np.ndarray
     dofs: np.ndarray
     z_rows: np.ndarray
+    z_cols: np.ndarray
 
 
 class _Newton(NamedTuple):
@@ -281,12 +293,12 @@ def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, 
         if nt + k == 0:                          # nothing touches and the disc is given: u = u_free
             delta, linear = np.zeros(0), None
         else:
-            z_rows = jac[nt:].copy()
+            z_rows, z_cols = jac[nt:].copy(), jac[:, nt:].copy()
             lu, piv, info = lapack.dgetrf(jac)
             if info != 0:
                 raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
                                        f"({int(res.state.active.sum())} of {m} candidate nodes in contact)")
-            linear = _Linear(lu, piv, dofs_t, z_rows)
+            linear = _Linear(lu, piv, dofs_t, z_rows, z_cols)
             delta = _lu_solve(linear, -np.concatenate([r_t, r_z]))
         delta_t, delta_z = delta[:nt], delta[nt:]
         d_f = np.matmul(d_ut, delta_t.reshape(-1, 2, 1)).ravel()           # linearised force change
@@ -311,11 +323,14 @@ def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscU
     """The nodes, besides ``release``, that the linearised interface puts in tension once those are released.
 
     ``newton`` is the converged round with the frozen ``modes`` (its state and factorised Newton matrix J over
-    its touching nodes S and the disc unknowns). Releasing a set R of S, the Newton system of
-    the others is J with R's rows and columns removed and the disc rows replaced (the disc no longer feels
-    R): it is solved through J's factors, A_ss^-1 = B_ss - B_sr B_rr^-1 B_rs with B = J^-1 (a back-substitution
-    per DOF of R), and a rank-k update for the disc rows. Nodes whose predicted normal force is negative join R,
-    until none does. Returns the mask of the nodes added to ``release``.
+    its touching nodes S and the disc unknowns). Releasing a set R of S, the Newton system of the others is J
+    with R's rows and columns removed and the disc rows and columns replaced (the disc no longer feels R, nor
+    R the disc): it is solved through J's factors, A_ss^-1 = B_ss - B_sr B_rr^-1 B_rs with B = J^-1 (a
+    back-substitution per DOF of R), and a rank-2k (Woodbury) update for the disc rows and columns. The nodes
+    at the edges of the contact whose predicted normal force is negative join R, until none does; the
+    linearisation is exact for the linear layer and penalty springs, so the next round mostly confirms the set.
+    Each pass costs O(m^2) per released node, against O(m^3) for a round. Returns the mask of the nodes added
+    to ``release``.
     """
     lin, u, z = newton.linear, newton.u, newton.z
     m, k = len(step.X0), len(disc.z0)
@@ -347,6 +362,8 @@ def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscU
             d_z = res.force_jacobian(disc.P, disc.T)
             r_z, j_zu, j_zz = _disc_rows(disc, z, res, d_u, d_z, dofs_keep)
             delta_rows = np.hstack([j_zu, j_zz]) - lin.z_rows[:, s_idx]     # new disc rows minus J's
+            z_cols = -compliance[np.ix_(dofs_keep, dofs_keep)] @ d_z.reshape(2 * m, k)[dofs_keep]
+            delta_cols = np.vstack([z_cols - lin.z_cols[s_idx[:-k]], np.zeros((k, k))])   # the rest of them
         else:
             r_z = np.zeros(0)
         missing = [j for j in r_idx if j not in b_cols]
@@ -367,23 +384,30 @@ def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscU
 
         try:
             x = solve_sub(-np.concatenate([r_u, r_z]))
-            if k:                                # Woodbury: the disc rows replaced, A' = A_ss + E_z delta_rows
+            if k:       # Woodbury: the disc rows and columns replaced, A' = A_ss + E_z delta_rows + delta_cols E_z^T
                 n_s = s_idx.size
                 units = np.zeros((n_s, k))
                 units[n_s - k + np.arange(k), np.arange(k)] = 1.0
-                x_z = solve_sub(units)
-                x = x - x_z @ np.linalg.solve(np.eye(k) + delta_rows @ x_z, delta_rows @ x)
+                left = np.hstack([units, delta_cols])                       # A' = A_ss + left right
+                right = np.vstack([delta_rows, units.T])
+                a_left = solve_sub(left)
+                x = x - a_left @ np.linalg.solve(np.eye(2 * k) + right @ a_left, right @ x)
         except np.linalg.LinAlgError:
             break
         n_keep = dofs_keep.size
         d_f = np.matmul(d_u[keep], x[:n_keep].reshape(-1, 2, 1)).reshape(-1, 2)
         if k:
             d_f += (d_z[keep] @ x[n_keep:])
-        f_normal = np.einsum("ij,ij->i", normal[keep], res.force[keep] + d_f)
-        tension = np.flatnonzero(keep)[f_normal < 0.0]
-        if not tension.size:
+        f_normal = np.zeros(m)
+        f_normal[keep] = np.einsum("ij,ij->i", normal[keep], res.force[keep] + d_f)
+        # release the nodes in tension at the edges of the contact (a node inside may be held in tension only by
+        # its neighbours outside it, and come into compression once they go)
+        inner = np.zeros(m, bool)
+        inner[1:-1] = keep[:-2] & keep[2:]
+        tension = keep & ~inner & (f_normal < 0.0)
+        if not tension.any():
             break
-        released[tension] = True
+        released |= tension
     return released & ~release
 
 
@@ -404,8 +428,12 @@ def _disc_rows(disc: DiscUnknowns, z, res: ContactResult, d_u, d_z, dofs):
 
 def _times_blocks(g: np.ndarray, blocks: np.ndarray) -> np.ndarray:
     """G D for a block-diagonal D of 2 x 2 ``blocks`` (n, 2, 2): (G D)[:, 2j + b] = sum_a G[:, 2j + a] D[j, a, b]."""
-    g3 = g.reshape(g.shape[0], -1, 2)
-    return (g3[:, :, 0, None] * blocks[None, :, 0, :] + g3[:, :, 1, None] * blocks[None, :, 1, :]).reshape(g.shape)
+    g3 = g.reshape(g.shape[0], g.shape[1] // 2, 2)
+    out = np.empty_like(g3)
+    for col in range(2):
+        np.multiply(g3[:, :, 0], blocks[:, 0, col], out=out[:, :, col])
+        out[:, :, col] += g3[:, :, 1] * blocks[:, 1, col]
+    return out.reshape(g.shape)
 
 
 def _lu_solve(linear: _Linear, rhs: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 import scipy.linalg as la
+from scipy.linalg import lapack
 
 from .fields import mass_matrix, rayleigh_damping, stiffness_matrix
 from .mesh import QuadMesh
@@ -49,6 +50,7 @@ class CondensedOperator:
         self._used = np.zeros(0, int)                     # when each slot's node was last asked for
         self._block = np.zeros((0, 0))                    # G between the slots' DOFs, (2 slots, 2 slots)
         self._clock = 0
+        self._last = (np.zeros(0, int), np.zeros((0, 0)))   # the last request and its block
         self.column_solves = 0
 
     @property
@@ -58,7 +60,11 @@ class CondensedOperator:
                    + self._used.nbytes)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return la.cho_solve_banded(self._factor, rhs, check_finite=False)
+        """A^-1 rhs for rhs (n_free,) or (n_free, k) (LAPACK pbtrs on the banded factor)."""
+        x, info = lapack.dpbtrs(self._factor[0], rhs, lower=0)
+        if info != 0:
+            raise ValueError(f"banded solve failed (LAPACK dpbtrs info = {info})")
+        return x
 
     def response(self, nodes: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """A^-1 E f (n_free,) [m]: the free-DOF displacement under ``forces`` (m, 2) [N] at top ``nodes``."""
@@ -67,16 +73,24 @@ class CondensedOperator:
         return self.solve(load)
 
     def compliance(self, nodes: np.ndarray) -> np.ndarray:
-        """G between the (u_x, u_y) DOFs of top ``nodes`` (m,), in that order: (2 m, 2 m) [m/N]."""
+        """G between the (u_x, u_y) DOFs of top ``nodes`` (m,), in that order: (2 m, 2 m) [m/N], read-only
+        (the same array while the nodes do not change)."""
         nodes = np.asarray(nodes, int)
         self._clock += 1
+        last_nodes, last_block = self._last
+        if np.array_equal(nodes, last_nodes):
+            self._used[self._slot[nodes]] = self._clock
+            return last_block
         new = np.unique(nodes[self._slot[nodes] < 0])
         if new.size:
             self._admit(new, nodes)
         slots = self._slot[nodes]
         self._used[slots] = self._clock
         dofs = _pair(slots)
-        return self._block[np.ix_(dofs, dofs)]
+        block = self._block[np.ix_(dofs, dofs)]
+        block.flags.writeable = False
+        self._last = (nodes.copy(), block)
+        return block
 
     def _admit(self, new: np.ndarray, wanted: np.ndarray) -> None:
         """Pool the ``new`` nodes: solve for their columns and fill their rows and columns of the block. Free

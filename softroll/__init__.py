@@ -6,37 +6,17 @@ co-simulation master in ``cosim``. Typical use::
 
     from softroll import RollConfig, run_cosim, run_reference, compare
     errors = compare(run_cosim(RollConfig(stop_time=0.5)), run_reference(RollConfig(stop_time=0.5)))
-
-The names below are imported on first use (PEP 562), so that ``import softroll`` and the CLI start fast.
 """
-from __future__ import annotations
+from .compare import ERROR_KEYS, compare
+from .results import RollResult, SettleResult, Snapshot, Table1Result, Table1Row
+from .run_cosim import algorithm_for, run_cosim
+from .run_reference import run_reference
+from .scenarios import RollConfig, SettleConfig, Table1Config
+from .settle import run_settle
+from .study import Study
+from .study import run as run_study
+from .table1 import run_table1
 
-import importlib
-
-#: public name -> the module that defines it
-_EXPORTS = {
-    "ERROR_KEYS": ".compare", "compare": ".compare",
-    "RollResult": ".results", "SettleResult": ".results", "Snapshot": ".results", "Table1Result": ".results",
-    "Table1Row": ".results",
-    "algorithm_for": ".run_cosim", "run_cosim": ".run_cosim",
-    "run_reference": ".run_reference",
-    "RollConfig": ".scenarios", "SettleConfig": ".scenarios", "Table1Config": ".scenarios",
-    "run_settle": ".settle",
-    "run_table1": ".table1",
-    "Study": ".study", "run_study": ".study",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'softroll' has no attribute {name!r}")
-    module = importlib.import_module(_EXPORTS[name], __name__)
-    value = getattr(module, "run" if name == "run_study" else name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__all__ = ["ERROR_KEYS", "RollConfig", "RollResult", "SettleConfig", "SettleResult", "Snapshot", "Study",
+           "Table1Config", "Table1Result", "Table1Row", "algorithm_for", "compare", "run_cosim", "run_reference",
+           "run_settle", "run_study", "run_table1"]

@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 
 from .output import replacing  # noqa: E402
 
-__all__ = ["save_figure", "plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay", "plot_convergence"]
+__all__ = ["save_figure", "plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", "animate_roll", "plot_overlay",
+           "plot_nodal_forces", "plot_convergence"]
 
 
 def save_figure(fig, path: Path, dpi: int) -> Path:
@@ -185,6 +186,42 @@ def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simu
             ax.tick_params(labelsize=8)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{label} against the monolithic reference", fontsize=10)
+    return save_figure(fig, path, dpi=110)
+
+
+def plot_nodal_forces(cosim, reference, path: Path, label: str = "co-simulation", window: float = 0.012) -> Path:
+    """The nodal normal (top) and tangential (bottom) contact forces of ``cosim`` against ``reference`` (two
+    RollResults) at each snapshot time both have after the start, node by node within +-``window`` [m] of the
+    reference's disc centre; each panel's title gives the largest nodal difference over the largest nodal
+    normal force of the reference (the measures of :func:`softroll.compare.compare`) and its node."""
+    from .compare import nodal_force_errors
+
+    rows = {round(r["t"], 9): r for r in nodal_force_errors(cosim, reference)}
+    ref_at = {round(s.t, 9): s for s in reference.snapshots}
+    snaps = [s for s in sorted(cosim.snapshots, key=lambda s: s.t) if s.t > 0 and round(s.t, 9) in ref_at]
+    n = max(len(snaps), 1)
+    fig, axes = plt.subplots(2, n, figsize=(2.4 * n + 0.6, 4.8), squeeze=False, sharey="row")
+    for j, snap in enumerate(snaps):
+        ref, row = ref_at[round(snap.t, 9)], rows[round(snap.t, 9)]
+        sel = np.abs(ref.x - ref.pose[0]) < window
+        x_mm = (ref.x[sel] - ref.pose[0]) * 1e3
+        for i, (name, key) in enumerate((("Fn", "normal"), ("Ft", "tangential"))):
+            ax = axes[i, j]
+            ax.plot(x_mm, getattr(ref, name)[sel], "k.-", lw=1.0, ms=4, label="reference")
+            ax.plot(x_mm, getattr(snap, name)[sel], "x--", color="#d62728", lw=1.0, ms=4, label=label)
+            ax.axhline(0, color="0.5", lw=0.5)
+            rel = row[f"{key}_rel"]
+            text = "n/a" if rel is None else f"{rel * 100:.2f} %"
+            ax.set_title((f"t = {snap.t:g} s\n" if i == 0 else "") + f"{name}: {text} (node {row[f'{key}_node']})",
+                         fontsize=7)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+        axes[1, j].set_xlabel("x − x_disc [mm]", fontsize=7)
+    axes[0, 0].set_ylabel("normal nodal force [N]", fontsize=8)
+    axes[1, 0].set_ylabel("tangential nodal force [N]", fontsize=8)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(f"Nodal contact forces: {label} against the reference (differences over the largest nodal "
+                 "normal force)", fontsize=9)
     return save_figure(fig, path, dpi=110)
 
 

@@ -13,7 +13,7 @@ from typing import Callable, Optional
 from .build import ensure_fmus
 from .cache import cache_dir, cached_reference
 from .compare import compare, format_error
-from .figures import plot_fig5, plot_overlay
+from .figures import plot_fig5, plot_nodal_forces, plot_overlay
 from .output import discard, dumps, roll_summary, to_json, write_roll_outputs, write_text
 from .results import Table1Result
 from .run_cosim import algorithm_for, run_cosim
@@ -27,8 +27,9 @@ ProgressFactory = Callable[[float, str], Callable]
 
 def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float, tolerance: Optional[float],
                                 out_dir: Path, progress: Optional[ProgressFactory] = None, stale=()) -> tuple:
-    """Co-simulate Case 2, compare it with the (cached) reference and plot the overlay; the files ``stale``
-    (a summary that is written last) are removed before the overlay is written.
+    """Co-simulate Case 2, compare it with the (cached) reference and plot the overlay and the nodal forces at
+    the snapshot times after the start (:func:`softroll.figures.plot_nodal_forces`, where there are any); the
+    files ``stale`` (a summary that is written last) are removed before the overlay is written.
 
     Returns (cosim RollResult, reference RollResult, the JSON keys the co-simulation adds to a roll summary).
     """
@@ -48,11 +49,15 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
     discard(*stale)
     overlay = plot_overlay(result.series, reference.series, Path(out_dir) / f"roll_cosim_{algorithm}_vs_reference.png",
                            label=f"co-simulation ({algorithm})")
+    nodal = None
+    if any(s.t > 0 for s in result.snapshots):
+        nodal = plot_nodal_forces(result, reference, Path(out_dir) / f"roll_cosim_{algorithm}_nodal_forces_vs_reference.png",
+                                  label=f"co-simulation ({algorithm})")
     stats = result.cosim
     keys = {"macro_step_s": stats.macro_step_s, "macro_steps": stats.macro_steps,
             "rejected_steps": stats.rejected_steps, "bonds": to_json(stats.bonds), "vs_reference": errors,
             "reference": {"wall_s": reference.wall_s, "steps": reference.steps, "cached": reference.cached},
-            "overlay_png": str(overlay)}
+            "overlay_png": str(overlay), "nodal_forces_png": None if nodal is None else str(nodal)}
     return result, reference, keys
 
 
@@ -121,7 +126,8 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     keys["algorithm"] = algorithm
     paths = write_roll_outputs(result, out_dir, prefix="roll_cosim")
     ref_paths = write_roll_outputs(reference, out_dir, prefix="roll_reference", animate=False)
-    figures.update({"overlay": keys["overlay_png"], "fig6": paths["fig6"], "fig7": paths["fig7"],
+    figures.update({"overlay": keys["overlay_png"], "nodal_forces": keys["nodal_forces_png"], "fig6": paths["fig6"],
+                    "fig7": paths["fig7"],
                     "gif": paths.get("gif"), "fig7_reference": ref_paths["fig7"]})
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(keys)

@@ -28,7 +28,7 @@ def run_table1(config: Table1Config = Table1Config()) -> Table1Result:
     rel = np.array([r.rel_err for r in rows[1:]])
     parameters = {"radius_m": config.radius, "width_m": layer.width, "length_m": layer.length,
                   "thickness_m": layer.thickness, "nx": layer.nx, "ny": layer.ny, "E_Pa": layer.youngs_modulus,
-                  "nu": layer.poisson_ratio, "density_kg_m3": layer.density, "k_normal_N_per_m": contact.k_normal}
+                  "nu": layer.poisson_ratio, "density_kg_m3": layer.density, "k_normal_N_per_m3": contact.k_normal}
     return Table1Result(parameters=parameters, rows=rows,
                         exponent=fit_exponent([r.force_N for r in rows], [r.model_mm for r in rows]),
                         max_rel_err=float(np.max(np.abs(rel))), rms_rel_err=float(np.sqrt(np.mean(rel**2))),

@@ -108,7 +108,7 @@ def test_layer_accepts_the_case2_start_pose(open_slave):
     assert slave.get("contact.F_y")[0] == pytest.approx(WEIGHT, rel=1e-3)
 
 
-def test_fmpy_simulate_ssp_starts_every_input_at_zero_and_the_layer_refuses_it(fmu_dir, capfd):
+def test_fmpy_simulate_ssp_starts_every_input_at_zero_and_the_layer_refuses_it(fmu_dir, capfd, caplog):
     """fmpy's simulate_ssp sets every connector to 0 before the first step (it ignores the start values),
     so the layer sees the disc at (0, 0), 50 mm deep in a 5 mm layer: it refuses the step, with the cause
     in the FMI log, instead of answering thousands of newtons."""
@@ -117,7 +117,8 @@ def test_fmpy_simulate_ssp_starts_every_input_at_zero_and_the_layer_refuses_it(f
 
     with pytest.raises(FMICallException, match="fmi2DoStep"):
         simulate_ssp(str(fmu_dir / SSP_FILE), stop_time=10 * FMU_STEP, step_size=FMU_STEP)
-    log = capfd.readouterr().out
+    # fmpy prints the FMI log, or hands it to a logger proxy installed earlier in the process
+    log = capfd.readouterr().out + caplog.text
     assert "layer: do_step failed at t = 0 s" in log and "x = 0 m, y = 0 m indents the layer surface" in log
 
 

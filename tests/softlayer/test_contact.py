@@ -4,17 +4,20 @@ import numpy as np
 import pytest
 
 from softlayer import ContactModes, ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
+from softlayer.contact import node_gains
 
 R = 0.05
-P = ContactParameters(k_normal=1e6, r_normal=2.0, k_tangential=5e5, r_tangential=1.5, mu_static=0.8,
-                      mu_kinetic=0.6)
+AREA = 4.0e-5                                       # tributary contact area of each node [m^2]
+P = ContactParameters(k_normal=1e6 / AREA, r_normal=2.0 / AREA, k_tangential=5e5 / AREA, r_tangential=1.5 / AREA,
+                      mu_static=0.8, mu_kinetic=0.6)
+K_N, R_N, K_T, R_T = (float(g) for g in node_gains(P, AREA))      # per node: 1e6 N/m, 2 N s/m, 5e5 N/m, 1.5 N s/m
 
 
 def _eval(X, V=None, pose=(0.0, R, 0.0), twist=(0, 0, 0), X_prev=None, pose_prev=None, state=None, params=P,
           modes=None):
     X = np.atleast_2d(np.asarray(X, float))
     V = np.zeros_like(X) if V is None else np.atleast_2d(V)
-    nodes = NodeMotion(X, V, X if X_prev is None else X_prev)
+    nodes = NodeMotion(X, V, X if X_prev is None else X_prev, np.full(len(X), AREA))
     disc = DiscMotion(pose, twist, pose if pose_prev is None else pose_prev)
     return evaluate_contact(params, R, nodes, disc, ContactState.empty(len(X)) if state is None else state,
                             modes=modes)
@@ -29,16 +32,16 @@ def test_detection_at_the_edge_of_the_disc():
     assert inside.state.active.all() and not outside.state.active.any()
     assert np.all(outside.force == 0) and np.all(outside.wrench == 0)
     # force on each node is along its outward normal n = (X - c) / |X - c| with magnitude k delta
-    np.testing.assert_allclose(inside.force, P.k_normal * R * 1e-9 * rim, rtol=1e-5)
+    np.testing.assert_allclose(inside.force, K_N * R * 1e-9 * rim, rtol=1e-5)
 
 
 def test_normal_force_is_compression_only_and_damped():
     X = [[0.0, 1e-4]]                               # 0.1 mm penetration straight below the centre
     still = _eval(X)
-    assert still.normal[0] == pytest.approx(P.k_normal * 1e-4)
-    assert still.wrench[1] == pytest.approx(P.k_normal * 1e-4)           # the disc is pushed up
+    assert still.normal[0] == pytest.approx(K_N * 1e-4)
+    assert still.wrench[1] == pytest.approx(K_N * 1e-4)           # the disc is pushed up
     closing = _eval(X, V=[[0.0, 0.01]])                                   # node moving up into the disc
-    assert closing.normal[0] == pytest.approx(P.k_normal * 1e-4 + P.r_normal * 0.01)
+    assert closing.normal[0] == pytest.approx(K_N * 1e-4 + R_N * 0.01)
     opening = _eval(X, V=[[0.0, -1000.0]])                                # fast separation: no adhesion
     assert opening.normal[0] == 0.0 and not opening.state.active[0]
 
@@ -61,20 +64,20 @@ def _slide(slip_per_step, steps, start_state=None):
 
 
 def test_friction_stick_then_slip_then_stick_again():
-    f_n = P.k_normal * 1e-4                          # 100 N
+    f_n = K_N * 1e-4                          # 100 N
     # stick: the spring loads linearly with the relative tangential displacement
     forces, sliding, state = _slide(1e-5, 30)
     k = np.flatnonzero(np.array(sliding))[0]         # first slipping step
     # the first step makes the contact with a relaxed spring; each later step loads it by k_t * slip
-    np.testing.assert_allclose(forces[:k], P.k_tangential * 1e-5 * np.arange(k), atol=1e-9)
-    assert forces[k - 1] <= P.mu_static * f_n < P.k_tangential * 1e-5 * k
+    np.testing.assert_allclose(forces[:k], K_T * 1e-5 * np.arange(k), atol=1e-9)
+    assert forces[k - 1] <= P.mu_static * f_n < K_T * 1e-5 * k
     # slip: kinetic friction along the relative motion; the spring is held at the slip limit
     np.testing.assert_allclose(forces[k:], P.mu_kinetic * f_n)
-    assert state.elongation[0] == pytest.approx(P.mu_kinetic * f_n / P.k_tangential)
+    assert state.elongation[0] == pytest.approx(P.mu_kinetic * f_n / K_T)
     # back to stick when the relative motion reverses: no jump, the spring unloads from the limit
     back, sliding_back, _ = _slide(-1e-6, 3, state)
     assert not any(sliding_back)
-    np.testing.assert_allclose(back, P.mu_kinetic * f_n - P.k_tangential * 1e-6 * np.arange(1, 4))
+    np.testing.assert_allclose(back, P.mu_kinetic * f_n - K_T * 1e-6 * np.arange(1, 4))
 
 
 def test_new_contact_starts_with_a_relaxed_tangential_spring():
@@ -141,5 +144,34 @@ def test_derivatives_match_finite_differences(elongation):
 def test_parameter_errors_name_the_parameter():
     with pytest.raises(ValueError, match="mu_kinetic must be >= 0 and <= 0.8"):
         ContactParameters(mu_kinetic=0.9)
-    with pytest.raises(ValueError, match="k_normal must be > 0 N/m"):
+    with pytest.raises(ValueError, match="k_normal must be > 0 N/m3"):
         ContactParameters(k_normal=0.0)
+    with pytest.raises(ValueError, match="r_tangential must be >= 0 N.s/m3"):
+        ContactParameters(r_tangential=-1.0)
+
+
+def test_gains_are_per_unit_area():
+    """A node carries the per-area law over its tributary area: forces and spring energy scale with it."""
+    areas = np.array([AREA, 0.5 * AREA, 3.0 * AREA])
+    X = np.array([[-1e-3, 1e-4], [0.0, 1e-4], [1e-3, 1e-4]])
+    pose = (0.0, R, 0.0)
+    nodes = NodeMotion(X, np.zeros_like(X), X, areas)
+    res = evaluate_contact(P, R, nodes, DiscMotion(pose, (0, 0, 0), pose), ContactState.empty(3))
+    penetration = R - np.hypot(X[:, 0], X[:, 1] - R)
+    np.testing.assert_allclose(res.normal, P.k_normal * areas * penetration, rtol=1e-12)
+    assert res.spring_energy == pytest.approx(0.5 * P.k_normal * float(areas @ penetration**2), rel=1e-12)
+    gains = node_gains(P, areas)
+    np.testing.assert_allclose(gains.r_tangential, P.r_tangential * areas)
+
+
+def test_default_gains_keep_the_former_per_node_values_at_nx_200():
+    """2e6 N/m and 1 N s/m per node of 1.25 mm x 35.52 mm (the former per-node defaults), to 1e-11."""
+    from softlayer import LayerModel
+    area = LayerModel().top_area
+    interior = node_gains(ContactParameters(), area[1:-1])
+    np.testing.assert_allclose(interior.k_normal, 2e6, rtol=2e-12)
+    np.testing.assert_allclose(interior.k_tangential, 2e6, rtol=2e-12)
+    np.testing.assert_allclose(interior.r_normal, 1.0, rtol=2e-12)
+    np.testing.assert_allclose(interior.r_tangential, 1.0, rtol=2e-12)
+    ends = node_gains(ContactParameters(), area[[0, -1]])
+    np.testing.assert_allclose(ends.k_normal, 1e6, rtol=2e-12)            # half an element at each end

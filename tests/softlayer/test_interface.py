@@ -4,9 +4,10 @@ import pytest
 
 from softlayer import ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
 from softlayer.interface import DiscUnknowns, SurfaceStep, solve_interface
+from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 R = 0.05
-P = ContactParameters(r_normal=3.0, r_tangential=2.0)
+P = ContactParameters(r_normal=3.0 / AREA, r_tangential=2.0 / AREA)          # 3 and 2 N s/m per node
 
 
 def _case(m=7, seed=3):
@@ -32,7 +33,7 @@ def test_disc_jacobians_match_finite_differences():
     X_prev, pose_prev = X0 + u - 1e-7, pose0 - 1e-6
 
     def evaluate(u, z, derivatives=False):
-        nodes = NodeMotion(X0 + u, gain * u + offset, X_prev)
+        nodes = NodeMotion(X0 + u, gain * u + offset, X_prev, np.full(m, AREA))
         return evaluate_contact(P, R, nodes, DiscMotion(disc.pose(z), disc.twist(z), pose_prev), state,
                                 derivatives=derivatives)
 
@@ -70,7 +71,7 @@ def test_solution_satisfies_the_condensed_equations_and_disc_balance():
     disc = DiscUnknowns(pose0=np.zeros(3), twist0=np.zeros(3), P=np.array([[0.0], [1.0], [0.0]]),
                         T=np.zeros((3, 1)), residual=balance, z0=np.array([R - 1e-4]))
     step = SurfaceStep(u_free=np.zeros((m, 2)), X0=X0, X_prev=X0, velocity_gain=0.0, velocity_offset=np.zeros((m, 2)),
-                       state=ContactState.empty(m), pose_prev=np.array([0.0, R, 0.0]))
+                       state=ContactState.empty(m), pose_prev=np.array([0.0, R, 0.0]), area=np.full(m, AREA))
     sol = solve_interface(P, R, compliance, step, disc, tol=1e-15)
     res = sol.contact
     np.testing.assert_allclose(sol.u.ravel(), compliance @ res.force.ravel(), atol=1e-14)

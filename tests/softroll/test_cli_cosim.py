@@ -147,7 +147,7 @@ def test_demo_writes_the_report_folder_and_prints_the_summary(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     case2 = summary["case2"]
     assert case2["engine"] == "cosim" and case2["duration_s"] == 2.0
-    for key, limit in {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_force_rel": 0.05}.items():
+    for key, limit in {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_wrench_rel": 0.01, "contact_wrench_mean_rel": 0.001, "normal_force_rel": 0.07}.items():
         assert case2["vs_reference"][key] <= limit, (key, case2["vs_reference"])
     markdown = (out / "README.md").read_text()
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown)

@@ -17,7 +17,7 @@ def test_table1_json_and_figure(tmp_path, capsys):
     assert "exponent n" in printed and "98.10" in printed
     data = json.loads(target.read_text())
     assert set(data["parameters"]) >= {"radius_m", "width_m", "length_m", "thickness_m", "nx", "ny", "E_Pa", "nu",
-                                       "density_kg_m3", "k_normal_N_per_m"}
+                                       "density_kg_m3", "k_normal_N_per_m3"}
     assert len(data["rows"]) == 11
     for row in data["rows"]:
         assert set(row) >= {"force_N", "paper_mm", "model_mm", "rel_err", "contact_nodes", "contact_width_mm"}

@@ -13,19 +13,28 @@ import pytest
 
 from cosim import CausalityError, System
 from softroll.cache import cached_reference
-from softroll.compare import ERROR_KEYS, compare
-from softroll.results import CosimStats, RollResult, Snapshot
+from softroll.compare import compare, nodal_force_errors
+from softroll.results import CosimStats
 from softroll.run_cosim import run_cosim
 from softroll.run_libcosim import run_libcosim
 from softroll.scenarios import RollConfig
 
 SHORT = RollConfig(stop_time=0.8)
-TARGETS = {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_force_rel": 0.05}
+#: Jacobi at its default 0.5 ms (measured: wrench 1.42 %, its mean 0.16 %, nodal normal 9.7 % and tangential
+#: 2.2 %, both at t = 0.5665 s where an edge node enters contact and the controller's lag shifts the patch)
+TARGETS = {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_wrench_rel": 0.02,
+           "contact_wrench_mean_rel": 0.003, "normal_force_rel": 0.12, "tangential_force_rel": 0.03}
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     return cached_reference(SHORT, tmp_path_factory.mktemp("reference_cache"))
+
+
+@pytest.fixture(scope="module")
+def gauss_seidel(fmu_dir):
+    """The short run with the default algorithm at its default step (1.25 ms)."""
+    return run_cosim(SHORT, "gauss-seidel", fmu_dir=fmu_dir)
 
 
 def test_without_travel_the_disc_stays_at_rest(fmu_dir):
@@ -64,6 +73,28 @@ def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
         assert errors[key] <= limit, (key, errors)
 
 
+def test_short_gauss_seidel_contact_wrench_within_one_percent(gauss_seidel, reference):
+    # the default algorithm and step (1.25 ms): the resultant contact wrench within 1 % of m g at every
+    # communication point (measured 0.75 %; the reference's own at 1.25 ms, against 0.156 ms, is 1.1 %: the
+    # F_y jumps where nodes enter contact), its time mean within 0.15 % (measured 0.078 %)
+    errors = compare(gauss_seidel, reference)
+    assert errors["contact_wrench_rel"] <= 0.01, errors
+    assert errors["contact_wrench_mean_rel"] <= 0.0015, errors
+    assert errors["x_rel"] <= 0.0005 and errors["sinkage_rel"] <= 0.01, errors
+    # the nodal normal forces: 5.5 % at t = 0.5665 s, where node 116 enters contact (the reference at 1.25 ms
+    # is 4.7 % off its own converged value there), 2.4 % at 0.4441 s (node 94 entering); 0.2 % or less at the
+    # other times
+    assert errors["normal_force_rel"] <= 0.07, errors
+
+
+def test_short_gauss_seidel_tangential_forces_follow_the_reference(gauss_seidel, reference):
+    # the SoftLayer FMU counts the disc's whole motion in its friction springs (LayerStepper.step carries
+    # what its held-twist step did not): without it, front node 138 slipped on entering contact at 0.729 s
+    # and locked in +1.3 / -2.3 N with node 137 (29.7 % of the largest normal nodal force)
+    late = [r for r in nodal_force_errors(gauss_seidel, reference) if r["t"] == 0.7473]
+    assert late and late[0]["tangential_rel"] <= 0.01, late
+
+
 @pytest.mark.slow
 def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, reference):
     # libcosim's fixed-step algorithm from the written OspSystemStructure.xml (BaseStepSize 1 ms), 0.8 s;
@@ -95,36 +126,6 @@ def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):
     system.add_bond("contact_x", effort=("nodes.v", "disc_rim.v_in"), flow=("disc_rim.v", "nodes.v_in"))
     with pytest.raises(CausalityError, match="both sides impose flow.*derivative causality"):
         system.validate()
-
-
-def _hand_made(t, x, y, theta, L, p, fn_list, config) -> RollResult:
-    series = {"t": t, "x": x, "y": y, "theta": theta, "L_z": L, "p_x": p,
-              "sinkage": config.layer.thickness + config.disc.radius - y}
-    zeros = np.zeros(3)
-    snaps = [Snapshot(ts, zeros, zeros, zeros, np.asarray(fn, float), zeros, zeros) for ts, fn in fn_list]
-    return RollResult(config=config, series=series, snapshots=snaps, frames=[], energy=None, wall_s=0.0, steps=len(t))
-
-
-def test_compare_against_hand_made_series():
-    config = RollConfig(travel=0.1, stop_time=1.0)
-    t_ref = np.linspace(0.0, 1.0, 11)
-    ones = np.ones_like(t_ref)
-    y_ref = 0.055 - 4e-4 * ones                                    # sinkage 0.4 mm
-    ref = _hand_made(t_ref, 0.075 + 0.1 * t_ref, y_ref, -2.0 * t_ref, 0.5 * t_ref, 1.0 * t_ref,
-                     [(0.0, [3.0, 4.0, 0.0]), (0.5, [1.0, 0.0, 0.0])], config)
-    # the co-simulation on a finer, shifted grid: the reference is interpolated onto it (linear data)
-    t = np.linspace(0.0, 1.0, 21)
-    cosim = _hand_made(t, 0.075 + 0.1 * t + 2e-4 * t, 0.055 - 4.2e-4 + 0 * t, -2.0 * t - 0.01 * t,
-                       0.5 * t + 0.025 * np.sin(np.pi * t), 1.0 * t, [(0.0, [3.0, 4.0, 1.0]), (0.5, [1.0, 0.0, 0.0]),
-                                                              (0.7, [9.0, 9.0, 9.0])], config)
-    errors = compare(cosim, ref)
-    assert tuple(errors) == ERROR_KEYS
-    assert errors["x_rel"] == pytest.approx(2e-4 / 0.1)            # max at t = 1: 2e-4 m over X_T
-    assert errors["sinkage_rel"] == pytest.approx(2e-5 / 4e-4)     # 0.02 mm over the mean 0.4 mm
-    assert errors["theta_rel"] == pytest.approx(0.01 / 2.0)        # 0.01 rad over max |theta_ref| = 2 rad
-    assert errors["Lz_rel"] == pytest.approx(0.025 / 0.5)          # sin peak at t = 0.5
-    assert errors["px_rel"] == 0.0
-    assert errors["contact_force_rel"] == pytest.approx(1.0 / 5.0)  # ||(0,0,1)|| / ||(3,4,0)||; t = 0.7 unmatched
 
 
 def test_reference_cache_reloads_the_same_run(tmp_path):

@@ -1,0 +1,27 @@
+"""benchmarks/bench_scaling.py on small meshes: both parts run and print their tables, and a worker reports the
+figures the scaling table needs."""
+import importlib.util
+import sys
+from pathlib import Path
+
+_path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_scaling.py"
+_spec = importlib.util.spec_from_file_location("bench_scaling", _path)
+bench = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault("bench_scaling", bench)
+_spec.loader.exec_module(bench)
+
+
+def test_worker_reports_time_memory_and_solver_statistics():
+    for engine in ("reference", "stepper"):
+        row = bench.run_worker(engine, 100, 8)
+        assert row["ms_per_step"] > 0 and row["peak_rss_mb"] >= row["base_rss_mb"] > 0
+        assert 3 <= row["contact_nodes"] <= row["candidates_max"]
+        assert 1 <= row["rounds_max"] <= 3 and row["passes_max"] >= 1 and row["column_solves"] > 0
+
+
+def test_main_prints_both_tables(capsys):
+    assert bench.main(["--nx", "50", "100", "--steps", "4", "--stop-time", "0.05", "--blas-threads", "0"]) in (0, 1)
+    out = capsys.readouterr().out
+    assert "(1) scaling" in out and "(2) refinement" in out
+    assert "reference    100" in out and "stepper      100" in out
+    assert "49.05 N defl. [mm]" in out
