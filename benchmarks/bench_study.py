@@ -20,6 +20,12 @@ from softroll.study import Study, run  # noqa: E402
 STUDY = Study("bench", vary={"mass": (2.0, 3.0, 4.0, 5.0), "duration": (0.75, 1.0)}, fixed={"stop_time": 1.5})
 
 
+def _warm_up() -> None:
+    """Import what a case runs (numpy, scipy, the physics), so that the timings compare running, not importing."""
+    import softroll.cache  # noqa: F401
+    import softroll.run_cosim  # noqa: F401
+
+
 def _timed(client, folder: Path) -> tuple[float, list]:
     start = time.perf_counter()
     table = run(STUDY, client, cache=folder / "rows")
@@ -34,16 +40,18 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory(prefix="softroll_bench_study_") as tmp:
         os.environ["SOFTROLL_CACHE"] = str(Path(tmp) / "serial")       # an empty reference cache for each run
+        _warm_up()
         serial, rows = _timed(None, Path(tmp) / "serial")
         print(f"serial, in process: {len(rows)} cases in {serial:.2f} s")
         os.environ["SOFTROLL_CACHE"] = str(Path(tmp) / "cluster")      # set before the workers start
         with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                           dashboard_address=None) as cluster, Client(cluster) as client:
+            client.run(_warm_up)                                          # part of the cluster's start-up
             parallel, distributed = _timed(client, Path(tmp) / "cluster")
         same = [{k: v for k, v in r.items() if k not in ("host", "wall_s")} for r in rows] == \
                [{k: v for k, v in r.items() if k not in ("host", "wall_s")} for r in distributed]
         print(f"LocalCluster, {args.workers} workers x 1 thread: {len(distributed)} cases in {parallel:.2f} s "
-              f"(cluster start-up excluded)")
+              f"(cluster start-up and the workers' imports excluded, as the serial run's)")
         print(f"speed-up {serial / parallel:.2f}x (target >= 1.7x); identical results: {same}")
 
 
