@@ -44,8 +44,8 @@ from .fmu_docs import documentation_html
 from .fmus import FMUS, OSP_FILE, SSP_FILE, FmuSpec, fmu_by_model, start_values, write_system_files
 from .scenarios import FMU_STEP, RollConfig
 
-__all__ = ["BuildError", "MANIFEST", "START_VALUES", "build_all", "default_fmu_dir", "ensure_fmus", "is_stale",
-           "main"]
+__all__ = ["BuildError", "MANIFEST", "START_VALUES", "build_all", "built_hashes", "default_fmu_dir", "ensure_fmus",
+           "is_stale", "main", "source_hashes"]
 
 MANIFEST = "build_manifest.json"
 START_VALUES = "start_values.json"
@@ -176,6 +176,16 @@ def _load_manifest(out_dir: Path) -> dict:
 def _current(specs: list[FmuSpec]) -> tuple[dict[str, dict[str, bytes]], dict[str, str]]:
     files = {s.model: _staged_files(s) for s in specs}
     return files, {s.model: _fmu_hash(s, files[s.model]) for s in specs}
+
+
+def source_hashes() -> dict[str, str]:
+    """Model -> the hash of what this code would build into that FMU (its sources, pythonfmu, the loader)."""
+    return _current(list(FMUS))[1]
+
+
+def built_hashes(out_dir: Path) -> dict[str, str]:
+    """Model -> the hash of the FMU built in ``out_dir`` (its manifest; empty where none was built)."""
+    return dict(_load_manifest(Path(out_dir)).get("fmus", {}))
 
 
 def is_stale(out_dir: Optional[Path] = None) -> bool:

@@ -321,12 +321,11 @@ def measures(result, reference=None) -> dict[str, float]:
 # ---------------------------------------------------------------------------------------------- one case
 def fmu_dir_for(expected: Mapping[str, str] | None) -> Path:
     """The FMUs for a cosim case on this worker: built where stale, and checked against the client's hashes."""
-    from .build import _load_manifest, default_fmu_dir, ensure_fmus
+    from .build import built_hashes, default_fmu_dir, ensure_fmus
 
     folder = ensure_fmus(default_fmu_dir())
     if expected is not None:
-        built = _load_manifest(folder).get("fmus", {})
-        if built != dict(expected):
+        if built_hashes(folder) != dict(expected):
             raise RuntimeError(f"the FMUs on this worker ({folder}) differ from the client's: rebuild, or install "
                                f"the same softroll version on every worker")
     return folder
@@ -470,7 +469,6 @@ def _client_fmu_hashes(cases: Iterable[dict], missing: Sequence[int]) -> dict[st
     cases = list(cases)
     if not any(case_config(cases[i])[1]["engine"] == "cosim" for i in missing):
         return None
-    from .build import _current
-    from .fmus import FMUS
+    from .build import source_hashes
 
-    return _current(list(FMUS))[1]
+    return source_hashes()
