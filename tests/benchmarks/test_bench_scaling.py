@@ -4,6 +4,8 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import pytest
+
 _path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_scaling.py"
 _spec = importlib.util.spec_from_file_location("bench_scaling", _path)
 bench = importlib.util.module_from_spec(_spec)
@@ -19,6 +21,7 @@ def test_worker_reports_time_memory_and_solver_statistics():
         assert 1 <= row["rounds_max"] <= 3 and row["passes_max"] >= 1 and row["column_solves"] > 0
 
 
+@pytest.mark.slow
 def test_main_prints_both_tables(capsys):
     assert bench.main(["--nx", "50", "100", "--steps", "4", "--stop-time", "0.05", "--blas-threads", "0"]) in (0, 1)
     out = capsys.readouterr().out

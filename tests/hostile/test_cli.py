@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow       # each case runs the CLI in a child process
+
 SHORT = ["--stop-time", "0.05", "--no-animation", "--quiet"]
 TIMEOUT_S = 120
 

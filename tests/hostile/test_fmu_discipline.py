@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 from fmpy import extract
 
+pytestmark = pytest.mark.slow       # each case drives an FMU in a child process
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu"))
 from fmu_helpers import DISCARD, ERROR, OK, run_child  # noqa: E402
 

@@ -68,6 +68,7 @@ def test_mesh_convergence(weight):
         assert d2 < d1 < 0.03 * values[2]
 
 
+@pytest.mark.slow
 def test_calibration_recovers_default_width_and_thin_layer_scaling():
     fit = calibrate_width(R)
     assert fit.width == pytest.approx(LayerParameters().width, rel=2e-3)

@@ -29,6 +29,7 @@ def test_build_defaults_to_softroll_fmu_dir_and_rebuilds_nothing_up_to_date(fmu_
     assert json.loads(target.read_text())["files"] == [str(fmu_dir / name) for name in EXPECTED]
 
 
+@pytest.mark.slow
 def test_build_out_folder_and_force(fmu_dir, tmp_path, capsys):
     out = tmp_path / "fmu"
     shutil.copytree(fmu_dir, out)

@@ -22,6 +22,7 @@ SHORT_ARGS = ["--stop-time", "0.2", "--no-animation", "--quiet"]
 pytestmark = pytest.mark.usefixtures("softroll_env")
 
 
+@pytest.mark.slow
 def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_path, capsys):
     ref_json, cosim_json = tmp_path / "reference.json", tmp_path / "cosim.json"
     assert main(["roll", "--engine", "reference", "--out", str(tmp_path), "--json", str(ref_json)] + SHORT_ARGS) == 0

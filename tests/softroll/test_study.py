@@ -53,6 +53,7 @@ def test_study_file_round_trip(tmp_path):
     assert study_cases(Study.load(toml)) == [{"stop_time": 0.2, "duration": 0.5}, {"stop_time": 0.2, "duration": 1.0}]
 
 
+@pytest.mark.slow
 def test_rolling_resistance_is_the_kelvin_voigt_thin_layer_estimate_within_20_percent(softroll_env, tmp_path):
     table = run(Study("speed", vary={"duration": (0.5, 1.0)}, fixed={"stop_time": 1.2}), cache=tmp_path)
     assert not table.failed
