@@ -22,6 +22,7 @@ def _fmu(fmu_dir, model):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_fmpy_validate_finds_no_problem(fmu_dir, model):
     assert validate_fmu(str(_fmu(fmu_dir, model))) == []

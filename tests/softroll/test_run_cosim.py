@@ -54,6 +54,7 @@ def test_without_travel_the_disc_stays_at_rest(fmu_dir):
     np.testing.assert_allclose(later.Fn, start.Fn, rtol=0, atol=1e-9 * np.max(start.Fn))
 
 
+@pytest.mark.slow
 def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
     result = run_cosim(SHORT, "jacobi", fmu_dir=fmu_dir)
     assert result.engine == "cosim" and set(result.series) >= set(reference.series)
@@ -73,6 +74,7 @@ def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
         assert errors[key] <= limit, (key, errors)
 
 
+@pytest.mark.slow
 def test_short_gauss_seidel_contact_wrench_within_one_percent(gauss_seidel, reference):
     # the default algorithm and step (1.25 ms): the resultant contact wrench within 1 % of m g at every
     # communication point (measured 0.75 %; the reference's own at 1.25 ms, against 0.156 ms, is 1.1 %: the
@@ -87,6 +89,7 @@ def test_short_gauss_seidel_contact_wrench_within_one_percent(gauss_seidel, refe
     assert errors["normal_force_rel"] <= 0.07, errors
 
 
+@pytest.mark.slow
 def test_short_gauss_seidel_tangential_forces_follow_the_reference(gauss_seidel, reference):
     # the SoftLayer FMU counts the disc's whole motion in its friction springs (LayerStepper.step carries
     # what its held-twist step did not): without it, front node 138 slipped on entering contact at 0.729 s

@@ -80,6 +80,7 @@ def test_a_stopped_study_reruns_only_the_missing_cases(softroll_env, tmp_path):
     assert run(study, cache=tmp_path).ran == 0
 
 
+@pytest.mark.slow
 def test_a_failing_case_is_recorded_and_the_others_complete(softroll_env, tmp_path):
     study = Study("fail", cases=({"engine": "cosim", "algorithm": "jacobi", "cosim_step": 4e-3, "stop_time": 0.3},
                                  {"engine": "cosim", "stop_time": 0.2}, {"stop_time": 0.2}))
