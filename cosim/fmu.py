@@ -3,8 +3,11 @@
 Every FMI call of the master goes through :class:`FmuInstance`. Each call is logged at debug level on the
 ``cosim.fmu`` logger, an error status raises :class:`FmuCallError` naming the instance, the call and the
 simulation time, and the FMU's own log messages are forwarded to Python logging (logger
-``cosim.fmu.<instance>``). Real values are exchanged through precomputed value-reference arrays
-(:class:`RealRefs`), so a get or set costs one ctypes call and no Python-level conversion.
+``cosim.fmu.<instance>``). Values are exchanged through precomputed value-reference arrays and buffers
+(:class:`ValueRefs`), so a get or set costs one ctypes call and no Python-level conversion. Outputs are read
+once until a call that could change them (FMI 2.0: a set, a step, a restored state, a reset or an
+initialisation call), and what the master records every step comes with the coupled outputs in one call
+(:meth:`FmuInstance.read_along`).
 """
 from __future__ import annotations
 
@@ -14,7 +17,6 @@ import shutil
 import tempfile
 import weakref
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -27,13 +29,15 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Boolean,
     fmi2FMUstate,
+    fmi2Integer,
     fmi2Real,
     fmi2ValueReference,
 )
 from fmpy.model_description import ModelDescription, ModelVariable
 
-__all__ = ["FmuCallError", "FmuInstance", "RealRefs", "variable_unit"]
+__all__ = ["FmuCallError", "FmuInstance", "ValueRefs", "variable_unit"]
 
 _log = logging.getLogger("cosim.fmu")
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -92,25 +96,42 @@ class FmuCallError(RuntimeError):
         self.instance, self.call, self.time, self.status = instance, call, time, status
 
 
-@dataclass(frozen=True, eq=False)
-class RealRefs:
-    """Precomputed value references of some Real variables of one instance, with a reusable value buffer.
+#: FMI type -> (its ctypes type, the fmi2Get function that reads it)
+_TYPES = {"Real": (fmi2Real, "fmi2GetReal"), "Integer": (fmi2Integer, "fmi2GetInteger"),
+          "Enumeration": (fmi2Integer, "fmi2GetInteger"), "Boolean": (fmi2Boolean, "fmi2GetBoolean")}
+
+
+class ValueRefs:
+    """Precomputed value references of some variables of one type of one instance, with a reusable buffer
+    (made by :meth:`FmuInstance.refs`).
 
     Attributes
     ----------
     names : tuple[str, ...] — variable names, in buffer order
+    type : str — their FMI type: ``"Real"``, or ``"Integer"`` / ``"Enumeration"`` / ``"Boolean"`` (read only)
     vr : ctypes array — value references
+    size : int — number of variables
     buffer : ctypes array — value buffer the FMU writes to / reads from
-    values : numpy.ndarray — float64 view of ``buffer`` (overwritten by the next get)
+    values : numpy.ndarray — view of ``buffer`` (float64, or int32 for the other types; overwritten by the
+        next get)
+    epoch : int — the instance's epoch when ``values`` were read (-1: never)
     """
 
-    names: tuple[str, ...]
-    vr: Any
-    buffer: Any
-    values: np.ndarray
+    __slots__ = ("names", "type", "vr", "size", "buffer", "values", "epoch")
+
+    def __init__(self, names: tuple[str, ...], type: str, vr: Any, buffer: Any, values: np.ndarray):
+        self.names, self.type, self.vr, self.size = names, type, vr, len(names)
+        self.buffer, self.values, self.epoch = buffer, values, -1
 
     def __len__(self) -> int:
-        return len(self.names)
+        return self.size
+
+
+def _value_refs(names: tuple[str, ...], type: str, vrs: Sequence[int]) -> ValueRefs:
+    n = len(names)
+    buffer = (_TYPES[type][0] * n)()
+    values = np.ctypeslib.as_array(buffer) if n else np.zeros(0)
+    return ValueRefs(names, type, (fmi2ValueReference * n)(*vrs), buffer, values)
 
 
 def variable_unit(variable: ModelVariable) -> str | None:
@@ -147,6 +168,11 @@ class FmuInstance:
         self.variables: dict[str, ModelVariable] = {v.name: v for v in md.modelVariables}
         self.units: dict[str, str | None] = {n: variable_unit(v) for n, v in self.variables.items()}
         self._messages: deque[str] = deque(maxlen=8)  # latest warning/error messages from the FMU
+        # the outputs change only through the calls that bump the epoch (a set, a step, a restored state, ...):
+        # refs read in the current epoch are not read again, and the ``read_along`` refs come with the next read
+        self._epoch = 0
+        self._along: list[ValueRefs] = []
+        self._combined: dict[ValueRefs, tuple[ValueRefs, list[tuple[ValueRefs, slice]]] | None] = {}
         self._fmu_log = logging.getLogger(f"cosim.fmu.{name}")
         self._debug = _log.isEnabledFor(logging.DEBUG)
         self._unzip = tempfile.mkdtemp(prefix=f"cosim_{name}_")
@@ -176,10 +202,9 @@ class FmuInstance:
             raise FmuCallError(name, "load", 0.0, None, f"{self.path}: {exc}") from exc
         self._component = self._slave.component
         # hot path: the raw ctypes functions (status checked here), skipping fmpy's per-call wrapper
-        functions = self._slave._functions
-        self._get_real = functions["fmi2GetReal"]
-        self._set_real = functions["fmi2SetReal"]
-        self._do_step = functions["fmi2DoStep"]
+        self._functions = self._slave._functions
+        self._set_real = self._functions["fmi2SetReal"]
+        self._do_step = self._functions["fmi2DoStep"]
 
     # -- logging and errors -------------------------------------------------------------------------------
     def _enable_logging(self) -> None:
@@ -218,41 +243,89 @@ class FmuInstance:
         except KeyError:
             raise KeyError(f"FMU instance '{self.name}' has no variable '{name}'") from None
 
-    def real_refs(self, names: Sequence[str]) -> RealRefs:
-        """Precompute value references and a buffer for the Real variables ``names``."""
+    def refs(self, names: Sequence[str], type: str = "Real") -> ValueRefs:
+        """Precompute value references and a buffer for the variables ``names``, all of FMI type ``type``
+        (a key of ``_TYPES``); TypeError naming a variable of another type."""
         for n in names:
-            if self.variable(n).type != "Real":
-                raise TypeError(f"variable '{self.name}.{n}' is {self.variables[n].type}, not Real")
-        n = len(names)
-        buffer = (fmi2Real * n)()
-        values = np.ctypeslib.as_array(buffer) if n else np.zeros(0)
-        vr = (fmi2ValueReference * n)(*(self.variables[k].valueReference for k in names))
-        return RealRefs(tuple(names), vr, buffer, values)
+            if self.variable(n).type != type:
+                raise TypeError(f"variable '{self.name}.{n}' is {self.variables[n].type}, not {type}")
+        return _value_refs(tuple(names), type, [self.variables[k].valueReference for k in names])
 
-    def get_real(self, refs: RealRefs) -> np.ndarray:
-        """Read the variables of ``refs``; returns ``refs.values`` (a view, overwritten by the next get)."""
-        n = len(refs.names)
-        if n:
-            if self._debug:
-                _log.debug("%s.fmi2GetReal(%s) at t = %.9g s", self.name, refs.names, self.time)
-            status = self._get_real(self._component, refs.vr, n, refs.buffer)
-            if status > 1:
-                raise self._error("fmi2GetReal", status)
+    def real_refs(self, names: Sequence[str]) -> ValueRefs:
+        """``refs(names)`` for Real variables (what :meth:`set_real` takes)."""
+        return self.refs(names, "Real")
+
+    def read_along(self, refs: ValueRefs) -> None:
+        """Read the Real ``refs`` in the same fmi2GetReal as the next :meth:`get` of other Real refs (what the
+        master records every step, along with the coupled outputs), where no call in between could change them."""
+        self._along.append(refs)
+        self._combined.clear()
+
+    def get(self, refs: ValueRefs) -> np.ndarray:
+        """The variables of ``refs``; returns ``refs.values`` (a view, overwritten by the next get). Read
+        unless they were since the last call that could change them (FMI 2.0: a set, a step, a restored
+        state, a reset or an initialisation call)."""
+        if refs.epoch != self._epoch:
+            combined = self._with_along(refs) if self._along else None
+            if combined is None or not self._read_combined(refs, *combined):
+                self._read(refs)
+            refs.epoch = self._epoch
         return refs.values
 
-    def set_real(self, refs: RealRefs, values: np.ndarray | Sequence[float]) -> None:
+    def _read(self, refs: ValueRefs) -> np.ndarray:
+        if refs.size:
+            call = _TYPES[refs.type][1]
+            if self._debug:
+                _log.debug("%s.%s(%s) at t = %.9g s", self.name, call, refs.names, self.time)
+            status = self._functions[call](self._component, refs.vr, refs.size, refs.buffer)
+            if status > 1:
+                raise self._error(call, status)
+        return refs.values
+
+    def _with_along(self, refs: ValueRefs) -> tuple[ValueRefs, list[tuple[ValueRefs, slice]]] | None:
+        """(refs and the ``read_along`` refs in one, where each of those lies in it), None if ``refs`` is not
+        Real or is one of them; made once per refs."""
+        if refs in self._combined:
+            return self._combined[refs]
+        combined = None
+        if refs.type == "Real" and not any(refs is a for a in self._along):
+            parts, offset = [], refs.size
+            for a in self._along:
+                parts.append((a, slice(offset, offset + a.size)))
+                offset += a.size
+            names = refs.names + sum((a.names for a in self._along), ())
+            vrs = list(refs.vr) + [vr for a in self._along for vr in a.vr]
+            combined = _value_refs(names, "Real", vrs), parts
+        self._combined[refs] = combined
+        return combined
+
+    def _read_combined(self, refs: ValueRefs, combined: ValueRefs, parts: list[tuple[ValueRefs, slice]]) -> bool:
+        """Read ``refs`` and the ``read_along`` refs in one call; False where that fails (then ``refs`` is
+        read alone, so that a failure is the failure of the variables asked for)."""
+        try:
+            values = self._read(combined)
+        except FmuCallError:
+            return False
+        refs.values[:] = values[: refs.size]
+        for along, part in parts:
+            along.values[:] = values[part]
+            along.epoch = self._epoch
+        return True
+
+    def set_real(self, refs: ValueRefs, values: np.ndarray | Sequence[float]) -> None:
         """Write ``values`` (one per variable of ``refs``, in order) to the FMU."""
-        n = len(refs.names)
-        if n:
+        self._epoch += 1
+        if refs.size:
             refs.values[:] = values
             if self._debug:
                 _log.debug("%s.fmi2SetReal(%s, %s) at t = %.9g s", self.name, refs.names, refs.values, self.time)
-            status = self._set_real(self._component, refs.vr, n, refs.buffer)
+            status = self._set_real(self._component, refs.vr, refs.size, refs.buffer)
             if status > 1:
                 raise self._error("fmi2SetReal", status)
 
     def set_values(self, values: dict[str, Any]) -> None:
         """Set variables of any type by name (parameters, start values); slow path, not for stepping."""
+        self._epoch += 1
         groups: dict[str, tuple[list[int], list[Any]]] = {}
         for name, value in values.items():
             v = self.variable(name)
@@ -281,17 +354,21 @@ class FmuInstance:
                          tolerance: float | None = None) -> None:
         """fmi2SetupExperiment with start time [s], optional stop time [s] and relative tolerance [-]."""
         self.time = start_time
+        self._epoch += 1
         self._call("fmi2SetupExperiment", self._slave.setupExperiment, tolerance, start_time, stop_time)
 
     def enter_initialization_mode(self) -> None:
+        self._epoch += 1
         self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
 
     def exit_initialization_mode(self) -> None:
+        self._epoch += 1
         self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
 
     def do_step(self, time: float, step_size: float) -> None:
         """fmi2DoStep from communication point ``time`` [s] over ``step_size`` [s]."""
         self.time = time
+        self._epoch += 1
         if self._debug:
             _log.debug("%s.fmi2DoStep(%.17g, %.17g)", self.name, time, step_size)
         status = self._do_step(self._component, time, step_size, 1)
@@ -314,6 +391,7 @@ class FmuInstance:
         """Restore a snapshot taken with :meth:`get_state`; ``time`` [s] is the snapshot's time."""
         if time is not None:
             self.time = time
+        self._epoch += 1
         self._call("fmi2SetFMUstate", self._slave.fmi2SetFMUstate, self._component, state)
 
     def free_state(self, state: fmi2FMUstate) -> None:
@@ -322,9 +400,11 @@ class FmuInstance:
     def reset(self) -> None:
         """fmi2Reset: back to the instantiated state (parameters must be set again)."""
         self.time = 0.0
+        self._epoch += 1
         self._call("fmi2Reset", self._slave.reset)
 
     def terminate(self) -> None:
+        self._epoch += 1
         self._call("fmi2Terminate", self._slave.terminate)
 
     def close(self) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Optional, Union
+from typing import Callable, Iterator, Mapping, Optional, Union
 
 import numpy as np
 
@@ -216,36 +216,35 @@ def algorithm_config(name: str, **parameters) -> AlgorithmConfig:
 
 
 class _Recorder:
-    """Reads the observed variables of each instance (Reals by one fast call per instance, Integers and
-    Booleans through the slow path) and appends one row per :meth:`record`."""
+    """Reads the observed variables (one call per instance and FMI type, into precomputed buffers) and
+    appends one row per :meth:`record`; Integers and Booleans are recorded as floats. With ``along``, the
+    Reals are read along with the coupled outputs (``FmuInstance.read_along``): for what is read every step."""
 
-    def __init__(self, system: System, instances: dict[str, FmuInstance], observe: tuple[str, ...]):
+    def __init__(self, system: System, instances: dict[str, FmuInstance], observe: tuple[str, ...],
+                 along: bool = False):
         self.names = list(dict.fromkeys(observe))
-        reals: dict[str, list[int]] = {}
-        self.others: list[tuple[FmuInstance, str, int]] = []
+        columns: dict[tuple[str, str], list[int]] = {}
         for k, name in enumerate(self.names):
             ref = VariableRef.parse(name)
             if ref.instance not in instances:
                 raise SystemDefinitionError(f"observed variable {name}: unknown component '{ref.instance}'")
             kind = system.variable(ref).type
-            if kind == "Real":
-                reals.setdefault(ref.instance, []).append(k)
-            elif kind in ("Integer", "Boolean", "Enumeration"):
-                self.others.append((instances[ref.instance], ref.variable, k))
-            else:
+            if kind not in ("Real", "Integer", "Boolean", "Enumeration"):
                 raise SystemDefinitionError(f"observed variable {name} is a {kind}; Real, Integer and Boolean "
                                             f"variables can be recorded")
-        self.groups = [(instances[inst], instances[inst].real_refs([VariableRef.parse(self.names[k]).variable
-                                                                    for k in cols]), cols)
-                       for inst, cols in reals.items()]
+            columns.setdefault((ref.instance, kind), []).append(k)
+        self.groups = [(instances[inst], instances[inst].refs([VariableRef.parse(self.names[k]).variable
+                                                                for k in cols], kind), _index(cols))
+                       for (inst, kind), cols in columns.items()]
+        for inst, refs, _ in self.groups if along else ():
+            if refs.type == "Real":
+                inst.read_along(refs)
         self.rows: list[np.ndarray] = []
 
     def read(self) -> np.ndarray:
         row = np.empty(len(self.names))
         for inst, refs, cols in self.groups:
-            row[cols] = inst.get_real(refs)
-        for inst, variable, k in self.others:
-            row[k] = float(inst.get_values([variable])[variable])
+            row[cols] = inst.get(refs)
         return row
 
     def record(self) -> None:
@@ -254,6 +253,13 @@ class _Recorder:
     def columns(self) -> dict[str, np.ndarray]:
         data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.names))
         return {name: data[:, k] for k, name in enumerate(self.names)}
+
+
+def _index(columns: list[int]) -> Union[slice, np.ndarray]:
+    """``columns`` as a slice where they are consecutive (quicker to assign to), else an index array."""
+    if columns == list(range(columns[0], columns[-1] + 1)):
+        return slice(columns[0], columns[-1] + 1)
+    return np.array(columns, dtype=np.intp)
 
 
 def _all_real_outputs(system: System) -> tuple[str, ...]:
@@ -304,7 +310,7 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
                 instances[name].set_values(dict(component.parameters))
         coupling = Coupling(system, instances)
         observe = experiment.observe if experiment.observe is not None else _all_real_outputs(system)
-        recorder = _Recorder(system, instances, observe)
+        recorder = _Recorder(system, instances, observe, along=True)
         snapper = _Recorder(system, instances, experiment.snapshot_observe)
         log = StepLog(coupling)
         algo = entry[1](algorithm, coupling, log)
@@ -327,12 +333,13 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
             if experiment.monitor is not None:
                 row = recorder.rows[-1] if stored else recorder.read()
                 cause = experiment.monitor(now / NS_PER_S, dict(zip(recorder.names, row.tolist())),
-                                           _bond_reports(coupling, log))
+                                           _BondAccounts(coupling, log))
             if cause is None and h > 0 and experiment.max_created_energy is not None:
                 created = log.created
                 allowed = experiment.created_energy_floor + experiment.max_created_energy * log.throughput
-                over = np.flatnonzero(~(created <= allowed))        # NaN counts as over
-                if over.size:
+                within = created <= allowed                         # NaN counts as over
+                if not within.all():
+                    over = np.flatnonzero(~within)
                     k = int(over[np.argmax((created - allowed)[over])]) if np.all(np.isfinite(created[over])) \
                         else int(over[0])
                     bond = coupling.bond_names[k]
@@ -371,9 +378,34 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
 
 
 def _bond_reports(coupling: Coupling, log: StepLog) -> dict[str, BondReport]:
-    return {name: BondReport(name, float(0.5 * (e + f)), float(e), float(f), float(r), float(p))
-            for name, e, f, r, p in zip(coupling.bond_names, log.energy_effort, log.energy_flow, log.residual,
-                                        log.throughput)}
+    return dict(_BondAccounts(coupling, log).items())
+
+
+class _BondAccounts(Mapping):
+    """The bonds' accounts so far as a mapping name -> BondReport, each made when it is looked up (the
+    monitor runs every step and mostly looks up one bond, or none)."""
+
+    def __init__(self, coupling: Coupling, log: StepLog):
+        self._names = coupling.bond_names
+        self._columns = (log.energy_effort.tolist(), log.energy_flow.tolist(), log.residual.tolist(),
+                         log.throughput.tolist())
+
+    def __getitem__(self, name: str) -> BondReport:
+        try:
+            k = self._names.index(name)
+        except ValueError:
+            raise KeyError(name) from None
+        e, f, r, p = (column[k] for column in self._columns)
+        return BondReport(name, 0.5 * (e + f), e, f, r, p)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 def _result(algorithm: AlgorithmConfig, recorded: list[int], recorder: _Recorder, coupling: Coupling, log: StepLog,

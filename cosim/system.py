@@ -33,6 +33,20 @@ __all__ = [
 _log = logging.getLogger("cosim.system")
 ParameterValue = Union[float, int, bool, str]
 
+#: FMU file -> ((inode, size, mtime [ns]) when it was read, its model description): each FMU of a process that
+#: runs many co-simulations is parsed (17 ms for the SoftLayer's 620 variables) once, until the file changes
+_PARSED: dict[Path, tuple[tuple[int, int, int], ModelDescription]] = {}
+
+
+def _read_model_description(path: Path) -> ModelDescription:
+    """fmpy's model description of the FMU file ``path``, parsed again only if the file changed."""
+    key, stat = path.resolve(), path.stat()
+    version = (stat.st_ino, stat.st_size, stat.st_mtime_ns)
+    cached = _PARSED.get(key)
+    if cached is None or cached[0] != version:
+        cached = _PARSED[key] = version, fmpy.read_model_description(str(path))
+    return cached[1]
+
 
 class SystemDefinitionError(ValueError):
     """The system is ill-defined: unknown component or variable, bad parameter, bad file."""
@@ -199,6 +213,7 @@ class System:
         self.bonds: dict[str, PowerBond] = {}
         self.experiment: DefaultExperiment | None = None
         self._descriptions: dict[Path, ModelDescription] = {}
+        self._variables: dict[Path, dict[str, ModelVariable]] = {}     # per FMU file: its variables by name
 
     # -- building -----------------------------------------------------------------------------------------
     def add_component(self, name: str, fmu: str | Path,
@@ -259,7 +274,7 @@ class System:
             if not path.is_file():
                 raise SystemDefinitionError(f"component '{instance}': FMU file {path} does not exist")
             try:
-                self._descriptions[path] = fmpy.read_model_description(str(path))
+                self._descriptions[path] = _read_model_description(path)
             except Exception as exc:
                 raise SystemDefinitionError(f"component '{instance}': cannot read {path}: {exc}") from exc
         return self._descriptions[path]
@@ -268,10 +283,13 @@ class System:
         """Model variable of ``"instance.variable"``; SystemDefinitionError if unknown."""
         ref = VariableRef.parse(ref)
         md = self.model_description(ref.instance)
-        for v in md.modelVariables:
-            if v.name == ref.variable:
-                return v
-        raise SystemDefinitionError(f"component '{ref.instance}' ({md.modelName}) has no variable '{ref.variable}'")
+        path = self.components[ref.instance].fmu
+        if path not in self._variables:
+            self._variables[path] = {v.name: v for v in reversed(md.modelVariables)}   # the first of a name wins
+        found = self._variables[path].get(ref.variable)
+        if found is None:
+            raise SystemDefinitionError(f"component '{ref.instance}' ({md.modelName}) has no variable '{ref.variable}'")
+        return found
 
     def _component(self, instance: str) -> Component:
         try:

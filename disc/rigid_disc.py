@@ -25,7 +25,7 @@ def _vector3(name: str, value: object, unit: str) -> np.ndarray:
         array = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be 3 finite numbers {unit}, got {value!r}") from None
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
+    if array.shape != (3,) or not all(map(math.isfinite, array.tolist())):
         raise ValueError(f"{name} must be 3 finite numbers {unit}, got {value!r}")
     return array
 
@@ -59,6 +59,13 @@ class DiscState:
     def __post_init__(self) -> None:
         self.pose = _vector3("pose", self.pose, "(x [m], y [m], theta [rad])")
         self.twist = _vector3("twist", self.twist, "(v_x [m/s], v_y [m/s], omega [rad/s])")
+
+    @classmethod
+    def _checked(cls, pose: np.ndarray, twist: np.ndarray) -> "DiscState":
+        """A state from a pose and twist already known to be finite float arrays of shape (3,)."""
+        state = cls.__new__(cls)
+        state.pose, state.twist = pose, twist
+        return state
 
 
 def rim_velocity(twist: object, r_cp: object) -> np.ndarray:
@@ -161,4 +168,6 @@ def step(
         raise ValueError(f"pose must be finite after the step, but a step of dt = {dt!r} s overflows it "
                          f"(dt^2 is beyond the float range): dt is out of range") from None
     twist = state.twist + accel * dt
-    return DiscState(pose=pose, twist=twist)        # a pose or twist that overflowed: ValueError naming it
+    if not all(map(math.isfinite, pose.tolist() + twist.tolist())):
+        return DiscState(pose=pose, twist=twist)    # raises the ValueError that names the pose or twist
+    return DiscState._checked(pose, twist)

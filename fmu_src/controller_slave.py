@@ -3,8 +3,9 @@
 Inputs the measured flow and displacement of the actuator bond, ``actuator.x`` [m] and ``actuator.v``
 [m/s]; outputs the effort ``actuator.F`` [N] = F_c = kp (x_d - x) + kd (v_d - v) and the set points
 ``x_d``, ``v_d`` and the error ``x_d - x``. The law has no state: the outputs are evaluated at the
-instance's current time from the current inputs whenever they are read (direct feedthrough, declared in
-the model structure), so a master that sets the inputs at a communication point reads the matching force.
+instance's current time from the current inputs when they are read, once after each step or set of an
+input (direct feedthrough, declared in the model structure), so a master that sets the inputs at a
+communication point reads the matching force.
 Parameters: ``trajectory.{start, travel, duration, t_start}`` and the gains ``kp``, ``kd``.
 """
 from __future__ import annotations

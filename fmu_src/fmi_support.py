@@ -32,19 +32,23 @@ any callback raises (``Refused`` or any other exception)    fmi2Error; the loade
   ``max(1e-12 s, 1e-9 h, 4 ulp(t))``), whose step is not finite and > 0 or passes the stop time, or that the
   model refuses (``check_step``: the SoftLayer's limit of internal steps). FMI 2.0 lets a master abandon an
   instance after fmi2Error; these refusals leave it as it was, usable once the caller corrects the call.
-* A step the model fails (an exception in the physics, or a non-finite output) returns False: fmi2Discard.
-  The instance is put back at the step's start (model and outputs) and enters ``step failed``, where FMI 2.0
-  allows fmi2Terminate, the getters, fmi2SetFMUstate and fmi2Reset, but no fmi2DoStep.
+* A step the model fails (an exception in the physics, or a non-finite output it writes) returns False:
+  fmi2Discard. The instance is put back at the step's start (model and outputs) and enters ``step failed``,
+  where FMI 2.0 allows fmi2Terminate, the getters, fmi2SetFMUstate and fmi2Reset, but no fmi2DoStep.
 * A failure of ``fmi2ExitInitializationMode`` (an invalid parameter, a non-finite output) is fmi2Error and
   leaves the instance in ``error``: only the getters, the FMU state functions and fmi2Reset remain.
 * The getters are allowed in every state (FMI 2.0 leaves them undefined before initialisation; reading
-  changes nothing, and pythonfmu reads the start values that way). An output computed on read that is not
-  finite is an error of that read, never a value returned with fmi2OK.
+  changes nothing, and pythonfmu reads the start values that way). Lazy outputs (``add_outputs(refresh=)``:
+  direct feedthrough, or arrays too large to copy every step) are computed when read, at most once between
+  two calls that can change them (fmi2SetupExperiment, fmi2ExitInitializationMode, fmi2DoStep, fmi2SetFMUstate,
+  a set of a parameter or of an input they depend on); one that is not finite is an error of that read,
+  never a value returned with fmi2OK. The other outputs are checked after every step.
 * ``fmi2Reset`` re-creates the slave object (its ``__init__``): every value returns to its default.
 
 FMU state (``fmi2GetFMUstate`` keeps the ``FmuState`` object that ``_get_fmu_state`` returns): the
-variables, the time, the state machine and the model's own state (``get_model_state``: named numeric arrays),
-all copied, so one saved state can be restored any number of times. Serialised (``_fmu_state_to_bytes``),
+variables (the lazy outputs computed first, as a read gives them; once restored, computed again from the
+restored model), the time, the state machine and the model's own state (``get_model_state``: named numeric
+arrays), all copied, so one saved state can be restored any number of times. Serialised (``_fmu_state_to_bytes``),
 it is softroll's own format, read without pickle and without constructing any object named in it::
 
     fixed header  "<8sHHIQ": magic b"\\x89SRSTATE", format version (1), 0, CRC-32 of the rest, JSON length
@@ -123,6 +127,7 @@ INSTANTIATED, INITIALIZATION, STEP_COMPLETE = "instantiated", "initialization mo
 STEP_FAILED, TERMINATED, ERROR = "step failed", "terminated", "error"
 PHASES = (INSTANTIATED, INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR)
 INITIALIZED = (STEP_COMPLETE, STEP_FAILED, TERMINATED)      # the model exists (built at exit-initialisation)
+_INPUT_PHASES = (INSTANTIATED, INITIALIZATION, STEP_COMPLETE)  # where inputs may be set
 
 #: Serialised FMU state: magic bytes, format version, header layout and the array types it may hold.
 STATE_MAGIC = b"\x89SRSTATE"
@@ -130,6 +135,7 @@ STATE_VERSION = 1
 _FIXED = struct.Struct("<8sHHIQ")       # magic, version, reserved (0), CRC-32 of the rest, JSON length
 _DTYPES = {"<f8": np.dtype("<f8"), "<i8": np.dtype("<i8"), "|b1": np.dtype("|b1")}
 _MAX_DIMS = 4
+_SMALL = 32                             # port arrays up to this length are checked for finiteness in Python
 
 
 def load_start_values(resources: Optional[str]) -> tuple[DefaultExperiment, dict[str, Any]]:
@@ -254,18 +260,34 @@ class ParameterGroup:
 
 
 class _Ports:
-    """A numpy array whose elements are bound to FMI variables (inputs or outputs); ``refresh`` (a weak
-    reference to a bound method, or None) recomputes it before a read."""
+    """A numpy array whose elements are bound to FMI variables (inputs or outputs).
+
+    Outputs with a ``refresh`` (a weak reference to a bound method, or None) are lazy: ``refresh`` recomputes
+    the array when a variable of it is read while ``stale``; ``feedthrough``: an output depends on an input
+    (``Var.depends`` not empty, or unknown), so a set of an input makes the array stale.
+    """
 
     def __init__(self, specs: Sequence[Var], values: np.ndarray, refresh: Optional[Callable[[], None]]):
         self.specs = tuple(specs)
         self.values = values
         self.refresh = None if refresh is None else (
             weakref.WeakMethod(refresh) if hasattr(refresh, "__self__") else lambda: refresh)
+        self.feedthrough = any(spec.depends is None or spec.depends for spec in self.specs)
+        self.stale = refresh is not None
+        self._checked = values.dtype.kind == "f"           # an integer is always finite
+        self._small = len(values) <= _SMALL
+
+    def finite(self) -> bool:
+        """Whether every element is finite (a few: checked in Python, quicker than numpy's ufunc call)."""
+        if not self._checked:
+            return True
+        if self._small:
+            return all(map(math.isfinite, self.values.tolist()))
+        return bool(np.isfinite(self.values).all())
 
     def non_finite(self) -> list[str]:
         """``name = value`` of each element that is not finite."""
-        if np.isfinite(self.values).all():
+        if self.finite():
             return []
         return [f"{self.specs[i].name} = {float(self.values[i])!r}" for i in np.flatnonzero(~np.isfinite(self.values))]
 
@@ -320,7 +342,12 @@ class SoftrollSlave(Fmi2Slave):
         self._inputs: list[_Ports] = []
         self._outputs: list[_Ports] = []
         self._depends: dict[str, Optional[tuple[str, ...]]] = {}
-        self._roles: dict[int, tuple[str, Any, Any]] = {}   # vr -> (parameter | input | output, owner, key)
+        # FMI type -> value reference -> (parameter | input | output, the values holding it (a group's dict or a
+        # port array), key in them, its lazy _Ports or None, FMI name): what get_* and set_* look up
+        self._access: dict[type, dict[int, tuple[str, Any, Any, Optional[_Ports], str]]] = {
+            Real: {}, Integer: {}, Boolean: {}}
+        self._eager: list[_Ports] = []                      # the outputs initialize / advance write
+        self._lazy: list[_Ports] = []                       # the outputs computed on read
         self._phase = INSTANTIATED
         self._cause: Optional[str] = None                   # why the instance is in step failed / error
         self._time = 0.0
@@ -360,7 +387,7 @@ class SoftrollSlave(Fmi2Slave):
             self._register(kind(
                 group.fmi_name(field.name), causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                 description=_describe(text, unit), getter=_unused, setter=_unused, **extra),
-                ("parameter", group, field.name))
+                "parameter", group.values, field.name)
         self._groups.append(group)
         return group
 
@@ -375,7 +402,7 @@ class SoftrollSlave(Fmi2Slave):
             self._register(UnitReal(
                 spec.name, spec.unit, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                 description=_describe(spec.text, spec.unit), start=float(ports.values[i]), getter=_unused,
-                setter=_unused), ("input", ports, i))
+                setter=_unused), "input", ports.values, i)
         self._inputs.append(ports)
         return ports.values
 
@@ -383,8 +410,11 @@ class SoftrollSlave(Fmi2Slave):
                     refresh: Optional[Callable[[], None]] = None) -> np.ndarray:
         """Outputs (initial=calculated, see ``to_xml``); Real continuous, or Integer discrete if ``integer``.
 
-        ``refresh`` (optional, a method of the slave) recomputes the array from the current inputs before
-        every read: direct feedthrough. A read fails with the cause if it raises or gives a non-finite value.
+        ``refresh`` (optional, a method of the slave) makes them lazy: it recomputes the array, from the model
+        and the current inputs, when a host reads one of them for the first time since something changed
+        them (see the module docstring). For direct feedthrough, or an array too large to copy every step;
+        a read fails with the cause if ``refresh`` raises or gives a non-finite value. Without ``refresh``,
+        ``initialize`` and ``advance`` write the array and it is checked after them.
         """
         ports = _Ports(specs, np.zeros(len(specs), dtype=np.int64 if integer else float), refresh)
         for i, spec in enumerate(specs):
@@ -392,14 +422,16 @@ class SoftrollSlave(Fmi2Slave):
                           description=_describe(spec.text, spec.unit), getter=_unused, setter=_unused)
             var = (Integer(spec.name, variability=Fmi2Variability.discrete, **common) if integer else
                    UnitReal(spec.name, spec.unit, variability=Fmi2Variability.continuous, **common))
-            self._register(var, ("output", ports, i))
+            self._register(var, "output", ports.values, i, ports if refresh is not None else None)
             self._depends[spec.name] = spec.depends
         self._outputs.append(ports)
+        (self._eager if refresh is None else self._lazy).append(ports)
         return ports.values
 
-    def _register(self, var: Any, role: tuple[str, Any, Any]) -> None:
+    def _register(self, var: Any, role: str, values: Any, key: Any, lazy: Optional[_Ports] = None) -> None:
         self.register_variable(var)
-        self._roles[var.value_reference] = role
+        kind = next(k for k in (Real, Integer, Boolean) if isinstance(var, k))
+        self._access[kind][var.value_reference] = (role, values, key, lazy, var.name)
 
     def check_bundled(self, package: Any) -> None:
         """Warn if the component ``package`` (a module object) was imported from outside this FMU and its
@@ -506,6 +538,7 @@ class SoftrollSlave(Fmi2Slave):
         self._start = self._time = float(start_time)
         self._stop = None if stop_time is None else float(stop_time)
         self._setup_done = True
+        self._outputs_changed()
 
     def enter_initialization_mode(self) -> None:
         self._require("fmi2EnterInitializationMode", INSTANTIATED)
@@ -518,9 +551,10 @@ class SoftrollSlave(Fmi2Slave):
         try:
             for group in self._groups:      # report parameter errors before the model sees them
                 group.build()
+            self._outputs_changed()
             with self._model_call():
                 self.initialize()
-            bad = [item for ports in self._outputs if ports.refresh is None for item in ports.non_finite()]
+            bad = [item for ports in self._eager for item in ports.non_finite()]
             if bad:
                 raise FloatingPointError(f"non-finite outputs {', '.join(bad[:5])}")
         except Exception as exc:  # noqa: BLE001 - any failure is this call's fmi2Error, with its cause
@@ -549,16 +583,17 @@ class SoftrollSlave(Fmi2Slave):
         if self._stop is not None and t + h > self._stop + tolerance:
             raise Refused(f"fmi2DoStep refused: a step of {h!r} s from t = {t!r} s passes the stop time "
                           f"{self._stop!r} s set by fmi2SetupExperiment")
-        bad = [item for ports in self._inputs for item in ports.non_finite()]
-        if bad:
+        if not all(ports.finite() for ports in self._inputs):
+            bad = [item for ports in self._inputs for item in ports.non_finite()]
             raise Refused(f"fmi2DoStep refused: non-finite input {', '.join(bad)}")
         self.check_step(h)
-        saved_model, saved_outputs = self.snapshot_model(), [ports.values.copy() for ports in self._outputs]
+        saved_model, saved_outputs = self.snapshot_model(), [ports.values.copy() for ports in self._eager]
+        self._outputs_changed()
         try:
             with self._model_call():
                 self.advance(t, h)
-            bad = [item for ports in self._outputs if ports.refresh is None for item in ports.non_finite()]
-            if bad:
+            if not all(ports.finite() for ports in self._eager):
+                bad = [item for ports in self._eager for item in ports.non_finite()]
                 raise FloatingPointError(f"non-finite outputs {', '.join(bad[:5])}")
         except Exception as exc:  # noqa: BLE001 - a failed step is fmi2Discard with its cause, never fatal
             self._phase = STEP_FAILED
@@ -568,7 +603,7 @@ class SoftrollSlave(Fmi2Slave):
             except Exception as undo:  # noqa: BLE001 - cannot happen with a correct slave; never fatal
                 self._phase, self._cause = ERROR, f"{self._cause}; undoing it failed: {_cause(undo)}"
                 raise Refused(self._cause) from None
-            for ports, values in zip(self._outputs, saved_outputs):
+            for ports, values in zip(self._eager, saved_outputs):
                 ports.values[...] = values
             self.log(f"{self._cause}; the instance is back at t = {t:g} s and takes no further step: restore a "
                      "state (fmi2SetFMUstate) or reset it", Fmi2Status.error)
@@ -595,53 +630,71 @@ class SoftrollSlave(Fmi2Slave):
     def set_boolean(self, vrs: Sequence[int], values: Sequence[bool]) -> None:
         self._set("fmi2SetBoolean", vrs, values, Boolean)
 
-    def _variable(self, vr: int, kind: type) -> tuple[Any, tuple[str, Any, Any]]:
-        var = self.vars[vr]                                 # KeyError: no such value reference
-        if not isinstance(var, kind):
+    def _entry(self, vr: int, kind: type) -> tuple[str, Any, Any, Optional[_Ports], str]:
+        """The ``_access`` entry of ``vr``; KeyError for a value reference that does not exist, TypeError for
+        one of another type (as pythonfmu)."""
+        entry = self._access[kind].get(vr)
+        if entry is None:
+            self.vars[vr]                                   # KeyError: no such value reference
             raise TypeError(f"Variable with valueReference={vr} is not of type {kind.__name__}!")
-        return var, self._roles[vr]
+        return entry
 
     def _get(self, vrs: Sequence[int], kind: type, cast: type) -> list:
-        out, refreshed = [], []
-        for vr in vrs:
-            _, (role, owner, key) = self._variable(vr, kind)
-            if role == "output" and owner.refresh is not None and not any(p is owner for p in refreshed):
-                self._refresh(owner)
-                refreshed.append(owner)
-            out.append(cast(owner.values[key]))
-        return out
+        access = self._access[kind]
+        try:
+            entries = [access[vr] for vr in vrs]
+        except KeyError:                                    # the first wrong reference raises
+            entries = [self._entry(vr, kind) for vr in vrs]
+        for entry in entries:
+            lazy = entry[3]
+            if lazy is not None and lazy.stale:
+                self._refresh(lazy)
+        return [cast(entry[1][entry[2]]) for entry in entries]
 
     def _refresh(self, ports: _Ports) -> None:
-        """Recompute direct-feedthrough outputs; Refused with the cause if that fails or is not finite."""
+        """Compute lazy outputs; Refused with the cause if that fails or is not finite (they stay stale)."""
         try:
             with self._model_call():
                 ports.refresh()()
         except Exception as exc:  # noqa: BLE001 - the read fails with its cause, never fatal
             raise Refused(f"computing outputs failed at t = {self._time:g} s: {_cause(exc)}") from None
-        bad = ports.non_finite()
-        if bad:
+        if not ports.finite():
+            bad = ports.non_finite()
             inputs = ", ".join(f"{s.name} = {float(p.values[i])!r}" for p in self._inputs
                                for i, s in enumerate(p.specs))
-            raise Refused(f"computing outputs at t = {self._time:g} s gave non-finite {', '.join(bad)} "
-                          f"(inputs {inputs})")
+            raise Refused(f"computing outputs at t = {self._time:g} s gave non-finite {', '.join(bad)}"
+                          + (f" (inputs {inputs})" if ports.feedthrough else ""))
+        ports.stale = False
+
+    def _outputs_changed(self, inputs_only: bool = False) -> None:
+        """Make the lazy outputs stale: all of them, or (``inputs_only``, after a set of inputs) those with
+        direct feedthrough."""
+        for ports in self._lazy:
+            if ports.feedthrough or not inputs_only:
+                ports.stale = True
 
     def _set(self, call: str, vrs: Sequence[int], values: Sequence[Any], kind: type) -> None:
         """Check every value first, then write them all: a refused set changes nothing."""
-        checked = []
+        access, checked, inputs_only = self._access[kind], [], True
         for vr, value in zip(vrs, values):
-            var, (role, owner, key) = self._variable(vr, kind)
-            if role == "output":
-                raise Refused(f"{call} refused: {var.name} is an output and cannot be set")
-            if role == "parameter" and self._phase not in (INSTANTIATED, INITIALIZATION):
-                raise Refused(f"{call} refused: {var.name} is a fixed parameter, set only before "
-                              f"fmi2ExitInitializationMode; the instance is in state '{self._phase}'")
+            role, owner, key, _, name = access.get(vr) or self._entry(vr, kind)
             if role == "input":
-                self._require(call, INSTANTIATED, INITIALIZATION, STEP_COMPLETE)
+                if self._phase not in _INPUT_PHASES:
+                    self._require(call, *_INPUT_PHASES)
                 if not math.isfinite(value):
-                    raise Refused(f"{call} refused: input {var.name} must be finite, got {value!r}")
+                    raise Refused(f"{call} refused: input {name} must be finite, got {value!r}")
+            elif role == "output":
+                raise Refused(f"{call} refused: {name} is an output and cannot be set")
+            else:
+                if self._phase not in (INSTANTIATED, INITIALIZATION):
+                    raise Refused(f"{call} refused: {name} is a fixed parameter, set only before "
+                                  f"fmi2ExitInitializationMode; the instance is in state '{self._phase}'")
+                inputs_only = False
             checked.append((owner, key, value))
         for owner, key, value in checked:
-            owner.values[key] = value
+            owner[key] = value
+        if checked:
+            self._outputs_changed(inputs_only)
 
     # ------------------------------------------------------------------ FMU state
     def _model_identity(self) -> tuple[Optional[str], str]:
@@ -654,12 +707,19 @@ class SoftrollSlave(Fmi2Slave):
             self._identity = _model_guid(self.resources), hashlib.sha256(listing.encode()).hexdigest()[:32]
         return self._identity
 
+    def _header(self) -> dict[str, Any]:
+        """The state machine and the times (what ``_apply`` restores)."""
+        return {"phase": self._phase, "time": self._time, "start": self._start, "stop": self._stop,
+                "cause": self._cause, "setup": self._setup_done}
+
     def _get_fmu_state(self) -> FmuState:
         guid, interface = self._model_identity()
-        header = {"model": type(self).__name__, "guid": guid, "interface": interface, "phase": self._phase,
-                  "time": self._time, "start": self._start, "stop": self._stop, "cause": self._cause,
-                  "setup": self._setup_done,
+        header = {"model": type(self).__name__, "guid": guid, "interface": interface, **self._header(),
                   "parameters": {g.fmi_name(f): v for g in self._groups for f, v in g.values.items()}}
+        for ports in self._lazy:            # the outputs as a read would give them (a failed one stays as is)
+            if ports.stale:
+                with contextlib.suppress(Refused):
+                    self._refresh(ports)
         arrays = {f"inputs.{k}": p.values.copy() for k, p in enumerate(self._inputs)}
         arrays.update({f"outputs.{k}": p.values.copy() for k, p in enumerate(self._outputs)})
         if self._phase in INITIALIZED:
@@ -675,13 +735,14 @@ class SoftrollSlave(Fmi2Slave):
         except (ValueError, TypeError, KeyError) as exc:
             raise Refused(f"fmi2SetFMUstate refused: {exc}") from None
         header = state.header
-        backup = self._get_fmu_state()
+        backup = (self._header(), [dict(g.values) for g in self._groups],
+                  [p.values.copy() for p in self._inputs + self._outputs])   # a failed set_model_state keeps the model
         try:
             self._apply(header, parameters, ports)
             fields = {k[6:]: a for k, a in state.arrays.items() if k.startswith("model.")}
             self.set_model_state(fields if header["phase"] in INITIALIZED else None)
         except Exception as exc:  # noqa: BLE001 - the instance stays as it was
-            self._apply(backup.header, *self._check_state(backup))
+            self._apply(*backup)
             why = str(exc) if isinstance(exc, (ValueError, TypeError)) else _cause(exc)   # a mismatch, or a bug
             raise Refused(f"fmi2SetFMUstate refused: {why}") from None
 
@@ -693,6 +754,7 @@ class SoftrollSlave(Fmi2Slave):
             live.values[...] = values
         self._phase, self._cause, self._setup_done = header["phase"], header["cause"], header["setup"]
         self._time, self._start, self._stop = header["time"], header["start"], header["stop"]
+        self._outputs_changed()             # the lazy outputs follow the restored model and inputs
 
     def _check_state(self, state: FmuState) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
         """(parameter values per group, input and output arrays) of ``state`` if it fits this instance;

@@ -5,7 +5,8 @@ Ports (softroll convention): the disc pose quasi-port ``contact.x``, ``contact.y
 ``contact.F_x``, ``contact.F_y`` [N], ``contact.tau`` [N.m] out (the wrench of the layer on the disc about
 its centre, at the end of the step). Observables: ``contact_node_count``, ``contact_width``,
 ``max_deformation``, ``elastic_energy``, ``dissipated_energy`` and the top-surface arrays
-``surface.uy[i]``, ``surface.Fn[i]``, ``surface.Ft[i]`` (i = 1..n_top, 1-based).
+``surface.uy[i]``, ``surface.Fn[i]``, ``surface.Ft[i]`` (i = 1..n_top, 1-based; lazy outputs, copied from the
+layer only when a host reads them).
 
 Parameters: ``layer.*`` (LayerParameters), ``interface.*`` (ContactParameters), ``disc_radius`` and
 ``initial.equilibrium`` / ``initial.x`` / ``initial.weight``: when ``initial.equilibrium`` is true the
@@ -25,8 +26,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 import softlayer
+import softlayer.kernel
 from fmu_src.fmi_support import ParameterError, Refused, SoftrollSlave, Var
 from softlayer.contact import ContactState
 from softlayer.dynamics import LayerStepper
@@ -140,13 +143,18 @@ class SoftLayer(SoftrollSlave):
         self.wrench = self.add_outputs(WRENCH)
         self.count = self.add_outputs(COUNT, integer=True)
         self.observables = self.add_outputs(OBSERVABLES)
-        self.uy = self.add_outputs(_surface("uy", "m", "vertical displacement", xs))
-        self.fn = self.add_outputs(_surface("Fn", "N", "normal contact force", xs))
-        self.ft = self.add_outputs(_surface("Ft", "N", "tangential contact force", xs))
+        surface = self.add_outputs(_surface("uy", "m", "vertical displacement", xs)
+                                   + _surface("Fn", "N", "normal contact force", xs)
+                                   + _surface("Ft", "N", "tangential contact force", xs),
+                                   refresh=self._publish_surface)   # 3 n_top values: computed when read
+        self.uy, self.fn, self.ft = np.split(surface, 3)
         self.stepper: LayerStepper | None = None
         self._stepper_key: tuple | None = None          # the parameter values self.stepper was built from
 
     def initialize(self) -> None:
+        if softlayer.kernel.compiled is None:
+            self.log(f"{self.instance_name}: the layer runs on numpy, several times slower than on its compiled "
+                     f"contact kernel ({softlayer.kernel.REASON})", Fmi2Status.warning)
         layer = self.layer_group.build()
         n_top, built_nx = len(self.uy), self.built_layer.nx
         if layer.nx != built_nx:
@@ -188,9 +196,14 @@ class SoftLayer(SoftrollSlave):
         self.wrench[:] = s.wrench
         self.count[0] = s.contact_node_count
         self.observables[:] = (s.contact_width, s.max_deformation, s.elastic_energy, s.dissipated_energy)
-        self.uy[:] = s.top_displacement_y
-        self.fn[:] = s.top_normal_force
-        self.ft[:] = s.top_tangential_force
+
+    def _publish_surface(self) -> None:
+        """The surface arrays from the stepper; before initialisation (no stepper) they keep their values."""
+        s = self.stepper
+        if s is not None:
+            self.uy[:] = s.top_displacement_y
+            self.fn[:] = s.top_normal_force
+            self.ft[:] = s.top_tangential_force
 
     # ------------------------------------------------------------------ FMU state
     @staticmethod
@@ -253,8 +266,8 @@ class SoftLayer(SoftrollSlave):
         stepper.set_state(self._unflatten(fields))
         self.stepper, self._stepper_key = stepper, key
 
-    def snapshot_model(self) -> dict:
-        return self.stepper.get_state()
+    def snapshot_model(self) -> tuple:
+        return self.stepper.snapshot()
 
-    def rollback_model(self, saved: dict) -> None:
-        self.stepper.set_state(saved)
+    def rollback_model(self, saved: tuple) -> None:
+        self.stepper.restore(saved)

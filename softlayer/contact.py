@@ -139,12 +139,13 @@ def relative_motion(X: np.ndarray, V: np.ndarray, pose, twist) -> RelativeMotion
     return RelativeMotion(rx, ry, dist, nx, ny, wx, wy, nx * wx + ny * wy, nx * wy - ny * wx)
 
 
-@dataclass(frozen=True)
-class ContactResult:
+class ContactResult(NamedTuple):
     """Interface forces for m candidate nodes and their derivatives.
 
     force : (m, 2) force on each node [N]; normal, tangential : (m,) F_N and F_t [N];
     penetration : (m,) delta [m], zero out of contact;
+    normal_rate, slip_velocity : (m,) delta_dot = n . w and t . w [m/s], the rates of the normal and tangential
+    dampers (``relative_motion``);
     state : the updated ContactState; wrench : (3,) (F_x [N], F_y [N], tau [N m]) on the disc about its centre;
     spring_energy : potential energy of the penalty springs [J];
     natural : the ContactModes by the laws themselves, whatever modes were imposed;
@@ -159,6 +160,8 @@ class ContactResult:
     normal: np.ndarray
     tangential: np.ndarray
     penetration: np.ndarray
+    normal_rate: np.ndarray
+    slip_velocity: np.ndarray
     state: ContactState
     wrench: np.ndarray
     spring_energy: float
@@ -242,7 +245,8 @@ def evaluate_contact(params: ContactParameters, radius: float, nodes: NodeMotion
     wrench = -np.array([fx.sum(), fy.sum(), moment.sum()])
     pen_in = penetration * tf
     energy = 0.5 * float(k_n @ (pen_in * pen_in)) + 0.5 * float(k_t @ (elongation * elongation))
-    result = dict(force=force, normal=f_n, tangential=f_t, penetration=pen_in, state=state, wrench=wrench,
+    result = dict(force=force, normal=f_n, tangential=f_t, penetration=pen_in, normal_rate=rate, slip_velocity=v_t,
+                  state=state, wrench=wrench,
                   spring_energy=energy, natural=natural, within_bound=within_bound)
     if not derivatives:
         return ContactResult(**result)

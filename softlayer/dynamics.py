@@ -13,15 +13,16 @@ motion given, and the monolithic reference drives it with the disc pose among th
 """
 from __future__ import annotations
 
-import copy
 import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import ContactState, node_gains, relative_motion
-from .interface import DiscUnknowns, InterfaceSolution, SurfaceStep, solve_surface, within
+from . import kernel
+from .contact import ContactModes, ContactResult, ContactState
+from .interface import (DiscLaw, DiscUnknowns, InterfaceSolution, SurfaceSolution, SurfaceStep, solve_surface,
+                        within)
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
@@ -51,8 +52,8 @@ class Bdf2Coefficients:
         return cls((1 + 2 * w) / ((1 + w) * h), (1 + w) / h, w * w / ((1 + w) * h))
 
     def offset(self, y, y_prev):
-        """The history part: y'_{n+1} = gain y_{n+1} + offset."""
-        return -(self.a * y - self.b * y_prev)
+        """The history part: y'_{n+1} = gain y_{n+1} + offset, offset = -(a y - b y_prev)."""
+        return self.b * y_prev - self.a * y
 
 
 class LayerIntegrator:
@@ -85,6 +86,8 @@ class LayerIntegrator:
         self.spring_energy = 0.0
         self.dissipated = {"material": 0.0, "contact_dampers": 0.0, "friction": 0.0}
         self.last_surface = None        # the SurfaceSolution of the last step (candidates, rounds, passes)
+        self._elastic_energy = None     # u^T K u / 2 [J] of this u, where known
+        self._contact = None            # (contact_node_count, contact_width [m]) of this state, where known
         self._power = {"material": 0.0, "contact_dampers": 0.0}      # dissipation rates at the step start [W]
 
     def start_at_equilibrium(self, x: float, weight: float):
@@ -96,11 +99,27 @@ class LayerIntegrator:
         return sol
 
     def get_state(self) -> dict:
-        return copy.deepcopy({k: getattr(self, k) for k in _STATE_KEYS})
+        """A copy of the state (the keys of ``_STATE_KEYS``), sharing nothing with the integrator."""
+        return _copy_state({k: getattr(self, k) for k in _STATE_KEYS})
 
     def set_state(self, state: dict) -> None:
-        for key in _STATE_KEYS:
-            setattr(self, key, copy.deepcopy(state[key]))
+        for key, value in _copy_state(state).items():
+            setattr(self, key, value)
+        self._elastic_energy = self._contact = None
+
+    def snapshot(self) -> tuple:
+        """A snapshot to undo a step with (``restore``), cheaper than ``get_state``: a step replaces the state's
+        arrays and never changes them in place, so it holds them as they are, and copies the dissipation account
+        (which a step adds to)."""
+        return (tuple(getattr(self, key) for key in _STATE_KEYS), dict(self.dissipated), self._elastic_energy,
+                self._contact)
+
+    def restore(self, snapshot: tuple) -> None:
+        """Back to the ``snapshot`` (of this integrator)."""
+        values, dissipated, self._elastic_energy, self._contact = snapshot
+        for key, value in zip(_STATE_KEYS, values):
+            setattr(self, key, value)
+        self.dissipated = dict(dissipated)
 
     # -- one step ------------------------------------------------------------------------------------
     def coefficients(self, h: float) -> Bdf2Coefficients:
@@ -110,6 +129,8 @@ class LayerIntegrator:
         """The step operator A = gain^2 M + gain C + K, factorised (banded) with its pool of compliance columns;
         the 8 most recently used are kept, O(n b + m^2) numbers each."""
         key = round(gain, 9)
+        if self._operators and next(reversed(self._operators)) == key:     # the last one used: most steps
+            return self._operators[key]
         op = self._operators.pop(key, None)
         if op is None:
             if len(self._operators) >= 8:
@@ -120,28 +141,97 @@ class LayerIntegrator:
         return op
 
     def advance(self, h: float, disc: DiscUnknowns, pose_prev) -> InterfaceSolution:
-        """Advance by h [s] with the disc described by ``disc`` (given or unknown); commit the new state."""
-        m = self.model
+        """Advance by h [s] with the disc described by ``disc`` (given or unknown); commit the new state.
+
+        The compiled kernel takes the step where it is built and the step is on its common path (see
+        ``softlayer.kernel``); else, and always with ``SOFTLAYER_KERNEL=numpy``, ``_advance_numpy`` does."""
         co = self.coefficients(h)
         op = self.operator(co.gain)
+        step = None if kernel.compiled is None else self._advance_compiled(h, co, op, disc, pose_prev)
+        surface, u_new, v_new, rates, strain = step or self._advance_numpy(h, co, op, disc, pose_prev)
+        self._commit(h, surface, u_new, v_new, rates)
+        self._elastic_energy = strain
+        return surface.solution
+
+    def _advance_numpy(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns, pose_prev):
+        """The step without committing it: (SurfaceSolution, u [m], v [m/s] at the step end, ``_rates``, the
+        strain energy at the step end [J] or None where it is left to ``elastic_energy``)."""
+        m = self.model
         bv = co.offset(self.u, self.u_prev)                  # v = gain u + bv
         ba = co.offset(self.v, self.v_prev)                  # a = gain v + ba
         rhs = -(m.mass @ (co.gain * bv + ba)) - m.damping @ bv
         u_free = op.solve(rhs)
         top = m.top_dofs
         X0 = m.top_positions
-        step = SurfaceStep(u_free=u_free[top], X0=X0, X_prev=X0 + self.u[top], velocity_gain=co.gain,
+        u_free_top = u_free[top]
+        step = SurfaceStep(u_free=u_free_top, X0=X0, X_prev=X0 + self.u[top], velocity_gain=co.gain,
                            velocity_offset=bv[top], state=self.state, pose_prev=pose_prev, area=m.top_area)
-        near = self.state.active | within(X0 + u_free[top], disc.pose(disc.z0), self.radius + self.margin)
+        near = self.state.active | within(X0 + u_free_top, disc.pose(disc.z0), self.radius + self.margin)
         ratio = h / (self.h_prev or h)
         u_guess = ((1 + ratio) * self.u - ratio * self.u_prev)[top]       # linear extrapolation
         surface = solve_surface(self.contact, self.radius, op, step, disc, u_guess=u_guess, near=near,
                                 tol=self.tolerance)
-        sol, cand = surface.solution, surface.candidates
-        self.last_surface = surface
         u_new = u_free + surface.response
         v_new = co.gain * u_new + bv
-        self._account(h, sol, cand, u_new, v_new, disc)
+        return surface, u_new, v_new, self._rates(h, surface.solution, surface.candidates, u_new, v_new), None
+
+    def _advance_compiled(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns,
+                          pose_prev):
+        """``_advance_numpy`` in one call of ``softlayer._kernel.advance``, on the step's common path: the
+        candidates pooled (the kernel says which to pool, and is called again), at most two active-set rounds
+        with no node leaving contact, and no node outside the candidates inside the disc. None otherwise (nothing
+        is changed: the numpy path then takes the step)."""
+        m, contact, state = self.model, self.contact, self.state
+        csr = m.csr_arrays
+        if csr is None:
+            return None
+        k = len(disc.z0)
+        law = disc.law if k else _NO_LAW
+        n, t = m.n_free, m.n_top
+        u_new, v_new, response = np.empty(n), np.empty(n), np.empty(n)
+        u_top, u_c, force = np.empty((t, 2)), np.empty((t, 2)), np.empty((t, 2))
+        cand = np.empty(t, np.int64)
+        z = np.empty(k)
+        normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, t))
+        flags = np.empty((6, t), bool)
+        wrench, scalars = np.empty(3), np.empty(6)
+        for attempt in range(2):
+            pool_slots, pool_block = op.pool
+            status, nc, iterations, rounds = kernel.compiled.advance(
+                n, t, op.bandwidth, k, 40, pool_block.shape[0], csr[1].size,
+                co.gain, co.a, co.b, h / (self.h_prev or h), h, self.radius, self.radius + self.margin,
+                self.tolerance, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
+                contact.mu_static, contact.mu_kinetic,
+                (*csr, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs, m.top_positions,
+                 m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0, disc.P, disc.T,
+                 law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block,
+                 u_new, v_new, response, u_top, cand, u_c, z, force, normal, tangential, penetration, rate,
+                 slip_velocity, flags[0], flags[1], elongation, flags[2], flags[3], nat_sign, flags[4], wrench,
+                 scalars))
+            if status != _ADMIT or attempt:
+                break
+            op.compliance(cand[:nc])             # pool the candidates (their columns: banded solves), then again
+        if status != 0:
+            return None
+        cand = cand[:nc]
+        op.mark_used(cand)
+        slip_mu = np.empty(nc)
+        slip_mu.fill(contact.mu_kinetic)
+        result = ContactResult(force=force[:nc], normal=normal[:nc], tangential=tangential[:nc],
+                               penetration=penetration[:nc], normal_rate=rate[:nc], slip_velocity=slip_velocity[:nc],
+                               state=ContactState(flags[0, :nc], flags[1, :nc], elongation[:nc]), wrench=wrench,
+                               spring_energy=float(scalars[0]),
+                               natural=ContactModes(flags[2, :nc], flags[3, :nc], nat_sign[:nc], slip_mu),
+                               within_bound=flags[4, :nc])
+        solution = InterfaceSolution(u_c[:nc], z, result, iterations, rounds)
+        rates = tuple(scalars[1:5].tolist())
+        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, rates, float(scalars[5])
+
+    def _commit(self, h: float, surface: SurfaceSolution, u_new, v_new, rates) -> None:
+        """Make the step's end the state: u, v [m, m/s], the contact state and forces, the dissipation."""
+        m, sol, cand = self.model, surface.solution, surface.candidates
+        self.last_surface = surface
+        self._accumulate(h, *rates)
         self.u_prev, self.v_prev, self.u, self.v, self.h_prev = self.u, self.v, u_new, v_new, h
         state = ContactState.empty(m.n_top)
         state.put(cand, sol.contact.state)
@@ -150,38 +240,45 @@ class LayerIntegrator:
         self.tangential = np.zeros(m.n_top)
         self.normal[cand], self.tangential[cand] = sol.contact.normal, sol.contact.tangential
         self.spring_energy = sol.contact.spring_energy
-        return sol
+        in_contact = cand[sol.contact.normal > 0]            # every node with a contact force is a candidate
+        x = m.top_positions[in_contact, 0] + u_new[m.top_dofs[in_contact, 0]]
+        self._contact = (in_contact.size, contact_width(x, np.ones(in_contact.size, bool)))
 
-    def _account(self, h, sol, cand, u_new, v_new, disc) -> None:
-        """Dissipation over the step [J]: material and contact dampers by quadrature of their rates, friction
-        from the slip increments. The dampers' rates use the committed node velocities v_new (they differ
-        from those of Newton's last iterate by the solver tolerance)."""
-        d = self.dissipated
-        res = sol.contact
-        rel = relative_motion(self.model.top_positions[cand] + sol.u, v_new[self.model.top_dofs[cand]],
-                              disc.pose(sol.z), disc.twist(sol.z))
-        rate, v_t = rel.normal_rate, rel.slip_velocity
-        gains = node_gains(self.contact, self.model.top_area[cand])       # per-node dampers [N s/m]
-        active = res.state.active
-        stick = active & ~res.state.sliding
-        power = {"material": float(v_new @ (self.model.damping @ v_new)),
-                 "contact_dampers": float(gains.r_normal[active] @ (rate[active] * rate[active])
-                                          + gains.r_tangential[stick] @ (v_t[stick] * v_t[stick]))}
-        # Simpson's rule for the material damping, with the mid-step velocity (u_new - u) / h
+    def _rates(self, h, sol, cand, u_new, v_new) -> tuple[float, float, float, float]:
+        """What the step dissipates, from the state at its start and its solution: the power of the material
+        damping and of the contact dampers at the step end [W], the material damping's power at the mid-step
+        velocity (u_new - u) / h [W], and the friction work [J] from the slip increments. The dampers' rates are
+        those of the interface solution (Newton's last iterate, within the solver tolerance of the committed
+        node velocities: a relative 1e-7 of the rates)."""
+        res, model, contact = sol.contact, self.model, self.contact
+        rate, v_t = res.normal_rate, res.slip_velocity
+        active, sliding = res.state.active, res.state.sliding
+        stick = active & ~sliding
+        # the contact dampers' power: the per-area dampers times each node's area (``node_gains``)
+        dampers = model.top_area[cand] * (contact.r_normal * active * rate * rate
+                                          + contact.r_tangential * stick * v_t * v_t)
         v_mid = (u_new - self.u) / h
-        d["material"] += h / 6.0 * (self._power["material"] + power["material"]) \
-            + 2.0 * h / 3.0 * float(v_mid @ (self.model.damping @ v_mid))
-        d["contact_dampers"] += 0.5 * h * (self._power["contact_dampers"] + power["contact_dampers"])
-        self._power = power
-        s0 = np.where(self.state.active[cand], self.state.elongation[cand], 0.0)
-        slip = res.state.sliding
-        slide = h * v_t[slip] - (res.state.elongation[slip] - s0[slip])
-        d["friction"] += float(np.sum(np.abs(res.tangential[slip] * slide)))
+        s0 = self.state.elongation[cand] * self.state.active[cand]
+        slide = h * v_t - (res.state.elongation - s0)                    # the slip of each sliding node [m]
+        return (float(v_new @ (model.damping @ v_new)), float(dampers.sum()), float(v_mid @ (model.damping @ v_mid)),
+                float(np.abs(res.tangential * slide * sliding).sum()))
+
+    def _accumulate(self, h: float, material: float, dampers: float, material_mid: float, friction: float) -> None:
+        """Add the step's dissipation [J] (``_rates``): Simpson's rule for the material damping, the trapezoidal
+        rule for the contact dampers, the friction work as it is."""
+        d = self.dissipated
+        d["material"] += h / 6.0 * (self._power["material"] + material) + 2.0 * h / 3.0 * material_mid
+        d["contact_dampers"] += 0.5 * h * (self._power["contact_dampers"] + dampers)
+        d["friction"] += friction
+        self._power = {"material": material, "contact_dampers": dampers}
 
     # -- observables ---------------------------------------------------------------------------------
     @property
     def elastic_energy(self) -> float:
-        return self.model.elastic_energy(self.u)
+        """Strain energy u^T K u / 2 [J]: the compiled step's, or computed here."""
+        if self._elastic_energy is None:
+            self._elastic_energy = self.model.elastic_energy(self.u)
+        return self._elastic_energy
 
     @property
     def kinetic_energy(self) -> float:
@@ -197,12 +294,18 @@ class LayerIntegrator:
 
     @property
     def contact_node_count(self) -> int:
-        return int(np.count_nonzero(self.normal > 0))
+        """Top nodes with a normal contact force."""
+        if self._contact is None:
+            return int(np.count_nonzero(self.normal > 0))
+        return self._contact[0]
 
     @property
     def contact_width(self) -> float:
-        x = self.model.top_positions[:, 0] + self.u[self.model.top_dofs[:, 0]]
-        return contact_width(x, self.normal > 0)
+        """Span [m] between the outermost nodes with a normal contact force (0 with fewer than two)."""
+        if self._contact is None:
+            x = self.model.top_positions[:, 0] + self.u[self.model.top_dofs[:, 0]]
+            return contact_width(x, self.normal > 0)
+        return self._contact[1]
 
     @property
     def max_deformation(self) -> float:
@@ -213,8 +316,25 @@ def _count(ratio: float) -> str:
     return f"{math.ceil(ratio - 1e-9):d}" if ratio < 1e15 else f"about {ratio:.3g}"
 
 
+_NO_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
+_ADMIT = 1          # softlayer._kernel.advance's status: a candidate is not in the compliance pool
+
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
                "dissipated", "_power")
+
+
+def _copy_state(state: dict) -> dict:
+    """Copy of an integrator state: arrays, the ContactState and the energy dicts copied, numbers as they are
+    (a generic deepcopy costs ten times as much, and the SoftLayer FMU snapshots the state every step)."""
+    out = {}
+    for key in _STATE_KEYS:
+        value = state[key]
+        if isinstance(value, (np.ndarray, ContactState)):
+            value = value.copy()
+        elif isinstance(value, dict):
+            value = dict(value)
+        out[key] = value
+    return out
 
 
 class LayerStepper:
@@ -283,15 +403,18 @@ class LayerStepper:
         check_range("dt", dt, "s", gt=0)
         pose, twist = np.asarray(pose, float), np.asarray(twist, float)
         for name, arr in (("pose", pose), ("twist", twist)):
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            if arr.shape != (3,) or not all(map(math.isfinite, arr.tolist())):
                 raise ValueError(f"{name} must be 3 finite numbers, got {arr!r}")
         n_sub = self.substeps(dt)
         end_pose = pose + twist * dt
-        if not np.all(np.isfinite(end_pose)):
+        if not all(map(math.isfinite, end_pose.tolist())):
             raise ValueError(f"the disc's pose at the step end, pose + twist dt = {end_pose!r}, is not finite")
+
+        def load() -> str:
+            return f"under a contact force F_y = {self.wrench[1]:.4g} N at the last step"
+
         for end in (pose, end_pose):
-            check_indentation(self.model.params, self.integrator.radius, end,
-                              load=f"under a contact force F_y = {self.wrench[1]:.4g} N at the last step")
+            check_indentation(self.model.params, self.integrator.radius, end, load=load)
         self._check_over_layer(end_pose)
         h = dt / n_sub
         pending = self.pending if self.end_pose is None else self.pending + (self.end_pose - pose)
@@ -328,6 +451,15 @@ class LayerStepper:
     top_displacement_y = property(lambda self: self.integrator.top_displacement[:, 1].copy())
     top_normal_force = property(lambda self: self.integrator.normal.copy())
     top_tangential_force = property(lambda self: self.integrator.tangential.copy())
+
+    def snapshot(self) -> tuple:
+        """A snapshot to undo a step with (``restore``): ``LayerIntegrator.snapshot`` and the slip account, which a
+        step replaces and never changes in place."""
+        return self.integrator.snapshot(), self.wrench, self.end_pose, self.pending, self.last_dt
+
+    def restore(self, snapshot: tuple) -> None:
+        integrator, self.wrench, self.end_pose, self.pending, self.last_dt = snapshot
+        self.integrator.restore(integrator)
 
     def get_state(self) -> dict:
         return {"integrator": self.integrator.get_state(), "wrench": self.wrench.copy(),

@@ -11,15 +11,16 @@ on demand by the operator); the displacement of the rest of the layer is one ban
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg import lapack
 
 from .contact import ContactModes, ContactResult, ContactState, DiscMotion, NodeMotion, evaluate_contact
+from . import kernel
 from .parameters import ContactParameters
 
-__all__ = ["ConvergenceError", "DiscUnknowns", "InterfaceSolution", "SurfaceSolution", "SurfaceStep",
+__all__ = ["ConvergenceError", "DiscLaw", "DiscUnknowns", "InterfaceSolution", "SurfaceSolution", "SurfaceStep",
            "solve_interface", "solve_surface", "within"]
 
 
@@ -27,33 +28,50 @@ class ConvergenceError(RuntimeError):
     """Newton's method on the contact interface did not converge."""
 
 
+class DiscLaw(NamedTuple):
+    """The k disc equations, linear in the unknowns z and in the wrench W (F_x [N], F_y [N], tau [N m]) of the
+    layer on the disc: ``A z + b + B W = 0``, with A (k, k), b (k,), B (k, 3) in the units of the equations
+    (N for the monolithic reference's m q'' = W + weight + F_c, whose PD force is linear in the pose)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    B: np.ndarray
+
+    @classmethod
+    def force_balance(cls, component: int, target: float) -> "DiscLaw":
+        """One unknown and one equation: W[component] = target (statics: the contact force carries the load)."""
+        return cls(np.zeros((1, 1)), np.array([-float(target)]), np.eye(3)[component:component + 1])
+
+    def residual(self, z: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        return self.A @ z + self.b + self.B @ wrench
+
+
 @dataclass(frozen=True)
 class DiscUnknowns:
     """The disc at the step end as affine functions of k unknowns z: pose = pose0 + P z, twist = twist0 + T z.
 
     pose0 : (3,) [m, m, rad]; twist0 : (3,) [m/s, m/s, rad/s]; P, T : (3, k); z0 : (k,) initial guess;
-    residual : ``residual(z, wrench, dW_du, dW_dz)`` returns the disc equations' residual (k,) and their
-    Jacobians with respect to the node displacements (k, 2m) and to z (k, k); None when k = 0.
+    law : the DiscLaw of the k disc equations; None when k = 0.
     """
 
     pose0: np.ndarray
     twist0: np.ndarray
     P: np.ndarray
     T: np.ndarray
-    residual: Optional[Callable]
+    law: Optional[DiscLaw]
     z0: np.ndarray
 
     @classmethod
     def given(cls, pose, twist) -> "DiscUnknowns":
         """A disc whose pose and twist at the step end are prescribed (k = 0)."""
         none = np.zeros((3, 0))
-        return cls(pose, twist, none, none, None, np.zeros(0))
+        return cls(np.asarray(pose, float), np.asarray(twist, float), none, none, None, np.zeros(0))
 
     def pose(self, z: np.ndarray) -> np.ndarray:
-        return self.pose0 + self.P @ z
+        return self.pose0 + self.P @ z if len(z) else self.pose0
 
     def twist(self, z: np.ndarray) -> np.ndarray:
-        return self.twist0 + self.T @ z
+        return self.twist0 + self.T @ z if len(z) else self.twist0
 
 
 @dataclass(frozen=True)
@@ -172,10 +190,11 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     iterations = 0
     # start from the modes of the step start (they rarely change within a step), plus the nodes that
     # penetrate at the initial guess, which start sticking
-    touching = state.active | (np.hypot(*(step.X0 + u - disc.pose(z)[:2]).T) < radius)
-    modes = ContactModes(touching, touching & ~(state.active & state.sliding),
-                         np.where(state.active & state.sliding, np.sign(state.elongation), 0.0),
-                         np.full(m, contact.mu_kinetic))
+    offset = step.X0 + u - disc.pose(z)[:2]
+    touching = state.active | ((offset * offset).sum(axis=1) < radius * radius)
+    was_sliding = state.active & state.sliding
+    modes = ContactModes(touching, touching & ~was_sliding, np.where(was_sliding, np.sign(state.elongation), 0.0),
+                         _filled(m, contact.mu_kinetic))
     toggled = np.zeros(m, bool)
     speculative = np.zeros(m, bool)             # released by the prediction of the last round, not by the laws
     excused = np.zeros(m, int)                  # releases from tension outside the disc (see below)
@@ -187,12 +206,11 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
         iterations += newton.iterations
         if not newton.converged:
             break
-        natural = ContactModes(*(a.copy() for a in res.natural))
-        slipping = natural.touching & ~natural.sticking
-        changed = ((natural.touching != modes.touching) | (natural.sticking != modes.sticking)
-                   | (slipping & (natural.slip_sign != modes.slip_sign)))
+        changed = newton.changed
         if not changed.any():
             return InterfaceSolution(u, z, res, iterations, rounds)
+        nat = res.natural
+        natural = ContactModes(nat.touching.copy(), nat.sticking.copy(), nat.slip_sign.copy(), nat.slip_mu.copy())
         # A node in tension outside the disc is released whether or not it toggled: that is no jump of the law
         # but an overshoot of the contact set (e.g. from a start too narrow), and keeping it would glue the
         # layer to the disc. Twice per node at most, so that the rounds stay finite.
@@ -205,7 +223,6 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
             # Never above the friction bound, and with mu = 0 no tangential force at all.
             natural.touching[changed] = modes.touching[changed]
             natural.sticking[changed] = res.within_bound[changed] & modes.touching[changed]
-            was_sliding = state.active & state.sliding
             natural.slip_mu[changed] = np.where(was_sliding[changed], contact.mu_kinetic, contact.mu_static)
             rounds += 1
             newton = _newton(*args, u, z, natural, tol, max_iter)
@@ -230,28 +247,92 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
 
 
 class _Linear(NamedTuple):
-    """The last factorised Newton matrix J of a frozen-mode solve (``_newton``), over the touching nodes' DOFs
-    ``dofs`` (into the candidates' 2m) and the k disc unknowns: ``lu``, ``piv`` (LAPACK getrf), its last k
-    rows ``z_rows`` (k, nt + k) and columns ``z_cols`` (nt + k, k)."""
+    """The last factorised Newton matrix J of a frozen-mode solve (``_newton``), over the nt DOFs of the touching
+    nodes (in node order) and the k disc unknowns: ``lu``, ``piv`` (LAPACK getrf), its last k rows ``z_rows``
+    (k, nt + k) and columns ``z_cols`` (nt + k, k)."""
 
     lu: np.ndarray
     piv: np.ndarray
-    dofs: np.ndarray
+    nt: int
     z_rows: np.ndarray
     z_cols: np.ndarray
 
 
 class _Newton(NamedTuple):
+    """A frozen-mode solve: the iterate u (m, 2) [m] and z, the interface there, whether it converged in how many
+    iterations, the last factorised Newton matrix, and ``changed`` (m,): the nodes whose modes by the laws
+    differ from the frozen ones (``_changed``; all False unless converged)."""
+
     u: np.ndarray
     z: np.ndarray
     result: ContactResult
     converged: bool
     iterations: int
     linear: Optional[_Linear]
+    changed: np.ndarray
+
+
+def _changed(natural: ContactModes, modes: ContactModes) -> np.ndarray:
+    """The nodes whose contact, stick or slip direction by the laws (``natural``) differ from the frozen ``modes``."""
+    slipping = natural.touching & ~natural.sticking
+    return ((natural.touching != modes.touching) | (natural.sticking != modes.sticking)
+            | (slipping & (natural.slip_sign != modes.slip_sign)))
 
 
 def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z, modes: ContactModes, tol,
             max_iter) -> _Newton:
+    """Newton's method with the modes frozen: the compiled kernel where it is built (``softlayer.kernel``),
+    else ``_newton_numpy``, its specification; both give the same iterates to round-off."""
+    if kernel.compiled is None:
+        return _newton_numpy(contact, radius, compliance, step, disc, u, z, modes, tol, max_iter)
+    return _newton_compiled(contact, radius, compliance, step, disc, u, z, modes, tol, max_iter)
+
+
+def _newton_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z,
+                     modes: ContactModes, tol, max_iter) -> _Newton:
+    """``_newton_numpy`` in one call of ``softlayer._kernel.newton``: the arrays it reads (C-contiguous, float64
+    or bool, as the solver builds them; the kernel checks each one's size), then those it fills."""
+    m, k = len(step.X0), len(disc.z0)
+    n = 2 * int(np.count_nonzero(modes.touching)) + k
+    law = disc.law if k else _NO_LAW
+    u, z = np.array(u, float), np.array(z, float)            # the kernel updates them in place
+    state = step.state
+    force, dfdX, dfdV, d_theta, d_omega, arm = (np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
+    normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, m))
+    wrench, energy = np.empty(3), np.empty(1)
+    flags = np.empty((6, m), bool)
+    lu, piv = np.empty((n, n), order="F"), np.empty(n, np.intc)
+    z_rows, z_cols = np.empty((k, n)), np.empty((n, k))
+    status, iterations, have_linear = kernel.compiled.newton(
+        m, k, max_iter, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
+        contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol,
+        (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
+         state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
+         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu,
+         u, z, force, normal, tangential, penetration, rate, slip_velocity, flags[0], flags[1], elongation, wrench, energy, flags[2],
+         flags[3], nat_sign, flags[4], flags[5], dfdX, dfdV, d_theta, d_omega, arm, lu.reshape(-1, order="F"), piv, z_rows,
+         z_cols))
+    derivatives = {} if status == 0 else dict(dfdX=dfdX.reshape(m, 2, 2), dfdV=dfdV.reshape(m, 2, 2),
+                                              d_theta=d_theta.reshape(m, 2), d_omega=d_omega.reshape(m, 2),
+                                              arm=arm.reshape(m, 2))
+    result = ContactResult(force=force.reshape(m, 2), normal=normal, tangential=tangential, penetration=penetration,
+                           normal_rate=rate, slip_velocity=slip_velocity,
+                           state=ContactState(flags[0], flags[1], elongation), wrench=wrench,
+                           spring_energy=float(energy[0]),
+                           natural=ContactModes(flags[2], flags[3], nat_sign, _filled(m, contact.mu_kinetic)),
+                           within_bound=flags[4], **derivatives)
+    if status == 2:
+        raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iterations} "
+                               f"({int(flags[0].sum())} of {m} candidate nodes in contact)")
+    linear = _Linear(lu, piv, n - k, z_rows, z_cols) if have_linear else None
+    return _Newton(u, z, result, status == 0, iterations, linear, flags[5])
+
+
+_NO_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
+
+
+def _newton_numpy(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z, modes: ContactModes,
+                  tol, max_iter) -> _Newton:
     """Newton's method with the modes frozen (a smooth problem).
 
     Only the nodes that touch under the frozen modes carry forces, so the dense system is solved for their
@@ -273,9 +354,9 @@ def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, 
     eye = np.eye(nt)
     size_prev, final, linear = None, False, None
     for iteration in range(1, max_iter + 1):
-        res = _evaluate(contact, radius, step, disc, u, z, modes, derivatives=not final)
+        res = _evaluate_numpy(contact, radius, step, disc, u, z, modes, derivatives=not final)
         if final:
-            return _Newton(u, z, res, True, iteration, linear)
+            return _Newton(u, z, res, True, iteration, linear, _changed(res.natural, modes))
         flat, f_t = u.ravel(), res.force.ravel()[dofs_t]
         r_t = flat[dofs_t] - u_free[dofs_t] - g_tt @ f_t
         r_n = flat[dofs_n] - u_free[dofs_n] - g_nt @ f_t
@@ -298,7 +379,7 @@ def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, 
             if info != 0:
                 raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iteration} "
                                        f"({int(res.state.active.sum())} of {m} candidate nodes in contact)")
-            linear = _Linear(lu, piv, dofs_t, z_rows, z_cols)
+            linear = _Linear(lu, piv, nt, z_rows, z_cols)
             delta = _lu_solve(linear, -np.concatenate([r_t, r_z]))
         delta_t, delta_z = delta[:nt], delta[nt:]
         d_f = np.matmul(d_ut, delta_t.reshape(-1, 2, 1)).ravel()           # linearised force change
@@ -315,7 +396,7 @@ def _newton(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, 
         scale = radius if size_prev is None else min(radius, size_prev)
         final = size < tol or size * size / scale < tol
         size_prev = size
-    return _Newton(u, z, res, False, max_iter, linear)
+    return _Newton(u, z, res, False, max_iter, linear, np.zeros(m, bool))
 
 
 def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, newton: _Newton,
@@ -334,7 +415,7 @@ def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscU
     """
     lin, u, z = newton.linear, newton.u, newton.z
     m, k = len(step.X0), len(disc.z0)
-    nt = lin.dofs.size
+    nt = lin.nt
     touching = modes.touching                                        # the round's touching set S
     nodes_s = np.flatnonzero(touching)
     released = release.copy()
@@ -412,6 +493,38 @@ def _predict_release(contact, radius, compliance, step: SurfaceStep, disc: DiscU
 
 
 def _evaluate(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, modes, derivatives: bool):
+    """The interface at (u, z) under ``modes``: ``softlayer._kernel.evaluate`` where it is built, else
+    ``_evaluate_numpy``, the same law (``evaluate_contact``)."""
+    if kernel.compiled is None:
+        return _evaluate_numpy(contact, radius, step, disc, u, z, modes, derivatives)
+    m, k = len(step.X0), len(disc.z0)
+    force, dfdX, dfdV, d_theta, d_omega, arm = (np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
+    normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, m))
+    flags = np.empty((5, m), bool)
+    wrench, energy = np.empty(3), np.empty(1)
+    state = step.state
+    kernel.compiled.evaluate(
+        m, k, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential, contact.mu_static,
+        contact.mu_kinetic, radius, step.velocity_gain,
+        (step.X0, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev, state.active,
+         state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, modes.touching, modes.sticking, modes.slip_sign,
+         modes.slip_mu, np.ascontiguousarray(u, float), np.asarray(z, float),
+         force, normal, tangential, penetration, rate, slip_velocity, flags[0], flags[1], elongation, wrench, energy,
+         flags[2], flags[3], nat_sign, flags[4], dfdX, dfdV, d_theta, d_omega, arm))
+    extra = {}
+    if derivatives:
+        extra = dict(dfdX=dfdX.reshape(m, 2, 2), dfdV=dfdV.reshape(m, 2, 2))
+        if k:
+            extra.update(d_theta=d_theta.reshape(m, 2), d_omega=d_omega.reshape(m, 2), arm=arm.reshape(m, 2))
+    return ContactResult(force=force.reshape(m, 2), normal=normal, tangential=tangential, penetration=penetration,
+                         normal_rate=rate, slip_velocity=slip_velocity,
+                         state=ContactState(flags[0], flags[1], elongation), wrench=wrench,
+                         spring_energy=float(energy[0]),
+                         natural=ContactModes(flags[2], flags[3], nat_sign, _filled(m, contact.mu_kinetic)),
+                         within_bound=flags[4], **extra)
+
+
+def _evaluate_numpy(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, modes, derivatives: bool):
     gain = step.velocity_gain
     nodes = NodeMotion(step.X0 + u, gain * u + step.velocity_offset, step.X_prev, step.area)
     return evaluate_contact(contact, radius, nodes, DiscMotion(disc.pose(z), disc.twist(z), step.pose_prev),
@@ -422,8 +535,8 @@ def _evaluate(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, mode
 def _disc_rows(disc: DiscUnknowns, z, res: ContactResult, d_u, d_z, dofs):
     """The disc equations' residual (k,) and their Jacobian rows over the node DOFs ``dofs`` and z."""
     dW_du, dW_dz = res.wrench_jacobians(d_u, d_z, disc.P)
-    r_z, j_zu, j_zz = disc.residual(z, res.wrench, dW_du, dW_dz)
-    return r_z, j_zu[:, dofs], j_zz
+    law = disc.law
+    return law.residual(z, res.wrench), law.B @ dW_du[:, dofs], law.A + law.B @ dW_dz
 
 
 def _times_blocks(g: np.ndarray, blocks: np.ndarray) -> np.ndarray:
@@ -439,6 +552,13 @@ def _times_blocks(g: np.ndarray, blocks: np.ndarray) -> np.ndarray:
 def _lu_solve(linear: _Linear, rhs: np.ndarray) -> np.ndarray:
     x, info = lapack.dgetrs(linear.lu, linear.piv, rhs)
     return x
+
+
+def _filled(m: int, value: float) -> np.ndarray:
+    """An (m,) array of ``value`` (np.full, without its Python-level overhead)."""
+    out = np.empty(m)
+    out.fill(value)
+    return out
 
 
 def _pair(nodes: np.ndarray) -> np.ndarray:

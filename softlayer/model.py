@@ -43,6 +43,10 @@ class CondensedOperator:
         banded = np.zeros((bandwidth + 1, matrix.shape[0]))
         banded[bandwidth + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]   # upper form
         self._factor = (la.cholesky_banded(banded, lower=False), False)
+        self.bandwidth = bandwidth
+        #: the factor in LAPACK's column-major band storage (kd + 1, n), as the C-contiguous (n, kd + 1) array
+        #: the compiled kernel reads
+        self.factor_columns = np.ascontiguousarray(self._factor[0].T)
         self.n_free = matrix.shape[0]
         self.top_dofs = top_dofs                         # (n_top, 2) indices into the free vector
         self._slot = np.full(len(top_dofs), -1)           # pool slot of each top node, -1 if not pooled
@@ -78,7 +82,7 @@ class CondensedOperator:
         nodes = np.asarray(nodes, int)
         self._clock += 1
         last_nodes, last_block = self._last
-        if np.array_equal(nodes, last_nodes):
+        if nodes.size == last_nodes.size and nodes.tobytes() == last_nodes.tobytes():
             self._used[self._slot[nodes]] = self._clock
             return last_block
         new = np.unique(nodes[self._slot[nodes] < 0])
@@ -91,6 +95,17 @@ class CondensedOperator:
         block.flags.writeable = False
         self._last = (nodes.copy(), block)
         return block
+
+    @property
+    def pool(self) -> tuple[np.ndarray, np.ndarray]:
+        """(slot of each top node, -1 where not pooled (n_top,); G between the slots' DOFs (2 slots, 2 slots)
+        [m/N]), read by the compiled kernel; ``mark_used`` records what it took."""
+        return self._slot, self._block
+
+    def mark_used(self, nodes: np.ndarray) -> None:
+        """Record that the compliance between the pooled ``nodes`` was used now (for the pool's eviction order)."""
+        self._clock += 1
+        self._used[self._slot[nodes]] = self._clock
 
     def _admit(self, new: np.ndarray, wanted: np.ndarray) -> None:
         """Pool the ``new`` nodes: solve for their columns and fill their rows and columns of the block. Free
@@ -169,6 +184,26 @@ class LayerModel:
     @property
     def n_free(self) -> int:
         return self.stiffness.shape[0]
+
+    @cached_property
+    def csr_arrays(self) -> tuple[np.ndarray, ...] | None:
+        """(indptr, indices, mass, damping and stiffness data): the three matrices on their joint CSR pattern
+        (explicit zeros where one has no entry; column indices sorted, 32-bit), checked and read-only, for the
+        compiled kernel (which trusts them); None where they do not fit 32 bits."""
+        pattern = (abs(self.mass) + abs(self.damping) + abs(self.stiffness)).tocsr()
+        pattern.sort_indices()
+        if pattern.nnz >= 2**31 - 1:
+            return None
+        rows = np.repeat(np.arange(self.n_free), np.diff(pattern.indptr))
+        out = [pattern.indptr.astype(np.int32), pattern.indices.astype(np.int32)]
+        for matrix in (self.mass, self.damping, self.stiffness):
+            values = np.asarray(matrix[rows, pattern.indices]).ravel()
+            if np.count_nonzero(values) != matrix.count_nonzero():
+                raise ValueError("the joint CSR pattern misses entries of the mass, damping or stiffness matrix")
+            out.append(values.astype(float))
+        for array in out:
+            array.flags.writeable = False
+        return tuple(out)
 
     @property
     def n_top(self) -> int:

@@ -24,14 +24,10 @@ def _param(default, unit: str, description: str, source: str):
 def check_range(name: str, value: float, unit: str = "", *, gt: float | None = None, ge: float | None = None,
                 lt: float | None = None, le: float | None = None) -> None:
     """Raise ``ValueError`` naming ``name`` and its allowed range unless ``value`` lies in it."""
-    bounds = []
-    ok = isinstance(value, (int, float)) and math.isfinite(value)
-    for op, bound, test in ((">", gt, lambda v, b: v > b), (">=", ge, lambda v, b: v >= b),
-                            ("<", lt, lambda v, b: v < b), ("<=", le, lambda v, b: v <= b)):
-        if bound is not None:
-            bounds.append(f"{op} {bound:g}")
-            ok = ok and test(value, bound)
+    ok = (isinstance(value, (int, float)) and math.isfinite(value) and (gt is None or value > gt)
+          and (ge is None or value >= ge) and (lt is None or value < lt) and (le is None or value <= le))
     if not ok:
+        bounds = [f"{op} {bound:g}" for op, bound in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if bound is not None]
         rng = " and ".join(bounds) if bounds else "finite"
         raise ValueError(f"{name} must be {rng}{' ' + unit if unit else ''}, got {value!r}")
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import ContactState
-from .interface import ConvergenceError, DiscUnknowns, SurfaceStep, solve_surface, within
+from .interface import ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep, solve_surface, within
 from .model import LayerModel
 from .parameters import ContactParameters, check_range
 from .validity import check_sinkage
@@ -78,11 +78,6 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
     twist0 = np.zeros(3)
     P = np.array([[0.0], [1.0], [0.0]])
 
-    def vertical_balance(target):
-        def residual(z, wrench, dW_du, dW_dz):
-            return np.array([wrench[1] - target]), dW_du[1:2], dW_dz[1:2]
-        return residual
-
     sink_guess = _winkler_sinkage(model, radius, weight / load_steps)
     for step_no, load in enumerate(weight * np.arange(1, load_steps + 1) / load_steps, start=1):
         if load == 0.0:
@@ -90,7 +85,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
         if step_no > 1:   # thin-layer scaling: sinkage ~ load^(2/3)
             sink_guess = (p.thickness + radius - y) * ((step_no / (step_no - 1)) ** (2.0 / 3.0) - 1.0)
         y -= sink_guess
-        disc = DiscUnknowns(pose0=pose0, twist0=twist0, P=P, T=np.zeros((3, 1)), residual=vertical_balance(load),
+        disc = DiscUnknowns(pose0=pose0, twist0=twist0, P=P, T=np.zeros((3, 1)), law=DiscLaw.force_balance(1, load),
                             z0=np.array([y]))
         near = state.active | within(top0 + u_top, (x, y), radius + margin)
         # u = K^-1 E f: with every loaded node among the candidates, the free response is zero

@@ -19,6 +19,7 @@ Every check raises or warns with a one-line message naming the disc's pose (and 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 from .parameters import LayerParameters
 
@@ -67,12 +68,14 @@ def _range_text(layer: LayerParameters) -> str:
             f"({_limit(layer) * 1e3:.4g} mm), the range of the small-strain model")
 
 
-def check_indentation(layer: LayerParameters, radius: float, pose, load: str | None = None) -> float:
+def check_indentation(layer: LayerParameters, radius: float, pose,
+                      load: str | Callable[[], str] | None = None) -> float:
     """Indentation [m] (:func:`indentation`) of the layer by a disc of ``radius`` [m] at ``pose``; raises
-    IndentationError beyond MAX_INDENTATION of the thickness H. ``load`` (e.g. ``"a weight of 98.1 N"``)
-    is named in the message where given."""
+    IndentationError beyond MAX_INDENTATION of the thickness H. ``load`` (e.g. ``"a weight of 98.1 N"``, or a
+    function returning it, called only then) is named in the message where given."""
     depth = indentation(layer, radius, pose)
     if not depth <= _limit(layer):            # NaN counts as beyond
+        load = load() if callable(load) else load
         by = f"{load}: " if load else ""
         raise IndentationError(
             f"{by}disc pose x = {float(pose[0]):.6g} m, y = {float(pose[1]):.6g} m indents the layer surface by "

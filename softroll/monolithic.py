@@ -18,11 +18,11 @@ import warnings
 
 import numpy as np
 
-from controller import TrajectoryController
+from controller import TrajectoryController, pd_force
 from disc import DiscParameters, kinetic_energy, momenta
 from softlayer import ContactParameters, LayerModel, LayerParameters
 from softlayer.dynamics import LayerIntegrator
-from softlayer.interface import DiscUnknowns
+from softlayer.interface import DiscLaw, DiscUnknowns
 from softlayer.parameters import check_range
 from softlayer.validity import LayerEdgeWarning, check_indentation, off_layer_message, over_layer
 
@@ -30,6 +30,9 @@ from .results import EnergyAccount
 from .series import RECORDED
 
 __all__ = ["MonolithicReference"]
+
+_ZERO3, _EYE3 = np.zeros(3), np.eye(3)
+_ZERO3.flags.writeable = _EYE3.flags.writeable = False
 
 
 class MonolithicReference:
@@ -78,6 +81,7 @@ class MonolithicReference:
         self.work = {"controller": 0.0, "gravity": 0.0}
         self._stored0 = self.layer.elastic_energy + self.layer.spring_energy
         self.actuator_force = self._actuator_force(self.t, self.q[0], 0.0)
+        self._x_d = self._reference_motion(self.t)[0]       # the desired position now [m] (record)
 
     def _actuator_force(self, t: float, x: float, v: float) -> float:
         """F_c [N] of the PD controller (controller package) at t [s], x [m], v [m/s]; 0 without one."""
@@ -97,28 +101,22 @@ class MonolithicReference:
         bq = co.offset(self.q, self.q_prev)
         bqd = co.offset(self.qd, self.qd_prev)
         t_new = self.t + h
-        g = np.array([0.0, -self.disc.weight, 0.0])
-        e_x = np.array([1.0, 0.0, 0.0])
         mass = self.mass_matrix
-
         x_d, v_d, kp, kd = self._reference_motion(t_new)
-
-        def residual(z, wrench, dW_du, dW_dz):
-            qd = co.gain * z + bq
-            qdd = co.gain * qd + bqd
-            force = kp * (x_d - z[0]) + kd * (v_d - qd[0])      # eq. (17), the same law as controller.pd
-            r = mass @ qdd - wrench - g - force * e_x
-            j_zz = co.gain**2 * mass - dW_dz
-            j_zz[0, 0] += kp + kd * co.gain
-            return r, -dW_du, j_zz
-
-        # z = the pose at the step end; its twist is co.gain z + bq (BDF2)
-        disc = DiscUnknowns(pose0=np.zeros(3), twist0=bq, P=np.eye(3), T=co.gain * np.eye(3), residual=residual,
+        # z = the pose at the step end; its twist is gain z + bq and its acceleration gain^2 z + gain bq + bqd
+        # (BDF2). The disc equations m q'' = W + g + F_c e_x, with the PD force of eq. (17) (the same law as
+        # controller.pd) F_c = kp (x_d - z_x) + kd (v_d - gain z_x - bq_x), are linear in z and W:
+        A = co.gain**2 * mass
+        A[0, 0] += kp + kd * co.gain
+        b = mass @ (co.gain * bq + bqd)
+        b[0] -= kp * x_d + kd * (v_d - bq[0])
+        b[1] += self.disc.weight
+        disc = DiscUnknowns(pose0=_ZERO3, twist0=bq, P=_EYE3, T=co.gain * _EYE3, law=DiscLaw(A, b, -_EYE3),
                             z0=self.q + h * self.qd)
         sol = self.layer.advance(h, disc, self.q)
         q_new = sol.z
         qd_new = co.gain * q_new + bq
-        force = self._actuator_force(t_new, q_new[0], qd_new[0])
+        force = 0.0 if self.controller is None else pd_force(self.controller.gains, x_d, v_d, q_new[0], qd_new[0]).force
         # Simpson's rule for the controller's work, with the mid-step velocity and force
         v_mid = (q_new[0] - self.q[0]) / h
         f_mid = self._actuator_force(self.t + 0.5 * h, 0.5 * (q_new[0] + self.q[0]), v_mid)
@@ -127,16 +125,19 @@ class MonolithicReference:
         self.work["gravity"] = -self.disc.weight * (q_new[1] - self.y0)
         self.q_prev, self.qd_prev, self.q, self.qd, self.t = self.q, self.qd, q_new, qd_new, t_new
         self.wrench = sol.contact.wrench.copy()
-        self.actuator_force = force
+        self.actuator_force, self._x_d = force, x_d
         self._check_validity()
 
     def _check_validity(self) -> None:
         """The layer's range of validity at the new pose: IndentationError beyond the small-strain range (the
         message names the time and the loads on the disc); a LayerEdgeWarning, once, off the layer's ends."""
         params = self.model.params
-        controller = "" if self.controller is None else f", actuator force {self.actuator_force:.4g} N"
-        check_indentation(params, self.disc.radius, self.q,
-                          load=f"at t = {self.t:.6g} s, the disc of weight {self.disc.weight:.6g} N{controller}")
+
+        def load() -> str:
+            controller = "" if self.controller is None else f", actuator force {self.actuator_force:.4g} N"
+            return f"at t = {self.t:.6g} s, the disc of weight {self.disc.weight:.6g} N{controller}"
+
+        check_indentation(params, self.disc.radius, self.q, load=load)
         if self.left_layer is None and not over_layer(params, self.q[0]):
             self.left_layer = off_layer_message(params, self.q, self.t)
             warnings.warn(self.left_layer, LayerEdgeWarning, stacklevel=3)
@@ -145,7 +146,7 @@ class MonolithicReference:
     def record(self) -> dict[str, float]:
         """The recorded columns of :mod:`softroll.series` now (SI units)."""
         p = momenta(self.disc, self.qd)
-        x_d = np.nan if self.controller is None else self.controller.trajectory.position(self.t)
+        x_d = np.nan if self.controller is None else self._x_d
         lay = self.layer
         values = (self.t, *self.q, *self.qd, *p, self.actuator_force, x_d, lay.contact_node_count, lay.contact_width,
                   lay.max_deformation, *self.wrench, lay.dissipated_energy)

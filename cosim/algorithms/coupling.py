@@ -87,7 +87,7 @@ class Coupling:
 
     def get_outputs(self, i: int, y: np.ndarray | None = None) -> None:
         """Read instance ``i``'s coupled outputs into ``y`` (``self.y`` by default)."""
-        (self.y if y is None else y)[self.out_slices[i]] = self.instances[i].get_real(self.out_refs[i])
+        (self.y if y is None else y)[self.out_slices[i]] = self.instances[i].get(self.out_refs[i])
 
     def do_step(self, i: int, t_ns: int, h_ns: int) -> None:
         """fmi2DoStep of instance ``i`` from ``t_ns`` over ``h_ns`` [ns]."""

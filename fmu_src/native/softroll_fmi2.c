@@ -13,6 +13,10 @@
  *    no destructor and no exit handler, and Python holds no pointer into this library (pinned anyway).
  *  - A Python exception is logged (type, message, innermost frame) and returned as fmi2Error; a NULL
  *    argument or a call on an instance whose re-creation failed returns fmi2Error.
+ *  - Per call, as little as possible besides the slave's own method: its bound methods are looked up once
+ *    per slave object; value references and numbers pass as Python lists built and read here (a getter's
+ *    result of other types, as strings, through the helper's struct code); the log queue is drained only
+ *    when it holds records.
  *
  * Build: cc -O2 -shared -fPIC -fvisibility=hidden -pthread -o <modelIdentifier>.so softroll_fmi2.c -ldl
  */
@@ -85,10 +89,28 @@ typedef ssize_t Py_ssize_t;
     X(void, PyErr_Clear, (void))                                                            \
     X(PyObject *, PyBytes_FromStringAndSize, (const char *, Py_ssize_t))                    \
     X(char *, PyBytes_AsString, (PyObject *))                                               \
-    X(Py_ssize_t, PyBytes_Size, (PyObject *))
+    X(Py_ssize_t, PyBytes_Size, (PyObject *))                                              \
+    X(PyObject *, PyErr_Occurred, (void))                                                   \
+    X(PyObject *, PyObject_Type, (PyObject *))                                              \
+    X(PyObject *, PyTuple_New, (Py_ssize_t))                                                \
+    X(int, PyTuple_SetItem, (PyObject *, Py_ssize_t, PyObject *))                           \
+    X(PyObject *, PyList_New, (Py_ssize_t))                                                 \
+    X(int, PyList_SetItem, (PyObject *, Py_ssize_t, PyObject *))                            \
+    X(PyObject *, PyList_GetItem, (PyObject *, Py_ssize_t))                                 \
+    X(Py_ssize_t, PyList_Size, (PyObject *))                                                \
+    X(PyObject *, PyFloat_FromDouble, (double))                                             \
+    X(double, PyFloat_AsDouble, (PyObject *))                                               \
+    X(PyObject *, PyLong_FromLong, (long))                                                  \
+    X(PyObject *, PyLong_FromUnsignedLong, (unsigned long))                                 \
+    X(long, PyLong_AsLong, (PyObject *))                                                    \
+    X(PyObject *, PyBool_FromLong, (long))
+
+/* Type objects (data symbols), compared with PyObject_Type for the exact types of values. */
+#define PY_TYPES(X) X(PyFloat_Type) X(PyLong_Type) X(PyBool_Type) X(PyList_Type)
 
 #define PY_FIELD(ret, name, args) ret (*name) args;
-static struct { PY_API(PY_FIELD) } py;
+#define PY_TYPE_FIELD(name) PyObject *name;
+static struct { PY_API(PY_FIELD) PY_TYPES(PY_TYPE_FIELD) } py;
 
 /* Python side of the loader: sys.path, the slave class, values and log records as packed bytes. */
 static const char HELPER[] =
@@ -130,24 +152,20 @@ static const char HELPER[] =
     "    return b''.join(out)\n"
     "def refs(vrs):\n"
     "    return list(struct.unpack('=%dI' % (len(vrs) // 4), vrs))\n"
-    "def set_values(slave, kind, vrs, data):\n"
-    "    if kind == 'string':\n"
-    "        values = [s.decode('utf-8') for s in data.split(bytes(1))[:-1]]\n"
-    "    else:\n"
-    "        values = list(struct.unpack('=%d%s' % (len(vrs) // 4, CODES[kind]), data))\n"
-    "    if kind == 'boolean':\n"
-    "        values = [v != 0 for v in values]\n"
+    "def set_values(slave, kind, vrs, data):\n"           /* strings; the numbers are converted in C */
+    "    values = [s.decode('utf-8') for s in data.split(bytes(1))[:-1]]\n"
     "    getattr(slave, 'set_' + kind)(refs(vrs), values)\n"
-    "def get_values(slave, kind, vrs):\n"
-    "    values = list(getattr(slave, 'get_' + kind)(refs(vrs)))\n"
-    "    if len(values) != len(vrs) // 4:\n"
-    "        raise ValueError('get_%s returned %d values for %d value references'\n"
-    "                         % (kind, len(values), len(vrs) // 4))\n"
+    "def get_strings(slave, vrs):\n"
+    "    return get_values('string', len(vrs) // 4, slave.get_string(refs(vrs)))\n"
+    "def get_values(kind, n, values):\n"  /* what get_<kind> returned, packed; numbers: where C cannot convert */
+    "    values = list(values)\n"
+    "    if len(values) != n:\n"
+    "        raise ValueError('get_%s returned %d values for %d value references' % (kind, len(values), n))\n"
     "    if kind == 'string':\n"
     "        return b''.join(enc(v) for v in values)\n"
     "    if kind == 'boolean':\n"
     "        values = [1 if v else 0 for v in values]\n"
-    "    return struct.pack('=%d%s' % (len(values), CODES[kind]), *values)\n"
+    "    return struct.pack('=%d%s' % (n, CODES[kind]), *values)\n"
     "def describe(exc, tb):\n"
     "    text = ' '.join(line.strip() for line in traceback.format_exception_only(type(exc), exc))\n"
     "    frames = traceback.extract_tb(tb) if tb is not None else []\n"
@@ -166,6 +184,18 @@ static int own_python;                  /* this copy of the library initialised 
 static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* ------------------------------------------------------------------ instance */
+/* The slave's methods the FMI functions call, looked up once per slave object (bound methods). */
+#define SLAVE_METHODS(X)                                                                    \
+    X(SETUP_EXPERIMENT, "setup_experiment") X(ENTER_INITIALIZATION, "enter_initialization_mode") \
+    X(EXIT_INITIALIZATION, "exit_initialization_mode") X(TERMINATE, "terminate") X(DO_STEP, "do_step") \
+    X(GET_REAL, "get_real") X(GET_INTEGER, "get_integer") X(GET_BOOLEAN, "get_boolean")     \
+    X(SET_REAL, "set_real") X(SET_INTEGER, "set_integer") X(SET_BOOLEAN, "set_boolean")     \
+    X(GET_FMU_STATE, "_get_fmu_state") X(SET_FMU_STATE, "_set_fmu_state")
+#define METHOD_ENUM(id, name) M_##id,
+#define METHOD_NAME(id, name) name,
+enum { SLAVE_METHODS(METHOD_ENUM) N_METHODS };
+static const char *const method_names[N_METHODS] = { SLAVE_METHODS(METHOD_NAME) };
+
 typedef struct {
     char *name, *resources;             /* instance name, resources folder (decoded URI) */
     fmi2CallbackFunctions cb;
@@ -173,6 +203,7 @@ typedef struct {
     char **categories;                  /* fmi2SetDebugLogging filter; none: all categories */
     size_t ncategories;
     PyObject *cls, *slave, *queue;      /* slave class, instance (NULL if its re-creation failed), log queue */
+    PyObject *methods[N_METHODS];       /* slave.<method_names[i]>, once looked up; NULL before */
     PyObject *strings;                  /* keeps the last fmi2GetString values alive */
     double last_time;                   /* fmi2LastSuccessfulTime */
     int wants_to_terminate;             /* fmi2Terminated: do_step returned False */
@@ -240,6 +271,72 @@ static PyObject *call(PyObject *obj, const char *name, PyObject *args)
     return result;
 }
 
+/* m->slave.<method_names[which]>(*args), the bound method looked up on its first call; steals args. */
+static PyObject *slave_call(Comp *m, int which, PyObject *args)
+{
+    PyObject *f = args ? m->methods[which] : NULL, *result;
+    if (args && !f && (f = py.PyObject_GetAttrString(m->slave, method_names[which]))) {
+        if (m->methods[which])          /* looked up meanwhile (Python code ran): keep the first */
+            py.Py_DecRef(f);
+        else
+            m->methods[which] = f;
+        f = m->methods[which];
+    }
+    if (f)
+        py.Py_IncRef(f);                /* held while it runs, whatever happens to the cache */
+    result = f ? py.PyObject_CallObject(f, args) : NULL;
+    py.Py_DecRef(f);
+    py.Py_DecRef(args);
+    return result;
+}
+
+static void forget_methods(Comp *m)
+{
+    int i;
+    for (i = 0; i < N_METHODS; i++) {
+        PyObject *f = m->methods[i];
+        m->methods[i] = NULL;
+        py.Py_DecRef(f);
+    }
+}
+
+/* A tuple of the given new references (stolen, NULL-safe: NULL if any is). */
+static PyObject *tuple(int n, PyObject *a, PyObject *b)
+{
+    PyObject *t = a && (n < 2 || b) ? py.PyTuple_New(n) : NULL;
+    if (t) {
+        py.PyTuple_SetItem(t, 0, a);
+        if (n > 1)
+            py.PyTuple_SetItem(t, 1, b);
+        return t;
+    }
+    py.Py_DecRef(a);
+    py.Py_DecRef(b);
+    return NULL;
+}
+
+/* [vr[0], ..., vr[nvr - 1]] as Python ints. */
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr)
+{
+    PyObject *list = py.PyList_New((Py_ssize_t)nvr), *item;
+    size_t i;
+    for (i = 0; list && i < nvr; i++) {
+        if (!(item = py.PyLong_FromUnsignedLong(vr[i]))) {
+            py.Py_DecRef(list);
+            return NULL;
+        }
+        py.PyList_SetItem(list, (Py_ssize_t)i, item);
+    }
+    return list;
+}
+
+static int exact_type(PyObject *obj, PyObject *type)
+{
+    PyObject *t = py.PyObject_Type(obj);
+    py.Py_DecRef(t);                    /* obj keeps its type alive */
+    return t == type;
+}
+
 /* Log the pending Python exception as the failure of `what`; fmi2Error. */
 static fmi2Status report(const Comp *m, const char *what)
 {
@@ -258,11 +355,18 @@ static fmi2Status report(const Comp *m, const char *what)
     return fmi2Error;
 }
 
-/* Forward the slave's queued LogMsg records to the logger and empty the queue. */
+/* Forward the slave's queued LogMsg records to the logger and empty the queue (no Python error pending). */
 static void forward_log(const Comp *m)
 {
-    PyObject *blob = m->queue ? call(helper, "drain", py.Py_BuildValue("(O)", m->queue)) : NULL;
-    const char *p = blob ? py.PyBytes_AsString(blob) : NULL, *end;
+    Py_ssize_t queued = m->queue ? py.PyList_Size(m->queue) : 0;
+    PyObject *blob;
+    const char *p, *end;
+    if (queued == 0)                    /* an empty list, as after most calls: nothing to drain */
+        return;
+    if (queued < 0)                     /* not a list: helper.drain decides */
+        py.PyErr_Clear();
+    blob = call(helper, "drain", py.Py_BuildValue("(O)", m->queue));
+    p = blob ? py.PyBytes_AsString(blob) : NULL;
     if (!p) {
         if (m->queue)
             report(m, "reading the slave's log queue");
@@ -369,6 +473,8 @@ static int load_api(const char *libpython, char *err, size_t n)
         return -1;                                                                          \
     }
     PY_API(PY_RESOLVE)
+#define PY_TYPE_RESOLVE(name) PY_RESOLVE(, name, )
+    PY_TYPES(PY_TYPE_RESOLVE)
     return 0;
 }
 
@@ -454,6 +560,7 @@ static fmi2Status new_slave(Comp *m)
         "{sssssnsi}", "instance_name", m->name, "resources", m->resources, "logger", (Py_ssize_t)(intptr_t)m,
         "visible", m->visible);
     forward_log(m);                     /* what the old instance still queued */
+    forget_methods(m);
     py.Py_DecRef(m->queue);
     py.Py_DecRef(m->slave);
     m->queue = NULL;
@@ -478,6 +585,7 @@ static void free_comp(Comp *m)
     if (m->cls || m->slave || m->strings) {
         int gil = py.PyGILState_Ensure();
         forward_log(m);
+        forget_methods(m);
         py.Py_DecRef(m->strings);
         py.Py_DecRef(m->queue);
         py.Py_DecRef(m->slave);
@@ -604,15 +712,15 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, si
     return fmi2OK;
 }
 
-/* slave.<name>() */
-static fmi2Status method(fmi2Component c, const char *name)
+/* slave.<method>() */
+static fmi2Status method(fmi2Component c, int which)
 {
     int gil;
     Comp *m = enter(c, &gil);
     fmi2Status s;
     if (!m)
         return fmi2Error;
-    s = finish(m, name, call(m->slave, name, py.Py_BuildValue("()")), NULL);
+    s = finish(m, method_names[which], slave_call(m, which, py.PyTuple_New(0)), NULL);
     py.PyGILState_Release(gil);
     return s;
 }
@@ -625,16 +733,16 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
     fmi2Status s;
     if (!m)
         return fmi2Error;
-    s = finish(m, "setup_experiment", call(m->slave, "setup_experiment", py.Py_BuildValue(
+    s = finish(m, "setup_experiment", slave_call(m, M_SETUP_EXPERIMENT, py.Py_BuildValue(
         "(dNN)", startTime, py.Py_BuildValue(stopTimeDefined ? "d" : "", stopTime),
         py.Py_BuildValue(toleranceDefined ? "d" : "", tolerance))), NULL);
     py.PyGILState_Release(gil);
     return s;
 }
 
-EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return method(c, "enter_initialization_mode"); }
-EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return method(c, "exit_initialization_mode"); }
-EXPORT fmi2Status fmi2Terminate(fmi2Component c) { return method(c, "terminate"); }
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return method(c, M_ENTER_INITIALIZATION); }
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return method(c, M_EXIT_INITIALIZATION); }
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) { return method(c, M_TERMINATE); }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c)
 {
@@ -662,7 +770,8 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!m)
         return fmi2Error;
-    s = finish(m, "do_step", call(m->slave, "do_step", py.Py_BuildValue("(dd)", t, h)), &result);
+    s = finish(m, "do_step", slave_call(m, M_DO_STEP, tuple(2, py.PyFloat_FromDouble(t), py.PyFloat_FromDouble(h))),
+               &result);
     if (s == fmi2OK) {
         ok = py.PyObject_IsTrue(result);
         py.Py_DecRef(result);
@@ -681,6 +790,135 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
 }
 
 /* ------------------------------------------------------------------ values */
+/* Numbers: the value references and values go to set_<kind> and come from get_<kind> as Python lists,
+ * converted here. Strings: packed bytes, converted by the helper (set_values, get_strings). */
+enum { REAL, INTEGER, BOOLEAN };
+static const struct {
+    const char *kind;
+    int get, set;                       /* M_GET_*, M_SET_* */
+    size_t size;                        /* of one value */
+} kinds[] = {{"real", M_GET_REAL, M_SET_REAL, sizeof(fmi2Real)},
+             {"integer", M_GET_INTEGER, M_SET_INTEGER, sizeof(fmi2Integer)},
+             {"boolean", M_GET_BOOLEAN, M_SET_BOOLEAN, sizeof(fmi2Boolean)}};
+
+/* [data[0], ..., data[n - 1]] as set_<kind> takes them: floats, ints, or bools (value != 0). */
+static PyObject *number_list(int kind, const void *data, size_t n)
+{
+    PyObject *list = py.PyList_New((Py_ssize_t)n), *item;
+    size_t i;
+    for (i = 0; list && i < n; i++) {
+        item = kind == REAL      ? py.PyFloat_FromDouble(((const fmi2Real *)data)[i])
+             : kind == INTEGER   ? py.PyLong_FromLong(((const fmi2Integer *)data)[i])
+                                 : py.PyBool_FromLong(((const fmi2Boolean *)data)[i] != 0);
+        if (!item) {
+            py.Py_DecRef(list);
+            return NULL;
+        }
+        py.PyList_SetItem(list, (Py_ssize_t)i, item);
+    }
+    return list;
+}
+
+/* What get_<kind> returned into out[n], where it is a list of n values of the types the slaves return
+ * (floats; ints or bools): 0. Else -1, out unchanged and no error pending: helper.get_values converts it, or
+ * raises as struct.pack does. */
+static int convert(int kind, PyObject *values, size_t n, void *out)
+{
+    PyObject *item, *type;
+    size_t i;
+    long x;
+    if (!exact_type(values, py.PyList_Type) || py.PyList_Size(values) != (Py_ssize_t)n)
+        return -1;
+    for (i = 0; i < n; i++) {
+        item = py.PyList_GetItem(values, (Py_ssize_t)i);
+        type = py.PyObject_Type(item);
+        py.Py_DecRef(type);             /* item keeps its type alive */
+        if (kind == REAL && type == py.PyFloat_Type)
+            continue;
+        if (kind == REAL || (type != py.PyLong_Type && type != py.PyBool_Type))
+            return -1;
+        x = py.PyLong_AsLong(item);
+        if (x == -1 && py.PyErr_Occurred()) {   /* beyond a long */
+            py.PyErr_Clear();
+            return -1;
+        }
+        if (kind == INTEGER && (x < INT32_MIN || x > INT32_MAX))
+            return -1;
+    }
+    for (i = 0; i < n; i++) {           /* all convertible: write them */
+        item = py.PyList_GetItem(values, (Py_ssize_t)i);
+        if (kind == REAL)
+            ((fmi2Real *)out)[i] = py.PyFloat_AsDouble(item);
+        else if (kind == INTEGER)
+            ((fmi2Integer *)out)[i] = (fmi2Integer)py.PyLong_AsLong(item);
+        else
+            ((fmi2Boolean *)out)[i] = py.PyLong_AsLong(item) != 0;
+    }
+    return 0;
+}
+
+static fmi2Status set_numbers(fmi2Component c, const char *what, int kind, const fmi2ValueReference vr[],
+                              size_t nvr, const void *data)
+{
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (nvr && (!vr || !data))
+        s = say(m, fmi2Error, "%s: NULL value reference or value array", what);
+    else
+        s = finish(m, what, slave_call(m, kinds[kind].set, tuple(2, vr_list(vr, nvr), number_list(kind, data, nvr))),
+                   NULL);
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+static fmi2Status get_numbers(fmi2Component c, const char *what, int kind, const fmi2ValueReference vr[],
+                              size_t nvr, void *value)
+{
+    PyObject *values = NULL, *packed = NULL;
+    size_t size = nvr * kinds[kind].size;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if (nvr && (!vr || !value))
+        s = say(m, fmi2Error, "%s: NULL value reference or value array", what);
+    else if ((s = finish(m, what, slave_call(m, kinds[kind].get, tuple(1, vr_list(vr, nvr), NULL)), &values))
+             == fmi2OK) {
+        if (convert(kind, values, nvr, value) != 0 &&
+            (s = finish(m, what, call(helper, "get_values", py.Py_BuildValue("(snO)", kinds[kind].kind, (Py_ssize_t)nvr,
+                                                                       values)), &packed)) == fmi2OK) {
+            if ((size_t)py.PyBytes_Size(packed) == size)
+                memcpy(value, py.PyBytes_AsString(packed), size);
+            else
+                s = say(m, fmi2Error, "%s: wrong size of the packed values", what);
+            py.Py_DecRef(packed);
+        }
+        py.Py_DecRef(values);
+    }
+    py.PyGILState_Release(gil);
+    return s;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    return get_numbers(c, "fmi2GetReal", REAL, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    return get_numbers(c, "fmi2GetInteger", INTEGER, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    return get_numbers(c, "fmi2GetBoolean", BOOLEAN, vr, nvr, value);
+}
+
+/* Strings, packed NUL-terminated and concatenated, through the helper. */
 static fmi2Status set_values(fmi2Component c, const char *what, const char *kind, const fmi2ValueReference vr[],
                              size_t nvr, const void *data, size_t size)
 {
@@ -698,49 +936,14 @@ static fmi2Status set_values(fmi2Component c, const char *what, const char *kind
     return s;
 }
 
-/* Values packed by helper.get_values (strings: NUL-terminated, concatenated); GIL held by the caller. */
-static fmi2Status get_values(Comp *m, const char *what, const char *kind, const fmi2ValueReference vr[],
-                             size_t nvr, const void *out, PyObject **packed)
+/* GIL held by the caller. */
+static fmi2Status get_strings(Comp *m, const char *what, const fmi2ValueReference vr[], size_t nvr, const void *out,
+                              PyObject **packed)
 {
     if (nvr && (!vr || !out))
         return say(m, fmi2Error, "%s: NULL value reference or value array", what);
-    return finish(m, what, call(helper, "get_values", py.Py_BuildValue(
-        "(OsN)", m->slave, kind, bytes(vr, nvr * sizeof *vr))), packed);
-}
-
-static fmi2Status get_array(fmi2Component c, const char *what, const char *kind, const fmi2ValueReference vr[],
-                            size_t nvr, void *value, size_t size)
-{
-    PyObject *packed = NULL;
-    int gil;
-    Comp *m = enter(c, &gil);
-    fmi2Status s;
-    if (!m)
-        return fmi2Error;
-    if ((s = get_values(m, what, kind, vr, nvr, value, &packed)) == fmi2OK) {
-        if ((size_t)py.PyBytes_Size(packed) == size)
-            memcpy(value, py.PyBytes_AsString(packed), size);
-        else
-            s = say(m, fmi2Error, "%s: wrong size of the packed values", what);
-        py.Py_DecRef(packed);
-    }
-    py.PyGILState_Release(gil);
-    return s;
-}
-
-EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    return get_array(c, "fmi2GetReal", "real", vr, nvr, value, nvr * sizeof *value);
-}
-
-EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    return get_array(c, "fmi2GetInteger", "integer", vr, nvr, value, nvr * sizeof *value);
-}
-
-EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    return get_array(c, "fmi2GetBoolean", "boolean", vr, nvr, value, nvr * sizeof *value);
+    return finish(m, what, call(helper, "get_strings", py.Py_BuildValue("(ON)", m->slave, bytes(vr, nvr * sizeof *vr))),
+                  packed);
 }
 
 EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
@@ -752,7 +955,7 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
     fmi2Status s;
     if (!m)
         return fmi2Error;
-    if ((s = get_values(m, "fmi2GetString", "string", vr, nvr, value, &packed)) == fmi2OK) {
+    if ((s = get_strings(m, "fmi2GetString", vr, nvr, value, &packed)) == fmi2OK) {
         const char *p = py.PyBytes_AsString(packed);
         py.Py_DecRef(m->strings);       /* the previous strings are no longer valid */
         m->strings = packed;
@@ -765,19 +968,19 @@ EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
 
 EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    return set_values(c, "fmi2SetReal", "real", vr, nvr, value, nvr * sizeof *value);
+    return set_numbers(c, "fmi2SetReal", REAL, vr, nvr, value);
 }
 
 EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                  const fmi2Integer value[])
 {
-    return set_values(c, "fmi2SetInteger", "integer", vr, nvr, value, nvr * sizeof *value);
+    return set_numbers(c, "fmi2SetInteger", INTEGER, vr, nvr, value);
 }
 
 EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                  const fmi2Boolean value[])
 {
-    return set_values(c, "fmi2SetBoolean", "boolean", vr, nvr, value, nvr * sizeof *value);
+    return set_numbers(c, "fmi2SetBoolean", BOOLEAN, vr, nvr, value);
 }
 
 EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
@@ -809,7 +1012,7 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
         return fmi2Error;
     if (!state)
         s = say(m, fmi2Error, "fmi2GetFMUstate: NULL state pointer");
-    else if ((s = finish(m, "_get_fmu_state", call(m->slave, "_get_fmu_state", py.Py_BuildValue("()")), &result))
+    else if ((s = finish(m, "_get_fmu_state", slave_call(m, M_GET_FMU_STATE, py.PyTuple_New(0)), &result))
              == fmi2OK) {
         py.Py_DecRef(*state);           /* a non-NULL *state is a state returned before: replaced */
         *state = result;
@@ -825,7 +1028,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
     fmi2Status s;
     if (!m)
         return fmi2Error;
-    s = state ? finish(m, "_set_fmu_state", call(m->slave, "_set_fmu_state", py.Py_BuildValue("(O)", state)), NULL)
+    s = state ? finish(m, "_set_fmu_state", slave_call(m, M_SET_FMU_STATE, py.Py_BuildValue("(O)", state)), NULL)
               : say(m, fmi2Error, "fmi2SetFMUstate: NULL state");
     py.PyGILState_Release(gil);
     return s;

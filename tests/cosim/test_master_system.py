@@ -112,7 +112,7 @@ def test_fmu_calls_are_logged_at_debug_level(fmus, caplog):
             fmu.enter_initialization_mode()
             fmu.exit_initialization_mode()
             fmu.do_step(0.0, 0.5)
-            assert list(fmu.get_real(refs)) == [0.0, 0.0]
+            assert list(fmu.get(refs)) == [0.0, 0.0]
     calls = " ".join(r.getMessage() for r in caplog.records)
     for call in ("fmi2Instantiate", "fmi2ExitInitializationMode", "fmi2DoStep", "fmi2GetReal"):
         assert call in calls

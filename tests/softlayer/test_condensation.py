@@ -7,7 +7,7 @@ import scipy.sparse.linalg as spla
 
 from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
 from softlayer.contact import ContactState
-from softlayer.interface import DiscUnknowns, SurfaceStep, solve_surface, within
+from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_surface, within
 
 R = 0.05
 CONTACT = ContactParameters()
@@ -84,11 +84,8 @@ def _indent(model, sink_guess, weight=49.05):
     touch = model.params.thickness + R
     y0 = touch - sink_guess
 
-    def balance(z, wrench, dW_du, dW_dz):
-        return np.array([wrench[1] - weight]), dW_du[1:2], dW_dz[1:2]
-
     disc = DiscUnknowns(np.array([x, 0.0, 0.0]), np.zeros(3), np.array([[0.0], [1.0], [0.0]]), np.zeros((3, 1)),
-                        balance, np.array([y0]))
+                        DiscLaw.force_balance(1, weight), np.array([y0]))
     step = SurfaceStep(np.zeros((n, 2)), top0, top0, 0.0, np.zeros((n, 2)), ContactState.empty(n),
                        np.array([x, touch, 0.0]), model.top_area)
     near = within(top0, (x, y0), R + 5e-4)

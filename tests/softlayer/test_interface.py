@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from softlayer import ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
-from softlayer.interface import DiscUnknowns, SurfaceStep, solve_interface
+from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_interface
 from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 R = 0.05
@@ -65,11 +65,8 @@ def test_solution_satisfies_the_condensed_equations_and_disc_balance():
     compliance = np.eye(2 * m) * 2e-5
     weight = 60.0
 
-    def balance(z, wrench, dW_du, dW_dz):
-        return np.array([wrench[1] - weight]), dW_du[1:2], dW_dz[1:2]
-
     disc = DiscUnknowns(pose0=np.zeros(3), twist0=np.zeros(3), P=np.array([[0.0], [1.0], [0.0]]),
-                        T=np.zeros((3, 1)), residual=balance, z0=np.array([R - 1e-4]))
+                        T=np.zeros((3, 1)), law=DiscLaw.force_balance(1, weight), z0=np.array([R - 1e-4]))
     step = SurfaceStep(u_free=np.zeros((m, 2)), X0=X0, X_prev=X0, velocity_gain=0.0, velocity_offset=np.zeros((m, 2)),
                        state=ContactState.empty(m), pose_prev=np.array([0.0, R, 0.0]), area=np.full(m, AREA))
     sol = solve_interface(P, R, compliance, step, disc, tol=1e-15)

@@ -1,0 +1,946 @@
+/* softlayer._kernel: the layer's step, compiled, for its common path.
+ *
+ * Three entries, each the same arithmetic as numpy code that is its specification (tests/softlayer/
+ * test_kernel.py holds the kernel to it):
+ *   evaluate  the contact law with its derivatives      softlayer.contact.evaluate_contact
+ *   newton    one frozen-mode Newton solve             softlayer.interface._newton_numpy
+ *   advance   one BDF2 step of the layer               softlayer.dynamics.LayerIntegrator._advance_numpy
+ * ``advance`` takes the step where it is on its common path (the candidates pooled, at most two active-set rounds
+ * with no node leaving contact, no node outside the candidates inside the disc) and otherwise returns a status and
+ * changes nothing, and the step is taken in Python. One call replaces some hundreds of numpy calls on arrays of
+ * a dozen numbers.
+ *
+ * The dense LU is LAPACK's (scipy's own, through scipy.linalg.cython_lapack); the banded substitutions and the
+ * sparse products are short loops (OpenBLAS's dtbsv calls a vector kernel per column, slow on a band of 9).
+ * Units as in the Python: m, m/s, rad, N, N/m, N s/m; the penalty gains are per unit area (N/m^3, N s/m^3) and
+ * times each node's tributary area [m^2].
+ *
+ * Storage: node arrays (m, 2) are row-major (x, y) pairs; G (2m, 2m), P and T (3, k), A (k, k), B (k, 3) are
+ * row-major; the Newton matrix and its LU factors (n, n), n = 2 n_touching + k, are column-major (LAPACK).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void (*dgetrf_fn)(int *m, int *n, double *a, int *lda, int *ipiv, int *info);
+typedef void (*dgetrs_fn)(char *trans, int *n, int *nrhs, double *a, int *lda, int *ipiv, double *b, int *ldb,
+                          int *info);
+static dgetrf_fn lapack_dgetrf;
+static dgetrs_fn lapack_dgetrs;
+
+/* The problem of one call: the step's data, read-only. */
+typedef struct {
+    int m, k, max_iter;
+    double k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol;
+    const double *X0, *u_free, *X_prev, *v_offset, *area, *elongation0, *pose_prev;
+    const unsigned char *active0, *sliding0;
+    const double *pose0, *twist0, *P, *T, *A, *b, *B, *G;
+    const unsigned char *touching, *sticking;      /* the frozen modes */
+    const double *slip_sign, *slip_mu;
+} Problem;
+
+/* The interface at one iterate: what evaluate_contact returns (derivatives only when asked). */
+typedef struct {
+    double *force, *normal, *tangential, *penetration, *rate, *slip_velocity, *elongation, *wrench, *spring_energy,
+        *nat_sign;
+    unsigned char *active, *sliding, *nat_touching, *nat_sticking, *within_bound;
+    double *dfdX, *dfdV, *d_theta, *d_omega, *arm;  /* (m, 2, 2), (m, 2, 2), (m, 2), (m, 2), (m, 2) */
+} Contact;
+
+static double sign_of(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : (x == 0.0 ? 0.0 : x)); }
+
+/* evaluate_contact at node displacements u (m, 2) and disc unknowns z (k,), under the frozen modes. */
+static void evaluate(const Problem *p, const double *u, const double *z, int derivatives, Contact *c)
+{
+    double pose[3], twist[3];
+    for (int a = 0; a < 3; a++) {
+        pose[a] = p->pose0[a];
+        twist[a] = p->twist0[a];
+        for (int j = 0; j < p->k; j++) {
+            pose[a] += p->P[a * p->k + j] * z[j];
+            twist[a] += p->T[a * p->k + j] * z[j];
+        }
+    }
+    const double cx = pose[0], cy = pose[1], theta = pose[2], vcx = twist[0], vcy = twist[1], omega = twist[2];
+    const double turn = theta - p->pose_prev[2];
+    double sum_fx = 0.0, sum_fy = 0.0, sum_moment = 0.0, energy_n = 0.0, energy_t = 0.0;
+    for (int i = 0; i < p->m; i++) {
+        const double area = p->area[i];
+        const double k_n = p->k_n * area, r_n = p->r_n * area, k_t = p->k_t * area, r_t = p->r_t * area;
+        const double Xx = p->X0[2 * i] + u[2 * i], Xy = p->X0[2 * i + 1] + u[2 * i + 1];
+        const double Vx = p->gain * u[2 * i] + p->v_offset[2 * i];
+        const double Vy = p->gain * u[2 * i + 1] + p->v_offset[2 * i + 1];
+        const double rx = Xx - cx, ry = Xy - cy;
+        const double dist = sqrt(rx * rx + ry * ry), inv_d = 1.0 / dist;
+        const double nx = rx * inv_d, ny = ry * inv_d;
+        const double wx = vcx - omega * ry - Vx, wy = vcy + omega * rx - Vy;
+        const double rate = nx * wx + ny * wy, v_t = nx * wy - ny * wx;
+        const double penetration = p->radius - dist;
+        const double dwx = (cx - p->pose_prev[0]) - turn * ry - (Xx - p->X_prev[2 * i]);
+        const double dwy = (cy - p->pose_prev[1]) + turn * rx - (Xy - p->X_prev[2 * i + 1]);
+        const double was_active = p->active0[i] ? 1.0 : 0.0;
+        const double slip_inc = (nx * dwy - ny * dwx) * was_active;
+        const double f_lin = k_n * penetration + r_n * rate;
+        const double s0 = p->elongation0[i] * was_active;
+        const double f_trial = k_t * (s0 + slip_inc) + r_t * v_t;
+        const int was_sliding = p->sliding0[i] && p->active0[i];
+        const int nat_touch = penetration > 0.0 && f_lin > 0.0;
+        const double mu = p->mu_s + (p->mu_k - p->mu_s) * (double)was_sliding;
+        const int within = fabs(f_trial) <= mu * (f_lin > 0.0 ? f_lin : (f_lin == f_lin ? 0.0 : f_lin));
+        c->nat_touching[i] = (unsigned char)nat_touch;
+        c->nat_sticking[i] = (unsigned char)(nat_touch && within);
+        c->nat_sign[i] = sign_of(f_trial);
+        c->within_bound[i] = (unsigned char)within;
+
+        const int touching = p->touching[i] != 0;
+        const int stick = touching && p->sticking[i];
+        const int slip = touching && !stick;
+        const double tf = touching, sf = stick, lf = slip;
+        const double f_n = f_lin * tf;
+        const double mu_sign = p->slip_mu[i] * p->slip_sign[i] * lf;
+        const double f_t = f_trial * sf + p->slip_mu[i] * f_n * p->slip_sign[i] * lf;
+        const double elongation = (s0 + slip_inc) * sf + f_t * (lf / k_t);
+        const double fx = f_n * nx - f_t * ny, fy = f_n * ny + f_t * nx;
+        c->force[2 * i] = fx;
+        c->force[2 * i + 1] = fy;
+        c->normal[i] = f_n;
+        c->tangential[i] = f_t;
+        c->penetration[i] = penetration * tf;
+        c->rate[i] = rate;
+        c->slip_velocity[i] = v_t;
+        c->active[i] = (unsigned char)touching;
+        c->sliding[i] = (unsigned char)slip;
+        c->elongation[i] = elongation;
+        sum_fx += fx;
+        sum_fy += fy;
+        sum_moment += rx * fy - ry * fx;
+        energy_n += k_n * (penetration * tf) * (penetration * tf);
+        energy_t += k_t * elongation * elongation;
+        if (!derivatives)
+            continue;
+
+        /* gradients of F_N and F_t wrt r (w, Delta w held), w and Delta w (see evaluate_contact) */
+        const double kr = r_n * v_t * inv_d;
+        const double gnr_x = (-k_n * nx - kr * ny) * tf, gnr_y = (-k_n * ny + kr * nx) * tf;
+        const double gnw_x = r_n * nx * tf, gnw_y = r_n * ny * tf;
+        const double c_stick = -(k_t * (nx * dwx + ny * dwy) * was_active + r_t * rate) * inv_d * sf;
+        const double gtr_x = -c_stick * ny + mu_sign * gnr_x, gtr_y = c_stick * nx + mu_sign * gnr_y;
+        const double rt = r_t * sf, kt = k_t * sf;
+        const double gtw_x = -rt * ny + mu_sign * gnw_x, gtw_y = rt * nx + mu_sign * gnw_y;
+        const double gtd_x = -kt * ny * was_active, gtd_y = kt * nx * was_active;
+        const double ga = f_n * inv_d, gb = f_t * inv_d;
+        const double r00 = nx * gnr_x - ny * gtr_x + ga * ny * ny + gb * nx * ny;
+        const double r01 = nx * gnr_y - ny * gtr_y - (ga * ny + gb * nx) * nx;
+        const double r10 = ny * gnr_x + nx * gtr_x - (ga * nx - gb * ny) * ny;
+        const double r11 = ny * gnr_y + nx * gtr_y + ga * nx * nx - gb * ny * nx;
+        const double w00 = nx * gnw_x - ny * gtw_x, w01 = nx * gnw_y - ny * gtw_y;
+        const double w10 = ny * gnw_x + nx * gtw_x, w11 = ny * gnw_y + nx * gtw_y;
+        const double d00 = -ny * gtd_x, d01 = -ny * gtd_y, d10 = nx * gtd_x, d11 = nx * gtd_y;
+        double *dX = c->dfdX + 4 * i, *dV = c->dfdV + 4 * i;
+        dX[0] = r00 + omega * w01 + turn * d01 - d00;
+        dX[1] = r01 - omega * w00 - turn * d00 - d01;
+        dX[2] = r10 + omega * w11 + turn * d11 - d10;
+        dX[3] = r11 - omega * w10 - turn * d10 - d11;
+        dV[0] = -w00;
+        dV[1] = -w01;
+        dV[2] = -w10;
+        dV[3] = -w11;
+        const double jrx = -ry, jry = rx;           /* J r = z x r, the lever */
+        c->d_theta[2 * i] = d00 * jrx + d01 * jry;
+        c->d_theta[2 * i + 1] = d10 * jrx + d11 * jry;
+        c->d_omega[2 * i] = w00 * jrx + w01 * jry;
+        c->d_omega[2 * i + 1] = w10 * jrx + w11 * jry;
+        c->arm[2 * i] = jrx;
+        c->arm[2 * i + 1] = jry;
+    }
+    c->wrench[0] = -sum_fx;
+    c->wrench[1] = -sum_fy;
+    c->wrench[2] = -sum_moment;
+    *c->spring_energy = 0.5 * energy_n + 0.5 * energy_t;
+}
+
+/* Work space of one Newton solve, one allocation: the compliance between the touching DOFs G_tt (nt, nt) and
+ * from them to the others G_nt (nn, nt), row-major, gathered once so that the iterations read them in order. */
+typedef struct {
+    int *dofs_t, *dofs_n, *piv;
+    double *G_tt, *G_nt, *f_t, *d_u, *d_z, *d_zt, *dW_du_t, *dW_dz, *jac, *rhs, *step_u, *d_f;
+    void *block;
+} Work;
+
+static int work_alloc(Work *w, int m, int k, int nt, int nn)
+{
+    const size_t n = (size_t)nt + k;
+    const size_t ints = 4 * (size_t)m + n + 4;
+    const size_t dbls = (size_t)nt * nt + (size_t)nn * nt + nt + 4 * (size_t)m + 2 * (size_t)m * k
+                        + (size_t)nt * k + 3 * n + 3 * (size_t)k + n * n + n + 4 * (size_t)m + 16;
+    w->block = malloc(ints * sizeof(int) + dbls * sizeof(double));
+    if (!w->block)
+        return -1;
+    double *d = (double *)w->block;
+    w->G_tt = d;            d += (size_t)nt * nt;
+    w->G_nt = d;            d += (size_t)nn * nt;
+    w->f_t = d;             d += nt + 1;
+    w->d_u = d;             d += 4 * (size_t)m;
+    w->d_z = d;             d += 2 * (size_t)m * k + 1;
+    w->d_zt = d;            d += (size_t)nt * k + 1;
+    w->dW_du_t = d;         d += 3 * n;
+    w->dW_dz = d;           d += 3 * (size_t)k + 1;
+    w->jac = d;             d += n * n + 1;
+    w->rhs = d;             d += n + 1;
+    w->step_u = d;          d += 2 * (size_t)m + 1;
+    w->d_f = d;             d += 2 * (size_t)m + 1;
+    int *i = (int *)d;
+    w->dofs_t = i;          i += 2 * m + 1;
+    w->dofs_n = i;          i += 2 * m + 1;
+    w->piv = i;
+    return 0;
+}
+
+/* The frozen-mode Newton solve (softlayer.interface._newton). Outputs: u, z updated in place; the interface at
+ * the last evaluation in c; *iterations; the last Newton matrix (column-major LU factors, 0-based pivots, and
+ * its disc rows z_rows (k, n) and columns z_cols (n, k) before factorisation) when *have_linear.
+ * The compliance G is symmetric (it is E^T A^-1 E): its rows serve as columns where the Newton matrix needs them.
+ * Returns 0 converged, 1 not converged in max_iter, 2 singular Newton matrix, -1 out of memory. */
+static int newton(const Problem *p, double *u, double *z, Contact *c, int *iterations, int *have_linear,
+                  double *lu, int *piv_out, double *z_rows, double *z_cols)
+{
+    const int m = p->m, k = p->k, m2 = 2 * m;
+    int nt = 0;
+    Work w;
+    for (int i = 0; i < m; i++)
+        nt += p->touching[i] ? 2 : 0;
+    const int nn = m2 - nt, n = nt + k;
+    if (work_alloc(&w, m, k, nt, nn) != 0)
+        return -1;
+    for (int i = 0, a = 0, b = 0; i < m; i++) {
+        int *dofs = p->touching[i] ? w.dofs_t + a : w.dofs_n + b;
+        dofs[0] = 2 * i;
+        dofs[1] = 2 * i + 1;
+        if (p->touching[i]) a += 2; else b += 2;
+    }
+    for (int r = 0; r < nt; r++) {
+        const double *g = p->G + (size_t)w.dofs_t[r] * m2;
+        for (int q = 0; q < nt; q++)
+            w.G_tt[(size_t)r * nt + q] = g[w.dofs_t[q]];
+    }
+    for (int r = 0; r < nn; r++) {
+        const double *g = p->G + (size_t)w.dofs_n[r] * m2;
+        for (int q = 0; q < nt; q++)
+            w.G_nt[(size_t)r * nt + q] = g[w.dofs_t[q]];
+    }
+    *have_linear = 0;
+    int final = 0, status = 1;
+    double size_prev = -1.0;
+    for (int iteration = 1; iteration <= p->max_iter; iteration++) {
+        evaluate(p, u, z, !final, c);
+        *iterations = iteration;
+        if (final) { status = 0; break; }
+        const double *f = c->force;
+        for (int i = 0; i < m; i++)
+            for (int e = 0; e < 4; e++)
+                w.d_u[4 * i + e] = c->dfdX[4 * i + e] + p->gain * c->dfdV[4 * i + e];
+        for (int q = 0; q < nt; q++)
+            w.f_t[q] = f[w.dofs_t[q]];
+        /* r_t = u_t - u_free_t - G_tt f_t */
+        for (int r = 0; r < nt; r++) {
+            const double *g = w.G_tt + (size_t)r * nt;
+            double s = 0.0;
+            for (int q = 0; q < nt; q++)
+                s += g[q] * w.f_t[q];
+            w.rhs[r] = -(u[w.dofs_t[r]] - p->u_free[w.dofs_t[r]] - s);
+        }
+        /* the node block I - G_tt D of the Newton matrix, column by column (column-major): columns 2j, 2j + 1
+         * of node j take rows 2j, 2j + 1 of G_tt (its columns, G being symmetric) times D_j */
+        for (int q = 0; q < nt; q += 2) {
+            const int node = w.dofs_t[q] / 2;
+            const double *D = w.d_u + 4 * node, *g0 = w.G_tt + (size_t)q * nt, *g1 = g0 + nt;
+            double *col0 = w.jac + (size_t)q * n, *col1 = col0 + n;
+            for (int r = 0; r < nt; r++) {
+                col0[r] = -(g0[r] * D[0] + g1[r] * D[2]);
+                col1[r] = -(g0[r] * D[1] + g1[r] * D[3]);
+            }
+            col0[q] += 1.0;
+            col1[q + 1] += 1.0;
+        }
+        if (k) {
+            /* d force / dz (m, 2, k) */
+            for (int i = 0; i < m; i++)
+                for (int a = 0; a < 2; a++)
+                    for (int j = 0; j < k; j++) {
+                        const double *dX = c->dfdX + 4 * i + 2 * a, *dV = c->dfdV + 4 * i + 2 * a;
+                        w.d_z[(2 * i + a) * k + j] = -(dX[0] * p->P[j] + dX[1] * p->P[k + j])
+                                                     - (dV[0] * p->T[j] + dV[1] * p->T[k + j])
+                                                     + c->d_theta[2 * i + a] * p->P[2 * k + j]
+                                                     + c->d_omega[2 * i + a] * p->T[2 * k + j];
+                    }
+            for (int q = 0; q < nt; q++)
+                for (int j = 0; j < k; j++)
+                    w.d_zt[q * k + j] = w.d_z[w.dofs_t[q] * k + j];
+            /* d wrench / du over the touching DOFs (3, nt) and d wrench / dz (3, k) */
+            for (int q = 0; q < nt; q++) {
+                const int node = w.dofs_t[q] / 2, col = w.dofs_t[q] % 2;
+                const double *D = w.d_u + 4 * node, *arm = c->arm + 2 * node;
+                const double lever = col == 0 ? f[2 * node + 1] : -f[2 * node];
+                w.dW_du_t[q] = -D[col];
+                w.dW_du_t[nt + q] = -D[2 + col];
+                w.dW_du_t[2 * nt + q] = -(lever + arm[0] * D[col] + arm[1] * D[2 + col]);
+            }
+            double lever_x = 0.0, lever_y = 0.0;
+            for (int i = 0; i < m; i++) {
+                lever_x += f[2 * i + 1];
+                lever_y += -f[2 * i];
+            }
+            for (int j = 0; j < k; j++) {
+                double sx = 0.0, sy = 0.0, moment = 0.0;
+                for (int i = 0; i < m; i++) {
+                    const double dzx = w.d_z[(2 * i) * k + j], dzy = w.d_z[(2 * i + 1) * k + j];
+                    sx += dzx;
+                    sy += dzy;
+                    moment += c->arm[2 * i] * dzx + c->arm[2 * i + 1] * dzy;
+                }
+                moment -= lever_x * p->P[j] + lever_y * p->P[k + j];
+                w.dW_dz[j] = -sx;
+                w.dW_dz[k + j] = -sy;
+                w.dW_dz[2 * k + j] = -moment;
+            }
+            /* the disc rows: r_z = A z + b + B W; d r_z / du = B dW/du, d r_z / dz = A + B dW/dz */
+            for (int e = 0; e < k; e++) {
+                const double *Be = p->B + 3 * e;
+                double r = p->b[e] + Be[0] * c->wrench[0] + Be[1] * c->wrench[1] + Be[2] * c->wrench[2];
+                for (int j = 0; j < k; j++)
+                    r += p->A[e * k + j] * z[j];
+                w.rhs[nt + e] = -r;
+                for (int q = 0; q < nt; q++)
+                    w.jac[nt + e + (size_t)q * n] = Be[0] * w.dW_du_t[q] + Be[1] * w.dW_du_t[nt + q]
+                                                    + Be[2] * w.dW_du_t[2 * nt + q];
+                for (int j = 0; j < k; j++)
+                    w.jac[nt + e + (size_t)(nt + j) * n] = p->A[e * k + j] + Be[0] * w.dW_dz[j]
+                                                           + Be[1] * w.dW_dz[k + j] + Be[2] * w.dW_dz[2 * k + j];
+            }
+            /* the node rows' disc columns: -G_tt d_z over the touching DOFs */
+            for (int j = 0; j < k; j++)
+                for (int r = 0; r < nt; r++)
+                    w.jac[r + (size_t)(nt + j) * n] = 0.0;
+            for (int r = 0; r < nt; r++) {
+                const double *g = w.G_tt + (size_t)r * nt;
+                for (int q = 0; q < nt; q++) {
+                    const double gq = g[q];
+                    for (int j = 0; j < k; j++)
+                        w.jac[r + (size_t)(nt + j) * n] -= gq * w.d_zt[q * k + j];
+                }
+            }
+        }
+        double *delta = w.rhs;
+        if (n > 0) {
+            for (int e = 0; e < k; e++)
+                for (int col = 0; col < n; col++)
+                    z_rows[e * n + col] = w.jac[nt + e + (size_t)col * n];
+            for (int row = 0; row < n; row++)
+                for (int j = 0; j < k; j++)
+                    z_cols[row * k + j] = w.jac[row + (size_t)(nt + j) * n];
+            memcpy(lu, w.jac, sizeof(double) * (size_t)n * n);
+            int info = 0, one = 1, nn_ = n;
+            char trans = 'N';
+            lapack_dgetrf(&nn_, &nn_, lu, &nn_, w.piv, &info);
+            if (info != 0) { status = 2; break; }
+            lapack_dgetrs(&trans, &nn_, &one, lu, &nn_, w.piv, delta, &nn_, &info);
+            for (int e = 0; e < n; e++)
+                piv_out[e] = w.piv[e] - 1;
+            *have_linear = 1;
+        }
+        /* the linearised force change on the touching nodes, then the step of every node */
+        for (int q = 0; q < nt; q += 2) {
+            const int node = w.dofs_t[q] / 2;
+            const double *D = w.d_u + 4 * node;
+            w.d_f[q] = D[0] * delta[q] + D[1] * delta[q + 1];
+            w.d_f[q + 1] = D[2] * delta[q] + D[3] * delta[q + 1];
+            for (int j = 0; j < k; j++) {
+                w.d_f[q] += w.d_zt[q * k + j] * delta[nt + j];
+                w.d_f[q + 1] += w.d_zt[(q + 1) * k + j] * delta[nt + j];
+            }
+        }
+        for (int q = 0; q < nt; q++)
+            w.step_u[w.dofs_t[q]] = delta[q];
+        for (int r = 0; r < nn; r++) {
+            const double *g = w.G_nt + (size_t)r * nt;
+            double s = 0.0, fs = 0.0;
+            for (int q = 0; q < nt; q++) {
+                s += g[q] * w.d_f[q];
+                fs += g[q] * w.f_t[q];
+            }
+            const double r_n = u[w.dofs_n[r]] - p->u_free[w.dofs_n[r]] - fs;
+            w.step_u[w.dofs_n[r]] = s - r_n;
+        }
+        double size = 0.0;
+        int nan = 0;
+        for (int i = 0; i < m2; i++) {
+            u[i] += w.step_u[i];
+            const double a = fabs(w.step_u[i]);
+            if (a != a) nan = 1; else if (a > size) size = a;
+        }
+        for (int j = 0; j < k; j++) {
+            z[j] += delta[nt + j];
+            const double a = fabs(delta[nt + j]);
+            if (a != a) nan = 1; else if (a > size) size = a;
+        }
+        if (nan)
+            size = NAN;
+        /* Newton's error after a step of this size is about size^2 / (length scale of the nonlinearity) */
+        const double scale = size_prev >= 0.0 && size_prev < p->radius ? size_prev : p->radius;   /* -1: none */
+        final = size < p->tol || size * size / scale < p->tol;
+        size_prev = size;
+    }
+    free(w.block);
+    return status;
+}
+
+static void release(Py_buffer *views, int count)
+{
+    for (int i = 0; i < count; i++)
+        PyBuffer_Release(&views[i]);
+}
+
+/* The ``count`` buffers of the tuple ``arrays``, C-contiguous and writable from ``first_output`` on, each checked
+ * against its (bytes, item size) in ``spec``; else ValueError naming ``call`` and the argument, nothing held. The
+ * Python wrappers build the arrays; the checks keep a wrong call from reading or writing out of bounds. */
+static int acquire(const char *call, PyObject *arrays, Py_buffer *views, int count, int first_output,
+                   const Py_ssize_t (*spec)[2])
+{
+    if (PyTuple_GET_SIZE(arrays) != count) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %d arrays, got %zd", call, count, PyTuple_GET_SIZE(arrays));
+        return -1;
+    }
+    for (int i = 0; i < count; i++) {
+        const int flags = PyBUF_C_CONTIGUOUS | (i >= first_output ? PyBUF_WRITABLE : 0);
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(arrays, i), &views[i], flags) != 0) {
+            release(views, i);
+            return -1;
+        }
+        if (views[i].len != spec[i][0] || views[i].itemsize != spec[i][1]) {
+            PyErr_Format(PyExc_ValueError, "%s: array argument %d holds %zd bytes of %zd, needs %zd of %zd", call, i,
+                         views[i].len, views[i].itemsize, spec[i][0], spec[i][1]);
+            release(views, i + 1);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Python entry: newton(ints, reals, arrays) -> (status, iterations, have_linear). See softlayer.interface. */
+enum {  /* the array arguments, in order */
+    A_X0, A_UFREE, A_XPREV, A_VOFFSET, A_AREA, A_ELONG0, A_POSEPREV, A_ACTIVE0, A_SLIDING0,
+    A_POSE0, A_TWIST0, A_P, A_T, A_A, A_B_VEC, A_B_MAT, A_G, A_TOUCHING, A_STICKING, A_SIGN, A_MU,
+    A_U, A_Z,
+    A_FORCE, A_NORMAL, A_TANGENTIAL, A_PENETRATION, A_RATE, A_SLIP_VELOCITY, A_ACTIVE, A_SLIDING, A_ELONGATION,
+    A_WRENCH, A_ENERGY,
+    A_NAT_TOUCHING, A_NAT_STICKING, A_NAT_SIGN, A_WITHIN, A_CHANGED, A_DFDX, A_DFDV, A_DTHETA, A_DOMEGA, A_ARM,
+    A_LU, A_PIV, A_ZROWS, A_ZCOLS, A_COUNT
+};
+
+static PyObject *py_newton(PyObject *self, PyObject *args)
+{
+    int m, k, max_iter;
+    double k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol;
+    PyObject *arrays;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "iiiddddddddd" "O!", &m, &k, &max_iter, &k_n, &r_n, &k_t, &r_t, &mu_s, &mu_k,
+                          &radius, &gain, &tol, &PyTuple_Type, &arrays))
+        return NULL;
+    /* the Newton matrix's size n = 2 (touching nodes) + k sizes its outputs */
+    Py_ssize_t n = k;
+    Py_buffer touching;
+    if (!PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) <= A_TOUCHING
+        || PyObject_GetBuffer(PyTuple_GET_ITEM(arrays, A_TOUCHING), &touching, PyBUF_C_CONTIGUOUS) != 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "newton: the modes' touching array is missing");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < m && i < touching.len; i++)
+        n += ((const unsigned char *)touching.buf)[i] ? 2 : 0;
+    PyBuffer_Release(&touching);
+    const Py_ssize_t d = sizeof(double), i4 = sizeof(int);
+    const Py_ssize_t spec[A_COUNT][2] = {
+        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1},
+        {m, 1}, {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {(Py_ssize_t)k * k * d, d}, {k * d, d},
+        {3 * k * d, d}, {4 * (Py_ssize_t)m * m * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
+        {2 * m * d, d}, {k * d, d},
+        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
+        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {m, 1}, {4 * m * d, d}, {4 * m * d, d},
+        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {n * n * d, d}, {n * i4, i4}, {k * n * d, d}, {n * k * d, d}};
+    Py_buffer v[A_COUNT];
+    if (acquire("newton", arrays, v, A_COUNT, A_U, spec) != 0)
+        return NULL;
+#define BUF(i) (v[i].buf)
+    Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
+                 BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
+                 BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
+                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), BUF(A_TOUCHING), BUF(A_STICKING), BUF(A_SIGN), BUF(A_MU)};
+    Contact c = {BUF(A_FORCE), BUF(A_NORMAL), BUF(A_TANGENTIAL), BUF(A_PENETRATION), BUF(A_RATE),
+                 BUF(A_SLIP_VELOCITY), BUF(A_ELONGATION),
+                 BUF(A_WRENCH), BUF(A_ENERGY), BUF(A_NAT_SIGN), BUF(A_ACTIVE), BUF(A_SLIDING), BUF(A_NAT_TOUCHING),
+                 BUF(A_NAT_STICKING), BUF(A_WITHIN), BUF(A_DFDX), BUF(A_DFDV), BUF(A_DTHETA), BUF(A_DOMEGA),
+                 BUF(A_ARM)};
+    int iterations = 0, have_linear = 0;
+    int status = newton(&p, BUF(A_U), BUF(A_Z), &c, &iterations, &have_linear, BUF(A_LU), BUF(A_PIV),
+                        BUF(A_ZROWS), BUF(A_ZCOLS));
+    /* the nodes whose modes by the laws differ from the frozen ones (softlayer.interface._changed) */
+    unsigned char *changed = BUF(A_CHANGED);
+    for (int i = 0; i < m; i++) {
+        const int slipping = c.nat_touching[i] && !c.nat_sticking[i];
+        changed[i] = (unsigned char)(status == 0 && ((c.nat_touching[i] != (p.touching[i] != 0))
+                                                     || (c.nat_sticking[i] != (p.sticking[i] != 0))
+                                                     || (slipping && c.nat_sign[i] != p.slip_sign[i])));
+    }
+#undef BUF
+    release(v, A_COUNT);
+    if (status < 0)
+        return PyErr_NoMemory();
+    return Py_BuildValue("iii", status, iterations, have_linear);
+}
+
+/* Python entry: evaluate(...) -> None, the interface at (u, z) under the given modes (evaluate_contact with
+ * derivatives, the disc's among them). The array arguments, in order: */
+enum {
+    E_X0, E_XPREV, E_VOFFSET, E_AREA, E_ELONG0, E_POSEPREV, E_ACTIVE0, E_SLIDING0, E_POSE0, E_TWIST0, E_P, E_T,
+    E_TOUCHING, E_STICKING, E_SIGN, E_MU, E_U, E_Z,
+    E_FORCE, E_NORMAL, E_TANGENTIAL, E_PENETRATION, E_RATE, E_SLIP_VELOCITY, E_ACTIVE, E_SLIDING, E_ELONGATION,
+    E_WRENCH, E_ENERGY, E_NAT_TOUCHING, E_NAT_STICKING, E_NAT_SIGN, E_WITHIN, E_DFDX, E_DFDV, E_DTHETA, E_DOMEGA,
+    E_ARM, E_COUNT
+};
+
+static PyObject *py_evaluate(PyObject *self, PyObject *args)
+{
+    Problem p;
+    PyObject *arrays;
+    (void)self;
+    memset(&p, 0, sizeof p);
+    if (!PyArg_ParseTuple(args, "iiddddddddO!", &p.m, &p.k, &p.k_n, &p.r_n, &p.k_t, &p.r_t, &p.mu_s, &p.mu_k,
+                          &p.radius, &p.gain, &PyTuple_Type, &arrays))
+        return NULL;
+    const Py_ssize_t m = p.m, k = p.k, d = 8;
+    const Py_ssize_t spec[E_COUNT][2] = {
+        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1}, {m, 1},
+        {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
+        {2 * m * d, d}, {k * d, d},
+        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
+        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {4 * m * d, d}, {4 * m * d, d}, {2 * m * d, d},
+        {2 * m * d, d}, {2 * m * d, d}};
+    Py_buffer v[E_COUNT];
+    if (acquire("evaluate", arrays, v, E_COUNT, E_FORCE, spec) != 0)
+        return NULL;
+#define BUF(i) (v[i].buf)
+    p.X0 = BUF(E_X0); p.X_prev = BUF(E_XPREV); p.v_offset = BUF(E_VOFFSET); p.area = BUF(E_AREA);
+    p.elongation0 = BUF(E_ELONG0); p.pose_prev = BUF(E_POSEPREV); p.active0 = BUF(E_ACTIVE0);
+    p.sliding0 = BUF(E_SLIDING0); p.pose0 = BUF(E_POSE0); p.twist0 = BUF(E_TWIST0); p.P = BUF(E_P); p.T = BUF(E_T);
+    p.touching = BUF(E_TOUCHING); p.sticking = BUF(E_STICKING); p.slip_sign = BUF(E_SIGN); p.slip_mu = BUF(E_MU);
+    Contact c = {BUF(E_FORCE), BUF(E_NORMAL), BUF(E_TANGENTIAL), BUF(E_PENETRATION), BUF(E_RATE),
+                 BUF(E_SLIP_VELOCITY), BUF(E_ELONGATION), BUF(E_WRENCH), BUF(E_ENERGY), BUF(E_NAT_SIGN),
+                 BUF(E_ACTIVE), BUF(E_SLIDING), BUF(E_NAT_TOUCHING), BUF(E_NAT_STICKING), BUF(E_WITHIN),
+                 BUF(E_DFDX), BUF(E_DFDV), BUF(E_DTHETA), BUF(E_DOMEGA), BUF(E_ARM)};
+    evaluate(&p, BUF(E_U), BUF(E_Z), 1, &c);
+#undef BUF
+    release(v, E_COUNT);
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------------------------------------------------
+ * One BDF2 step of the layer on its common path (softlayer.dynamics.LayerIntegrator.advance): the free response,
+ * the candidate nodes, one frozen-mode Newton solve whose modes the laws confirm, the contact response and the
+ * dissipation rates. Anything else (a candidate not yet in the compliance pool, a Newton solve that does not
+ * converge, a mode that changes, a node outside the candidates inside the disc) returns a status and changes
+ * nothing: the caller then takes the step in Python, which handles every case.
+ */
+enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_MODES = 3, ADVANCE_INSIDE = 4 };
+
+typedef struct {
+    int n, t, kd, k, max_iter, pool;                 /* free DOFs, top nodes, half-bandwidth, disc unknowns, slots */
+    double gain, a, b, ratio, h, radius, near, tol, k_n, r_n, k_t, r_t, mu_s, mu_k;
+    const int *indptr, *indices;                     /* the CSR pattern of the mass and damping matrices */
+    const double *M_data, *C_data, *K_data, *factor, *u, *u_prev, *v, *v_prev;
+    const long long *top_dofs, *slot;
+    const double *X0, *area, *elongation0, *pose0, *twist0, *P, *T, *A, *b_law, *B, *z0, *pose_prev, *block;
+    const unsigned char *active0, *sliding0;
+    /* outputs: n_free vectors, then per candidate (the first m entries of arrays sized for all top nodes) */
+    double *u_new, *v_new, *response, *u_top;
+    long long *cand;
+    double *u_c, *z;
+    Contact out;
+    double *scalars;     /* power of the material and contact dampers [W], v_mid^T C v_mid [W], friction sum [J],
+                          * strain energy u^T K u / 2 [J] */
+} Advance;
+
+/* ya = A xa and yb = B xb for two matrices on one CSR pattern, in one pass; each row's sum in two halves (the
+ * even and the odd entries), so that the additions do not wait on one another */
+static void csr_matvec2(int n, const int *indptr, const int *indices, const double *A, const double *xa,
+                        const double *B, const double *xb, double *ya, double *yb)
+{
+    for (int i = 0; i < n; i++) {
+        double sa0 = 0.0, sa1 = 0.0, sb0 = 0.0, sb1 = 0.0;
+        int j = indptr[i];
+        const int end = indptr[i + 1];
+        for (; j + 1 < end; j += 2) {
+            const int c0 = indices[j], c1 = indices[j + 1];
+            sa0 += A[j] * xa[c0];
+            sa1 += A[j + 1] * xa[c1];
+            sb0 += B[j] * xb[c0];
+            sb1 += B[j + 1] * xb[c1];
+        }
+        if (j < end) {
+            sa0 += A[j] * xa[indices[j]];
+            sb0 += B[j] * xb[indices[j]];
+        }
+        ya[i] = sa0 + sa1;
+        yb[i] = sb0 + sb1;
+    }
+}
+
+/* ya = A xa, yb = B xb and yc = C xc for three matrices on one CSR pattern, in one pass (as csr_matvec2) */
+static void csr_matvec3(int n, const int *indptr, const int *indices, const double *A, const double *xa,
+                        const double *B, const double *xb, const double *C, const double *xc, double *ya, double *yb,
+                        double *yc)
+{
+    for (int i = 0; i < n; i++) {
+        double sa0 = 0.0, sa1 = 0.0, sb0 = 0.0, sb1 = 0.0, sc0 = 0.0, sc1 = 0.0;
+        int j = indptr[i];
+        const int end = indptr[i + 1];
+        for (; j + 1 < end; j += 2) {
+            const int c0 = indices[j], c1 = indices[j + 1];
+            sa0 += A[j] * xa[c0];
+            sa1 += A[j + 1] * xa[c1];
+            sb0 += B[j] * xb[c0];
+            sb1 += B[j + 1] * xb[c1];
+            sc0 += C[j] * xc[c0];
+            sc1 += C[j + 1] * xc[c1];
+        }
+        if (j < end) {
+            sa0 += A[j] * xa[indices[j]];
+            sb0 += B[j] * xb[indices[j]];
+            sc0 += C[j] * xc[indices[j]];
+        }
+        ya[i] = sa0 + sa1;
+        yb[i] = sb0 + sb1;
+        yc[i] = sc0 + sc1;
+    }
+}
+
+/* x = A^-1 x for A = U^T U, U upper with kd superdiagonals in LAPACK's band storage (column j of the band at
+ * factor[j (kd + 1)], U[i, j] at factor[j (kd + 1) + kd + i - j]): what LAPACK's dpbtrs does, with loops that
+ * suit a narrow band (OpenBLAS calls a vector kernel per column) */
+static void banded_solve(const Advance *g, double *x)
+{
+    const int n = g->n, kd = g->kd, ld = kd + 1;
+    const double *f = g->factor;
+    /* the reciprocal of each diagonal entry does not depend on x, so that its division stays off the chain of
+     * dependent operations that the substitutions are */
+    for (int j = 0; j < n; j++) {                    /* U^T y = x, forward */
+        const double *col = f + (size_t)j * ld;
+        const double inverse = 1.0 / col[kd];
+        const int first = j - kd > 0 ? j - kd : 0;
+        double s = x[j];
+        for (int i = first; i < j; i++)
+            s -= col[kd + i - j] * x[i];
+        x[j] = s * inverse;
+    }
+    for (int j = n - 1; j >= 0; j--) {               /* U x = y, backward, column by column */
+        const double *col = f + (size_t)j * ld;
+        const int first = j - kd > 0 ? j - kd : 0;
+        const double xj = x[j] * (1.0 / col[kd]);
+        x[j] = xj;
+        for (int i = first; i < j; i++)
+            x[i] -= col[kd + i - j] * xj;
+    }
+}
+
+static void disc_pose(const double *pose0, const double *P, const double *z, int k, double *pose)
+{
+    for (int a = 0; a < 3; a++) {
+        pose[a] = pose0[a];
+        if (k) {
+            double s = 0.0;
+            for (int j = 0; j < k; j++)
+                s += P[a * k + j] * z[j];
+            pose[a] += s;
+        }
+    }
+}
+
+/* Returns ADVANCE_*, or -1 out of memory; *m_out candidates, *iterations Newton iterations in *rounds rounds. */
+static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
+{
+    *rounds = 1;
+    const int n = g->n, t = g->t, k = g->k;
+    double *work = malloc(sizeof(double) * (size_t)(4 * n + 2 * t));
+    if (!work)
+        return -1;
+    double *bv = work, *ba = work + n, *y = work + 2 * n, *u_free = work + 3 * n, *X_free = work + 4 * n;
+    int status = ADVANCE_DONE;
+    for (int i = 0; i < n; i++) {
+        bv[i] = g->b * g->u_prev[i] - g->a * g->u[i];
+        ba[i] = g->b * g->v_prev[i] - g->a * g->v[i];
+        y[i] = g->gain * bv[i] + ba[i];
+    }
+    /* rhs = -(M (gain bv + ba)) - C bv, then the free response u_free = A^-1 rhs */
+    csr_matvec2(n, g->indptr, g->indices, g->M_data, y, g->C_data, bv, u_free, g->response);
+    for (int i = 0; i < n; i++)
+        u_free[i] = -u_free[i] - g->response[i];
+    banded_solve(g, u_free);
+    /* the candidates: in contact at the step start, or near the disc at its guessed pose */
+    double pose[3];
+    disc_pose(g->pose0, g->P, g->z0, k, pose);
+    int m = 0, missing = 0;
+    for (int i = 0; i < t; i++) {
+        X_free[2 * i] = g->X0[2 * i] + u_free[g->top_dofs[2 * i]];
+        X_free[2 * i + 1] = g->X0[2 * i + 1] + u_free[g->top_dofs[2 * i + 1]];
+        const double dx = X_free[2 * i] - pose[0], dy = X_free[2 * i + 1] - pose[1];
+        if (g->active0[i] || dx * dx + dy * dy < g->near * g->near) {
+            missing |= g->slot[i] < 0;
+            g->cand[m++] = i;
+        }
+    }
+    *m_out = m;
+    if (missing) { status = ADVANCE_ADMIT; goto done; }      /* the caller pools the candidates and calls again */
+    /* the step restricted to the candidates, and their compliance from the pool */
+    const size_t m2 = 2 * (size_t)m;
+    double *c = malloc(sizeof(double) * (10 * (size_t)m + m2 * m2 + 8 * (size_t)m + 8 * (size_t)m + 1));
+    unsigned char *flags = malloc(4 * (size_t)m + 1);
+    long long *slot_dof = malloc(sizeof(long long) * ((size_t)m + 1));
+    if (!c || !flags || !slot_dof) { free(c); free(flags); free(slot_dof); free(work); return -1; }
+    double *X0c = c, *ufc = c + m2, *Xpc = c + 2 * m2, *voc = c + 3 * m2, *areac = c + 4 * m2,
+           *el0c = areac + m, *sign = el0c + m, *mu = sign + m, *G = mu + m, *deriv = G + m2 * m2;
+    unsigned char *act0c = flags, *sl0c = flags + m, *touching = flags + 2 * m, *sticking = flags + 3 * m;
+    double zpose[3];
+    for (int j = 0; j < k; j++)
+        g->z[j] = g->z0[j];
+    disc_pose(g->pose0, g->P, g->z, k, zpose);
+    for (int p = 0; p < m; p++) {
+        const long long i = g->cand[p];
+        for (int a = 0; a < 2; a++) {
+            const long long dof = g->top_dofs[2 * i + a];
+            X0c[2 * p + a] = g->X0[2 * i + a];
+            ufc[2 * p + a] = u_free[dof];
+            Xpc[2 * p + a] = g->X0[2 * i + a] + g->u[dof];
+            voc[2 * p + a] = bv[dof];
+            g->u_c[2 * p + a] = (1 + g->ratio) * g->u[dof] - g->ratio * g->u_prev[dof];   /* the guess */
+        }
+        areac[p] = g->area[i];
+        el0c[p] = g->elongation0[i];
+        act0c[p] = g->active0[i];
+        sl0c[p] = g->sliding0[i];
+        /* the modes of the step start, plus the nodes that penetrate at the guess (softlayer.interface) */
+        const double ox = X0c[2 * p] + g->u_c[2 * p] - zpose[0], oy = X0c[2 * p + 1] + g->u_c[2 * p + 1] - zpose[1];
+        const int was_sliding = act0c[p] && sl0c[p];
+        touching[p] = (unsigned char)(act0c[p] || ox * ox + oy * oy < g->radius * g->radius);
+        sticking[p] = (unsigned char)(touching[p] && !was_sliding);
+        sign[p] = was_sliding ? sign_of(el0c[p]) : 0.0;
+        mu[p] = g->mu_k;
+        slot_dof[p] = 2 * g->slot[i];
+    }
+    for (int p = 0; p < m; p++)              /* G between the candidates, from the pool's block */
+        for (int a = 0; a < 2; a++) {
+            const double *row = g->block + (size_t)(slot_dof[p] + a) * g->pool;
+            double *out_row = G + (2 * (size_t)p + a) * m2;
+            for (int q = 0; q < m; q++) {
+                out_row[2 * q] = row[slot_dof[q]];
+                out_row[2 * q + 1] = row[slot_dof[q] + 1];
+            }
+        }
+    Problem prob = {m, k, g->max_iter, g->k_n, g->r_n, g->k_t, g->r_t, g->mu_s, g->mu_k, g->radius, g->gain,
+                    g->tol, X0c, ufc, Xpc, voc, areac, el0c, g->pose_prev, act0c, sl0c, g->pose0, g->twist0, g->P,
+                    g->T, g->A, g->b_law, g->B, G, touching, sticking, sign, mu};
+    Contact out = g->out;
+    out.dfdX = deriv;
+    out.dfdV = deriv + 4 * m;
+    out.d_theta = deriv + 8 * m;
+    out.d_omega = deriv + 10 * m;
+    out.arm = deriv + 12 * m;
+    const int n_lin = (int)m2 + k;
+    double *lin = malloc(sizeof(double) * ((size_t)n_lin * n_lin + 2 * (size_t)k * n_lin + 1));
+    int *piv = malloc(sizeof(int) * ((size_t)n_lin + 1));
+    free(slot_dof);
+    if (!lin || !piv) { free(lin); free(piv); free(c); free(flags); free(work); return -1; }
+    /* the active-set rounds of softlayer.interface.solve_interface while no node leaves contact: a round whose
+     * modes the laws confirm ends the step; one whose laws bring nodes into contact or change their friction
+     * mode is followed by one round with the laws' modes; anything else goes back to the caller */
+    *iterations = 0;
+    for (;;) {
+        int have_linear = 0, round_iterations = 0;
+        const int newton_status = newton(&prob, g->u_c, g->z, &out, &round_iterations, &have_linear, lin, piv,
+                                         lin + (size_t)n_lin * n_lin,
+                                         lin + (size_t)n_lin * n_lin + (size_t)k * n_lin);
+        *iterations += round_iterations;
+        if (newton_status != 0) { status = newton_status < 0 ? -1 : ADVANCE_NEWTON; break; }
+        int changed = 0, released = 0;
+        for (int p = 0; p < m; p++) {
+            const int slipping = out.nat_touching[p] && !out.nat_sticking[p];
+            changed |= out.nat_touching[p] != touching[p] || out.nat_sticking[p] != sticking[p]
+                       || (slipping && out.nat_sign[p] != sign[p]);
+            released |= touching[p] && !out.nat_touching[p];
+        }
+        if (!changed)
+            break;
+        if (released || *rounds == 2) { status = ADVANCE_MODES; break; }
+        for (int p = 0; p < m; p++) {
+            touching[p] = out.nat_touching[p];
+            sticking[p] = out.nat_sticking[p];
+            sign[p] = out.nat_sign[p];
+            mu[p] = g->mu_k;
+        }
+        ++*rounds;
+    }
+    free(lin);
+    free(piv);
+    if (status != ADVANCE_DONE) {
+        free(c);
+        free(flags);
+        free(work);
+        return status;
+    }
+    /* the displacement by the contact forces, and no node outside the candidates inside the disc */
+    for (int i = 0; i < n; i++)
+        g->response[i] = 0.0;
+    for (int p = 0; p < m; p++)
+        for (int a = 0; a < 2; a++)
+            g->response[g->top_dofs[2 * g->cand[p] + a]] = out.force[2 * p + a];
+    banded_solve(g, g->response);
+    disc_pose(g->pose0, g->P, g->z, k, zpose);
+    for (int i = 0, p = 0; i < t; i++) {
+        g->u_top[2 * i] = u_free[g->top_dofs[2 * i]] + g->response[g->top_dofs[2 * i]];
+        g->u_top[2 * i + 1] = u_free[g->top_dofs[2 * i + 1]] + g->response[g->top_dofs[2 * i + 1]];
+        if (p < m && g->cand[p] == i) { p++; continue; }
+        const double dx = g->X0[2 * i] + g->u_top[2 * i] - zpose[0];
+        const double dy = g->X0[2 * i + 1] + g->u_top[2 * i + 1] - zpose[1];
+        if (dx * dx + dy * dy < g->radius * g->radius) { status = ADVANCE_INSIDE; goto candidates_done; }
+    }
+    /* commit: u, v at the step end and the dissipation rates (LayerIntegrator._rates) */
+    for (int i = 0; i < n; i++) {
+        g->u_new[i] = u_free[i] + g->response[i];
+        g->v_new[i] = g->gain * g->u_new[i] + bv[i];
+        y[i] = (g->u_new[i] - g->u[i]) / g->h;                            /* v_mid */
+    }
+    /* C v_new, C v_mid and K u_new, into the vectors no longer needed */
+    csr_matvec3(n, g->indptr, g->indices, g->C_data, g->v_new, g->C_data, y, g->K_data, g->u_new, ba, bv, u_free);
+    double material = 0.0, mid = 0.0, strain = 0.0, dampers = 0.0, friction = 0.0;
+    for (int i = 0; i < n; i++) {
+        material += g->v_new[i] * ba[i];
+        mid += y[i] * bv[i];
+        strain += g->u_new[i] * u_free[i];
+    }
+    for (int p = 0; p < m; p++) {
+        const double rate = out.rate[p], v_t = out.slip_velocity[p];
+        const double active = out.active[p], stick = out.active[p] && !out.sliding[p];
+        dampers += areac[p] * (g->r_n * active * rate * rate + g->r_t * stick * v_t * v_t);
+        const double s0 = el0c[p] * (double)act0c[p];
+        friction += fabs(out.tangential[p] * (g->h * v_t - (out.elongation[p] - s0)) * (double)out.sliding[p]);
+    }
+    g->scalars[0] = material;
+    g->scalars[1] = dampers;
+    g->scalars[2] = mid;
+    g->scalars[3] = friction;
+    g->scalars[4] = 0.5 * strain;
+candidates_done:
+    free(c);
+    free(flags);
+done:
+    free(work);
+    return status;
+}
+
+static PyObject *py_advance(PyObject *self, PyObject *args)
+{
+    Advance g;
+    int nnz;
+    PyObject *arrays;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "iiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
+                          &nnz, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
+                          &g.r_n, &g.k_t, &g.r_t, &g.mu_s, &g.mu_k, &PyTuple_Type, &arrays))
+        return NULL;
+    enum { COUNT = 49, FIRST_OUTPUT = 27 };
+    const Py_ssize_t n = g.n, t = g.t, k = g.k, d = 8, i4 = sizeof(int), i8 = sizeof(long long);
+    /* (bytes, item size) of each array, inputs then outputs */
+    const Py_ssize_t spec[COUNT][2] = {
+        {(n + 1) * i4, i4}, {nnz * i4, i4}, {nnz * d, d}, {nnz * d, d}, {nnz * d, d}, {(g.kd + 1) * n * d, d},
+        {n * d, d}, {n * d, d}, {n * d, d}, {n * d, d},
+        {2 * t * i8, i8}, {2 * t * d, d}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d},
+        {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d}, {3 * k * d, d},
+        {k * d, d},
+        {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d},
+        {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
+        {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
+        {t, 1}, {t, 1}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}, {3 * d, d}, {6 * d, d}};
+    Py_buffer v[COUNT];
+    if (acquire("advance", arrays, v, COUNT, FIRST_OUTPUT, spec) != 0)
+        return NULL;
+    /* the indices must stay within the vectors; the CSR arrays' own (O(nnz)) are checked once, where
+     * softlayer.model.LayerModel.csr_arrays makes them (read-only) */
+    const int *indptr = v[0].buf;
+    const char *bad = indptr[0] != 0 || indptr[n] != nnz ? "CSR row pointers" : NULL;
+    const long long *top = v[10].buf, *slot = v[25].buf;
+    for (Py_ssize_t j = 0; j < 2 * t && !bad; j++)
+        if (top[j] < 0 || top[j] >= n)
+            bad = "top-node DOF indices";
+    for (Py_ssize_t j = 0; j < t && !bad; j++)
+        if (slot[j] >= g.pool / 2)
+            bad = "pool slots";
+    if (bad) {
+        PyErr_Format(PyExc_ValueError, "advance: %s out of range", bad);
+        release(v, COUNT);
+        return NULL;
+    }
+#define BUF(i) (v[i].buf)
+    g.indptr = BUF(0); g.indices = BUF(1); g.M_data = BUF(2); g.C_data = BUF(3); g.K_data = BUF(4);
+    g.factor = BUF(5); g.u = BUF(6); g.u_prev = BUF(7); g.v = BUF(8); g.v_prev = BUF(9); g.top_dofs = BUF(10);
+    g.X0 = BUF(11); g.area = BUF(12); g.active0 = BUF(13); g.sliding0 = BUF(14); g.elongation0 = BUF(15);
+    g.pose0 = BUF(16); g.twist0 = BUF(17); g.P = BUF(18); g.T = BUF(19); g.A = BUF(20); g.b_law = BUF(21);
+    g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26); g.u_new = BUF(27);
+    g.v_new = BUF(28); g.response = BUF(29); g.u_top = BUF(30); g.cand = BUF(31); g.u_c = BUF(32); g.z = BUF(33);
+    g.out = (Contact){BUF(34), BUF(35), BUF(36), BUF(37), BUF(38), BUF(39), BUF(42), BUF(47), BUF(48), BUF(45),
+                      BUF(40), BUF(41), BUF(43), BUF(44), BUF(46), NULL, NULL, NULL, NULL, NULL};
+    g.scalars = (double *)BUF(48) + 1;
+#undef BUF
+    int m = 0, iterations = 0, rounds = 0;
+    int status = advance(&g, &m, &iterations, &rounds);
+    release(v, COUNT);
+    if (status < 0)
+        return PyErr_NoMemory();
+    return Py_BuildValue("iiii", status, m, iterations, rounds);
+}
+
+static void *lapack_function(PyObject *capi, const char *name)
+{
+    PyObject *capsule = PyDict_GetItemString(capi, name);       /* borrowed */
+    if (!capsule || !PyCapsule_CheckExact(capsule)) {
+        PyErr_Format(PyExc_ImportError, "scipy.linalg.cython_lapack has no %s", name);
+        return NULL;
+    }
+    return PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+}
+
+static PyMethodDef methods[] = {
+    {"newton", py_newton, METH_VARARGS, "The frozen-mode Newton solve of the contact interface."},
+    {"evaluate", py_evaluate, METH_VARARGS, "The contact law with its derivatives."},
+    {"advance", py_advance, METH_VARARGS, "One BDF2 step of the layer on its common path."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
+                                    "softlayer's compiled contact kernel.", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernel(void)
+{
+    PyObject *lapack = PyImport_ImportModule("scipy.linalg.cython_lapack");
+    if (!lapack)
+        return NULL;
+    PyObject *capi = PyObject_GetAttrString(lapack, "__pyx_capi__");
+    Py_DECREF(lapack);
+    if (!capi)
+        return NULL;
+    lapack_dgetrf = (dgetrf_fn)lapack_function(capi, "dgetrf");
+    lapack_dgetrs = lapack_dgetrf ? (dgetrs_fn)lapack_function(capi, "dgetrs") : NULL;
+    Py_DECREF(capi);
+    if (!lapack_dgetrf || !lapack_dgetrs)
+        return NULL;
+    return PyModule_Create(&module);
+}

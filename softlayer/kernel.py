@@ -1,0 +1,32 @@
+"""Which implementation of the layer step runs: the compiled kernel or numpy.
+
+``softlayer/_kernel.c`` (built by ``pip install`` as ``softlayer._kernel``, optional) takes a layer step on its
+common path in one call (``LayerIntegrator._advance_compiled``), and the frozen-mode Newton solve and the contact
+law of the other steps; the numpy code (``_advance_numpy``, ``interface._newton_numpy``,
+``contact.evaluate_contact``) is the specification the kernel is tested against. Both give the same results to
+round-off.
+
+The compiled kernel runs when it is built; ``SOFTLAYER_KERNEL=numpy`` in the environment (read at import)
+selects numpy anyway. ``NAME`` says which runs, ``REASON`` why numpy runs where it does.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+
+__all__ = ["NAME", "REASON", "compiled"]
+
+compiled = None
+if os.environ.get("SOFTLAYER_KERNEL", "").strip().lower() == "numpy":
+    REASON = "SOFTLAYER_KERNEL=numpy"
+else:
+    try:
+        from . import _kernel as compiled
+        REASON = ""
+    except ImportError as exc:          # not built (no C compiler at install time) or built for another Python
+        REASON = f"softlayer._kernel is not built ({exc}); reinstall with a C compiler (pip install -e .)"
+        warnings.warn(f"{REASON}: the contact solve runs on numpy, several times slower", RuntimeWarning,
+                      stacklevel=2)
+
+#: "compiled" or "numpy"
+NAME = "numpy" if compiled is None else "compiled"

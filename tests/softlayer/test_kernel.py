@@ -1,0 +1,237 @@
+"""The compiled Newton kernel (softlayer/_kernel.c) against its specification, the numpy ``_newton_numpy``.
+
+Held to the same iterates to round-off: on random interfaces (every branch of the contact law, k = 0, 1 and 3 disc
+unknowns) and on every frozen-mode solve of real runs (statics, the monolithic reference, the layer stepper);
+then whole runs with either kernel; and the kernel's refusal of wrongly sized arrays.
+"""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softlayer import ContactParameters, ContactState, kernel
+from softlayer.contact import ContactModes
+from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, _newton_compiled, _newton_numpy
+from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
+
+ROOT = Path(__file__).resolve().parents[2]
+R = 0.05
+compiled = pytest.mark.skipif(kernel.compiled is None, reason=f"the compiled kernel is not in use: {kernel.REASON}")
+
+
+def test_the_compiled_kernel_is_built_and_in_use():
+    """pip install builds it (setup.py); the speed targets depend on it. SOFTLAYER_KERNEL=numpy opts out."""
+    if os.environ.get("SOFTLAYER_KERNEL", "").lower() == "numpy":
+        pytest.skip("SOFTLAYER_KERNEL=numpy")
+    assert kernel.NAME == "compiled", kernel.REASON
+
+
+def _random_problem(rng, m, k):
+    """A random interface of m nodes around a disc whose pose and twist depend on k unknowns: penetrating and
+    separated nodes, sticking and slipping ones, a history of contact and slip, a random SPD compliance."""
+    x = np.linspace(-3e-3, 3e-3, m)
+    X0 = np.column_stack([x, np.zeros(m)])
+    pose0 = np.array([rng.normal(0, 1e-4), R - 2e-5 + rng.normal(0, 1e-5), rng.normal(0, 0.3)])
+    u_free = np.column_stack([rng.normal(0, 1e-6, m), rng.normal(-1e-5, 1e-5, m)])
+    a = rng.normal(0, 1.0, (2 * m, 2 * m))
+    compliance = 1e-7 * (a @ a.T / (2 * m) + np.eye(2 * m))
+    state = ContactState(rng.random(m) < 0.7, rng.random(m) < 0.4, rng.normal(0, 1e-6, m))
+    gain = 1600.0
+    step = SurfaceStep(u_free=u_free, X0=X0, X_prev=X0 + u_free + rng.normal(0, 1e-7, (m, 2)), velocity_gain=gain,
+                       velocity_offset=rng.normal(0, 1e-3, (m, 2)), state=state,
+                       pose_prev=pose0 + rng.normal(0, 1e-6, 3), area=AREA * (0.5 + rng.random(m)))
+    touching = rng.random(m) < 0.75
+    modes = ContactModes(touching, touching & (rng.random(m) < 0.5), rng.choice([-1.0, 0.0, 1.0], m),
+                         rng.choice([0.6, 0.8], m))
+    P = rng.normal(0, 1.0, (3, k))
+    law = DiscLaw(np.diag(rng.uniform(1e3, 1e5, k)) if k else np.zeros((0, 0)), rng.normal(0, 10.0, k),
+                  rng.normal(0, 1.0, (k, 3))) if k else None
+    disc = DiscUnknowns(pose0, rng.normal(0, 1e-2, 3), P, gain * P, law, np.zeros(k))
+    u0 = u_free + rng.normal(0, 1e-7, (m, 2))
+    return step, disc, compliance, modes, u0
+
+
+def _assert_same(a, b, label, velocity_scale=0.0):
+    """Two frozen-mode solves agree: iterates, interface, modes, and the last Newton matrix. velocity_scale
+    [m/s]: the size of the node and disc velocities whose differences make the rates."""
+    assert (a.converged, a.iterations) == (b.converged, b.iterations), label
+    scale_u = max(np.abs(b.u).max(), 1e-12)
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * scale_u, err_msg=label)
+    np.testing.assert_allclose(a.z, b.z, rtol=1e-9, atol=1e-15, err_msg=label)
+    ra, rb = a.result, b.result
+    scale_f = max(np.abs(rb.force).max(), 1e-12)
+    for name in ("force", "normal", "tangential"):
+        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=0, atol=1e-8 * scale_f,
+                                   err_msg=f"{label}: {name}")
+    np.testing.assert_allclose(ra.wrench, rb.wrench, rtol=0, atol=1e-9 * np.abs(rb.wrench).max(), err_msg=label)
+    np.testing.assert_allclose(ra.penetration, rb.penetration, rtol=1e-8, atol=1e-15, err_msg=label)
+    speed = velocity_scale + np.abs(rb.normal_rate).max(initial=0.0)     # [m/s], the terms that cancel in a rate
+    for name in ("normal_rate", "slip_velocity"):
+        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=1e-8, atol=1e-12 * speed,
+                                   err_msg=f"{label}: {name}")
+    np.testing.assert_allclose(ra.state.elongation, rb.state.elongation, rtol=1e-8, atol=1e-15, err_msg=label)
+    assert ra.spring_energy == pytest.approx(rb.spring_energy, rel=1e-8, abs=1e-18), label
+    for x, y in ((ra.state.active, rb.state.active), (ra.state.sliding, rb.state.sliding),
+                 (ra.within_bound, rb.within_bound), (a.changed, b.changed), *zip(ra.natural, rb.natural)):
+        np.testing.assert_array_equal(x, y, err_msg=label)
+    assert (a.linear is None) == (b.linear is None), label
+    if a.linear is not None:
+        assert a.linear.nt == b.linear.nt, label
+        np.testing.assert_array_equal(a.linear.piv, b.linear.piv, err_msg=label)
+        for x, y in zip(a.linear[3:], b.linear[3:]):
+            np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-12 * np.abs(y).max(initial=1.0), err_msg=label)
+        lu_scale = np.abs(b.linear.lu).max(initial=1.0)
+        np.testing.assert_allclose(a.linear.lu, b.linear.lu, rtol=0, atol=1e-8 * lu_scale, err_msg=label)
+
+
+@compiled
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_the_kernel_matches_the_numpy_newton_on_random_interfaces(k):
+    contact = ContactParameters(r_normal=3.0 / AREA, r_tangential=2.0 / AREA)
+    rng = np.random.default_rng(11 + k)
+    branches = np.zeros(4, int)            # touching-stick, touching-slip, free, with a Newton matrix
+    for case in range(40):
+        step, disc, compliance, modes, u0 = _random_problem(rng, int(rng.integers(1, 14)), k)
+        args = (contact, R, compliance, step, disc, u0, disc.z0, modes, 1e-12, 40)
+        a, b = _newton_compiled(*args), _newton_numpy(*args)
+        _assert_same(a, b, f"k = {k}, case {case}")
+        branches += [np.any(modes.touching & modes.sticking), np.any(modes.touching & ~modes.sticking),
+                     np.any(~modes.touching), b.linear is not None]
+    assert np.all(branches > 0), branches
+
+
+def _captured_solves(run):
+    """Every frozen-mode solve of ``run()`` with the inputs it was given, the steps taken by the Python path
+    (whose solves go through ``_newton``; the compiled step does its own)."""
+    import softlayer.dynamics as dynamics
+    import softlayer.interface as interface
+    calls = []
+
+    def spy(*args):
+        calls.append(args)
+        return _newton_compiled(*args)
+
+    original, compiled_step = interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled
+    interface._newton_compiled = spy
+    dynamics.LayerIntegrator._advance_compiled = lambda *args: None
+    try:
+        run()
+    finally:
+        interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled = original, compiled_step
+    return calls
+
+
+@compiled
+def test_the_kernel_matches_the_numpy_newton_on_every_solve_of_real_runs():
+    """Statics (k = 1), 0.15 s of the monolithic reference (k = 3) and of the layer stepper (k = 0)."""
+    from softlayer.dynamics import LayerStepper
+    from softroll.monolithic import MonolithicReference
+    from softroll.scenarios import RollConfig
+    config = RollConfig(stop_time=0.15)
+
+    def reference():
+        ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
+        ref.start_at_equilibrium(config.x0)
+        for _ in range(config.n_steps):
+            ref.step(config.step)
+
+    def stepper():
+        s = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
+        pose = s.set_equilibrium(config.x0, config.disc.weight)
+        for i in range(120):
+            s.step(config.step, pose + [2e-5 * i, 0.0, -4e-4 * i], [0.016, 0.0, -0.32])
+
+    calls = _captured_solves(reference) + _captured_solves(stepper)
+    ks = {len(args[4].z0) for args in calls}
+    assert ks == {0, 1, 3} and len(calls) > 250, (ks, len(calls))
+    for i, args in enumerate(calls):
+        step = args[3]
+        speed = step.velocity_gain * np.abs(args[5]).max(initial=0.0) + np.abs(args[4].twist0).max()
+        _assert_same(_newton_compiled(*args), _newton_numpy(*args), f"solve {i} (k = {len(args[4].z0)})", speed)
+
+
+@compiled
+def test_a_run_on_either_kernel_gives_the_same_case_2():
+    """0.3 s of Case 2 on the reference, in a child process with SOFTLAYER_KERNEL=numpy, against this one."""
+    from softroll.run_reference import run_reference
+    from softroll.scenarios import RollConfig
+    code = ("import sys, numpy as np; from softlayer import kernel; assert kernel.NAME == 'numpy';"
+            "from softroll.run_reference import run_reference; from softroll.scenarios import RollConfig;"
+            "r = run_reference(RollConfig(stop_time=0.3)); np.savez(sys.argv[1], **r.series)")
+    out = ROOT / ".pytest_cache" / "kernel_numpy_series.npz"
+    out.parent.mkdir(exist_ok=True)
+    subprocess.run([sys.executable, "-c", code, str(out)], check=True, cwd=ROOT,
+                   env=dict(os.environ, SOFTLAYER_KERNEL="numpy"))
+    numpy_series = np.load(out)
+    ours = run_reference(RollConfig(stop_time=0.3)).series
+    for key in ("x", "y", "theta", "F_c", "F_x", "F_y", "tau", "dissipated", "contact_width"):
+        scale = max(np.abs(numpy_series[key]).max(), 1e-12)
+        np.testing.assert_allclose(ours[key], numpy_series[key], rtol=0, atol=1e-8 * scale, err_msg=key)
+
+
+@compiled
+def test_the_kernel_refuses_arrays_of_the_wrong_size_or_type():
+    """A wrong call raises ValueError naming the argument; it never writes out of bounds."""
+    rng = np.random.default_rng(2)
+    step, disc, compliance, modes, u0 = _random_problem(rng, 6, 0)
+    contact = ContactParameters()
+    bad_area = SurfaceStep(**{**step.__dict__, "area": step.area[:-1]})
+    with pytest.raises(ValueError, match="array argument 4 holds"):
+        _newton_compiled(contact, R, compliance, bad_area, disc, u0, disc.z0, modes, 1e-12, 40)
+    float_modes = ContactModes(modes.touching.astype(float), *modes[1:])
+    with pytest.raises(ValueError, match="array argument 17 holds"):
+        _newton_compiled(contact, R, compliance, step, disc, u0, disc.z0, float_modes, 1e-12, 40)
+    with pytest.raises(ValueError, match="array argument 16 holds"):
+        _newton_compiled(contact, R, compliance[:-1], step, disc, u0, disc.z0, modes, 1e-12, 40)
+
+
+@compiled
+def test_the_compiled_step_matches_the_numpy_step_from_the_same_state():
+    """LayerIntegrator._advance_compiled against _advance_numpy from each state of 0.4 s of Case 2 on the
+    monolithic reference (k = 3): the same step end, contact and dissipation rates wherever the kernel takes the
+    step, and the kernel takes most of them (the rest fall back, by design: admissions, releases)."""
+    import softlayer.dynamics as dynamics
+    from softroll.monolithic import MonolithicReference
+    from softroll.scenarios import RollConfig
+    config = RollConfig(stop_time=0.4)
+    ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
+    ref.start_at_equilibrium(config.x0)
+    layer = ref.layer
+    compared, taken = 0, 0
+
+    def compare(h, co, op, disc, pose_prev):
+        nonlocal compared, taken
+        state = layer.get_state()
+        fast = original(layer, h, co, op, disc, pose_prev)
+        slow = layer._advance_numpy(h, co, op, disc, pose_prev)
+        assert layer.get_state().keys() == state.keys()
+        compared += 1
+        if fast is not None:
+            taken += 1
+            (sf, uf, vf, rf, strain), (ss, us, vs, rs, none) = fast, slow
+            assert none is None and strain == pytest.approx(layer.model.elastic_energy(us), rel=1e-9)
+            np.testing.assert_array_equal(sf.candidates, ss.candidates)
+            np.testing.assert_allclose(uf, us, rtol=0, atol=1e-9 * np.abs(us).max())
+            # v = gain u + offset: its round-off is that of gain u
+            np.testing.assert_allclose(vf, vs, rtol=0, atol=1e-9 * co.gain * np.abs(us).max())
+            np.testing.assert_allclose(sf.solution.z, ss.solution.z, rtol=0, atol=1e-9 * np.abs(ss.solution.z).max())
+            for name in ("force", "normal", "tangential"):
+                a, b = getattr(sf.solution.contact, name), getattr(ss.solution.contact, name)
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-8 * np.abs(b).max(), err_msg=name)
+            for a, b in zip((sf.solution.contact.state.active, sf.solution.contact.state.sliding),
+                            (ss.solution.contact.state.active, ss.solution.contact.state.sliding)):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_allclose(rf, rs, rtol=1e-7, atol=1e-15)
+        return fast
+
+    original = dynamics.LayerIntegrator._advance_compiled
+    dynamics.LayerIntegrator._advance_compiled = lambda self, *args: compare(*args)
+    try:
+        for _ in range(config.n_steps):
+            ref.step(config.step)
+    finally:
+        dynamics.LayerIntegrator._advance_compiled = original
+    assert compared == config.n_steps and taken >= 0.8 * compared, (taken, compared)
