@@ -869,7 +869,7 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
         {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d},
         {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
         {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
-        {t, 1}, {t, 1}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}, {3 * d, d}, {6 * d, d}};
+        {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {6 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
     Py_buffer v[COUNT];
     if (acquire("advance", arrays, v, COUNT, FIRST_OUTPUT, spec) != 0)
         return NULL;
@@ -896,9 +896,10 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
     g.pose0 = BUF(16); g.twist0 = BUF(17); g.P = BUF(18); g.T = BUF(19); g.A = BUF(20); g.b_law = BUF(21);
     g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26); g.u_new = BUF(27);
     g.v_new = BUF(28); g.response = BUF(29); g.u_top = BUF(30); g.cand = BUF(31); g.u_c = BUF(32); g.z = BUF(33);
-    g.out = (Contact){BUF(34), BUF(35), BUF(36), BUF(37), BUF(38), BUF(39), BUF(42), BUF(47), BUF(48), BUF(45),
-                      BUF(40), BUF(41), BUF(43), BUF(44), BUF(46), NULL, NULL, NULL, NULL, NULL};
-    g.scalars = (double *)BUF(48) + 1;
+    /* the interface, in the order of newton's and evaluate's (the spring energy first among the scalars) */
+    g.out = (Contact){BUF(34), BUF(35), BUF(36), BUF(37), BUF(38), BUF(39), BUF(42), BUF(43), BUF(44), BUF(47),
+                      BUF(40), BUF(41), BUF(45), BUF(46), BUF(48), NULL, NULL, NULL, NULL, NULL};
+    g.scalars = (double *)BUF(44) + 1;
 #undef BUF
     int m = 0, iterations = 0, rounds = 0;
     int status = advance(&g, &m, &iterations, &rounds);

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel
-from .contact import ContactModes, ContactResult, ContactState
-from .interface import (DiscLaw, DiscUnknowns, InterfaceSolution, SurfaceSolution, SurfaceStep, solve_surface,
-                        within)
+from .contact import ContactState
+from .interface import (NO_DISC_LAW, DiscUnknowns, InterfaceSolution, KernelContact, SurfaceSolution, SurfaceStep,
+                        solve_surface, within)
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
@@ -186,15 +186,12 @@ class LayerIntegrator:
         if csr is None:
             return None
         k = len(disc.z0)
-        law = disc.law if k else _NO_LAW
+        law = disc.law if k else NO_DISC_LAW
         n, t = m.n_free, m.n_top
         u_new, v_new, response = np.empty(n), np.empty(n), np.empty(n)
-        u_top, u_c, force = np.empty((t, 2)), np.empty((t, 2)), np.empty((t, 2))
-        cand = np.empty(t, np.int64)
-        z = np.empty(k)
-        normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, t))
-        flags = np.empty((6, t), bool)
-        wrench, scalars = np.empty(3), np.empty(6)
+        u_top, u_c = np.empty((t, 2)), np.empty((t, 2))
+        cand, z = np.empty(t, np.int64), np.empty(k)
+        out = KernelContact(t, scalars=6)       # spring energy, the four rates of ``_rates``, u^T K u / 2
         for attempt in range(2):
             pool_slots, pool_block = op.pool
             status, nc, iterations, rounds = kernel.compiled.advance(
@@ -205,9 +202,7 @@ class LayerIntegrator:
                 (*csr, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs, m.top_positions,
                  m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0, disc.P, disc.T,
                  law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block,
-                 u_new, v_new, response, u_top, cand, u_c, z, force, normal, tangential, penetration, rate,
-                 slip_velocity, flags[0], flags[1], elongation, flags[2], flags[3], nat_sign, flags[4], wrench,
-                 scalars))
+                 u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
             if status != _ADMIT or attempt:
                 break
             op.compliance(cand[:nc])             # pool the candidates (their columns: banded solves), then again
@@ -215,17 +210,9 @@ class LayerIntegrator:
             return None
         cand = cand[:nc]
         op.mark_used(cand)
-        slip_mu = np.empty(nc)
-        slip_mu.fill(contact.mu_kinetic)
-        result = ContactResult(force=force[:nc], normal=normal[:nc], tangential=tangential[:nc],
-                               penetration=penetration[:nc], normal_rate=rate[:nc], slip_velocity=slip_velocity[:nc],
-                               state=ContactState(flags[0, :nc], flags[1, :nc], elongation[:nc]), wrench=wrench,
-                               spring_energy=float(scalars[0]),
-                               natural=ContactModes(flags[2, :nc], flags[3, :nc], nat_sign[:nc], slip_mu),
-                               within_bound=flags[4, :nc])
-        solution = InterfaceSolution(u_c[:nc], z, result, iterations, rounds)
-        rates = tuple(scalars[1:5].tolist())
-        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, rates, float(scalars[5])
+        solution = InterfaceSolution(u_c[:nc], z, out.result(contact.mu_kinetic, count=nc), iterations, rounds)
+        rates = tuple(out.scalars[1:5].tolist())
+        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, rates, float(out.scalars[5])
 
     def _commit(self, h: float, surface: SurfaceSolution, u_new, v_new, rates) -> None:
         """Make the step's end the state: u, v [m, m/s], the contact state and forces, the dissipation."""
@@ -316,7 +303,6 @@ def _count(ratio: float) -> str:
     return f"{math.ceil(ratio - 1e-9):d}" if ratio < 1e15 else f"about {ratio:.3g}"
 
 
-_NO_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
 _ADMIT = 1          # softlayer._kernel.advance's status: a candidate is not in the compliance pool
 
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",

@@ -20,8 +20,8 @@ from .contact import ContactModes, ContactResult, ContactState, DiscMotion, Node
 from . import kernel
 from .parameters import ContactParameters
 
-__all__ = ["ConvergenceError", "DiscLaw", "DiscUnknowns", "InterfaceSolution", "SurfaceSolution", "SurfaceStep",
-           "solve_interface", "solve_surface", "within"]
+__all__ = ["NO_DISC_LAW", "ConvergenceError", "DiscLaw", "DiscUnknowns", "InterfaceSolution", "KernelContact",
+           "SurfaceSolution", "SurfaceStep", "solve_interface", "solve_surface", "within"]
 
 
 class ConvergenceError(RuntimeError):
@@ -294,13 +294,9 @@ def _newton_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscU
     or bool, as the solver builds them; the kernel checks each one's size), then those it fills."""
     m, k = len(step.X0), len(disc.z0)
     n = 2 * int(np.count_nonzero(modes.touching)) + k
-    law = disc.law if k else _NO_LAW
+    law = disc.law if k else NO_DISC_LAW
     u, z = np.array(u, float), np.array(z, float)            # the kernel updates them in place
-    state = step.state
-    force, dfdX, dfdV, d_theta, d_omega, arm = (np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
-    normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, m))
-    wrench, energy = np.empty(3), np.empty(1)
-    flags = np.empty((6, m), bool)
+    state, out = step.state, KernelContact(m)
     lu, piv = np.empty((n, n), order="F"), np.empty(n, np.intc)
     z_rows, z_cols = np.empty((k, n)), np.empty((n, k))
     status, iterations, have_linear = kernel.compiled.newton(
@@ -308,27 +304,61 @@ def _newton_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscU
         contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol,
         (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
          state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
-         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu,
-         u, z, force, normal, tangential, penetration, rate, slip_velocity, flags[0], flags[1], elongation, wrench, energy, flags[2],
-         flags[3], nat_sign, flags[4], flags[5], dfdX, dfdV, d_theta, d_omega, arm, lu.reshape(-1, order="F"), piv, z_rows,
-         z_cols))
-    derivatives = {} if status == 0 else dict(dfdX=dfdX.reshape(m, 2, 2), dfdV=dfdV.reshape(m, 2, 2),
-                                              d_theta=d_theta.reshape(m, 2), d_omega=d_omega.reshape(m, 2),
-                                              arm=arm.reshape(m, 2))
-    result = ContactResult(force=force.reshape(m, 2), normal=normal, tangential=tangential, penetration=penetration,
-                           normal_rate=rate, slip_velocity=slip_velocity,
-                           state=ContactState(flags[0], flags[1], elongation), wrench=wrench,
-                           spring_energy=float(energy[0]),
-                           natural=ContactModes(flags[2], flags[3], nat_sign, _filled(m, contact.mu_kinetic)),
-                           within_bound=flags[4], **derivatives)
+         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu, u, z, *out.outputs(), out.changed,
+         *out.derivative_outputs(), lu.reshape(-1, order="F"), piv, z_rows, z_cols))
+    result = out.result(contact.mu_kinetic, derivatives=status != 0, disc=True)
     if status == 2:
         raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iterations} "
-                               f"({int(flags[0].sum())} of {m} candidate nodes in contact)")
+                               f"({int(result.state.active.sum())} of {m} candidate nodes in contact)")
     linear = _Linear(lu, piv, n - k, z_rows, z_cols) if have_linear else None
-    return _Newton(u, z, result, status == 0, iterations, linear, flags[5])
+    return _Newton(u, z, result, status == 0, iterations, linear, out.changed)
 
 
-_NO_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
+#: the law of a disc with no unknowns (k = 0), as the compiled kernel takes it
+NO_DISC_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
+
+
+class KernelContact:
+    """The arrays in which ``softlayer._kernel`` returns the interface of m nodes (``outputs`` in its argument
+    order, the derivatives apart), and the ContactResult over their first ``count`` nodes (``result``)."""
+
+    def __init__(self, m: int, scalars: int = 1):
+        self.force, self.dfdX, self.dfdV, self.d_theta, self.d_omega, self.arm = (
+            np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
+        (self.normal, self.tangential, self.penetration, self.rate, self.slip_velocity, self.elongation,
+         self.nat_sign) = np.empty((7, m))
+        self.wrench, self.scalars = np.empty(3), np.empty(scalars)      # the spring energy [J] first
+        # active, sliding, the laws' touching and sticking, within the friction bound, modes changed
+        self.active, self.sliding, self.nat_touching, self.nat_sticking, self.within, self.changed = (
+            np.empty((6, m), bool))
+
+    def outputs(self) -> tuple:
+        return (self.force, self.normal, self.tangential, self.penetration, self.rate, self.slip_velocity,
+                self.active, self.sliding, self.elongation, self.wrench, self.scalars, self.nat_touching,
+                self.nat_sticking, self.nat_sign, self.within)
+
+    def derivative_outputs(self) -> tuple:
+        return self.dfdX, self.dfdV, self.d_theta, self.d_omega, self.arm
+
+    def result(self, mu_kinetic: float, count: Optional[int] = None, derivatives: bool = False,
+               disc: bool = False) -> ContactResult:
+        """The ContactResult of the first ``count`` nodes (default all), with the derivatives with respect to the
+        nodes where ``derivatives``, and to the disc as well where ``disc``."""
+        c = len(self.normal) if count is None else count
+        extra = {}
+        if derivatives:
+            extra = dict(dfdX=self.dfdX[:4 * c].reshape(c, 2, 2), dfdV=self.dfdV[:4 * c].reshape(c, 2, 2))
+            if disc:
+                extra.update(d_theta=self.d_theta[:2 * c].reshape(c, 2), d_omega=self.d_omega[:2 * c].reshape(c, 2),
+                             arm=self.arm[:2 * c].reshape(c, 2))
+        return ContactResult(force=self.force[:2 * c].reshape(c, 2), normal=self.normal[:c],
+                             tangential=self.tangential[:c], penetration=self.penetration[:c],
+                             normal_rate=self.rate[:c], slip_velocity=self.slip_velocity[:c],
+                             state=ContactState(self.active[:c], self.sliding[:c], self.elongation[:c]),
+                             wrench=self.wrench, spring_energy=float(self.scalars[0]),
+                             natural=ContactModes(self.nat_touching[:c], self.nat_sticking[:c], self.nat_sign[:c],
+                                                  _filled(c, mu_kinetic)),
+                             within_bound=self.within[:c], **extra)
 
 
 def _newton_numpy(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u, z, modes: ContactModes,
@@ -497,31 +527,15 @@ def _evaluate(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, mode
     ``_evaluate_numpy``, the same law (``evaluate_contact``)."""
     if kernel.compiled is None:
         return _evaluate_numpy(contact, radius, step, disc, u, z, modes, derivatives)
-    m, k = len(step.X0), len(disc.z0)
-    force, dfdX, dfdV, d_theta, d_omega, arm = (np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
-    normal, tangential, penetration, rate, slip_velocity, elongation, nat_sign = np.empty((7, m))
-    flags = np.empty((5, m), bool)
-    wrench, energy = np.empty(3), np.empty(1)
-    state = step.state
+    m, state, out = len(step.X0), step.state, KernelContact(len(step.X0))
     kernel.compiled.evaluate(
-        m, k, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential, contact.mu_static,
-        contact.mu_kinetic, radius, step.velocity_gain,
+        m, len(disc.z0), contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
+        contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain,
         (step.X0, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev, state.active,
          state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, modes.touching, modes.sticking, modes.slip_sign,
-         modes.slip_mu, np.ascontiguousarray(u, float), np.asarray(z, float),
-         force, normal, tangential, penetration, rate, slip_velocity, flags[0], flags[1], elongation, wrench, energy,
-         flags[2], flags[3], nat_sign, flags[4], dfdX, dfdV, d_theta, d_omega, arm))
-    extra = {}
-    if derivatives:
-        extra = dict(dfdX=dfdX.reshape(m, 2, 2), dfdV=dfdV.reshape(m, 2, 2))
-        if k:
-            extra.update(d_theta=d_theta.reshape(m, 2), d_omega=d_omega.reshape(m, 2), arm=arm.reshape(m, 2))
-    return ContactResult(force=force.reshape(m, 2), normal=normal, tangential=tangential, penetration=penetration,
-                         normal_rate=rate, slip_velocity=slip_velocity,
-                         state=ContactState(flags[0], flags[1], elongation), wrench=wrench,
-                         spring_energy=float(energy[0]),
-                         natural=ContactModes(flags[2], flags[3], nat_sign, _filled(m, contact.mu_kinetic)),
-                         within_bound=flags[4], **extra)
+         modes.slip_mu, np.ascontiguousarray(u, float), np.asarray(z, float), *out.outputs(),
+         *out.derivative_outputs()))
+    return out.result(contact.mu_kinetic, derivatives=derivatives, disc=derivatives and len(disc.z0) > 0)
 
 
 def _evaluate_numpy(contact, radius, step: SurfaceStep, disc: DiscUnknowns, u, z, modes, derivatives: bool):
