@@ -80,11 +80,11 @@ class CondensedOperator:
         """G between the (u_x, u_y) DOFs of top ``nodes`` (m,), in that order: (2 m, 2 m) [m/N], read-only
         (the same array while the nodes do not change)."""
         nodes = np.asarray(nodes, int)
-        self._clock += 1
         last_nodes, last_block = self._last
         if nodes.size == last_nodes.size and nodes.tobytes() == last_nodes.tobytes():
-            self._used[self._slot[nodes]] = self._clock
+            self.mark_used(nodes)
             return last_block
+        self._clock += 1
         new = np.unique(nodes[self._slot[nodes] < 0])
         if new.size:
             self._admit(new, nodes)

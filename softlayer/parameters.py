@@ -27,7 +27,8 @@ def check_range(name: str, value: float, unit: str = "", *, gt: float | None = N
     ok = (isinstance(value, (int, float)) and math.isfinite(value) and (gt is None or value > gt)
           and (ge is None or value >= ge) and (lt is None or value < lt) and (le is None or value <= le))
     if not ok:
-        bounds = [f"{op} {bound:g}" for op, bound in ((">", gt), (">=", ge), ("<", lt), ("<=", le)) if bound is not None]
+        bounds = [f"{op} {bound:g}" for op, bound in ((">", gt), (">=", ge), ("<", lt), ("<=", le))
+                  if bound is not None]
         rng = " and ".join(bounds) if bounds else "finite"
         raise ValueError(f"{name} must be {rng}{' ' + unit if unit else ''}, got {value!r}")
 
