@@ -596,7 +596,9 @@ static void csr_matvec2(int n, const int *indptr, const int *indices, const doub
     }
 }
 
-/* ya = A xa, yb = B xb and yc = C xc for three matrices on one CSR pattern, in one pass (as csr_matvec2) */
+/* ya = A xa, yb = B xb and yc = C xc for three matrices on one CSR pattern, in one pass (as csr_matvec2). Kept
+ * apart from csr_matvec2 on purpose: one loop over a variable number of matrices made the kernel's step 45 % slower
+ * (measured), as the compiler then cannot keep the sums in registers. */
 static void csr_matvec3(int n, const int *indptr, const int *indices, const double *A, const double *xa,
                         const double *B, const double *xb, const double *C, const double *xc, double *ya, double *yb,
                         double *yc)

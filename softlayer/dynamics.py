@@ -229,7 +229,7 @@ class LayerIntegrator:
         self.spring_energy = sol.contact.spring_energy
         in_contact = cand[sol.contact.normal > 0]            # every node with a contact force is a candidate
         x = m.top_positions[in_contact, 0] + u_new[m.top_dofs[in_contact, 0]]
-        self._contact = (in_contact.size, contact_width(x, np.ones(in_contact.size, bool)))
+        self._contact = (in_contact.size, contact_width(x))
 
     def _rates(self, h, sol, cand, u_new, v_new) -> tuple[float, float, float, float]:
         """What the step dissipates, from the state at its start and its solution: the power of the material

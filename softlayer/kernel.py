@@ -7,7 +7,7 @@ law of the other steps; the numpy code (``_advance_numpy``, ``interface._newton_
 round-off.
 
 The compiled kernel runs when it is built; ``SOFTLAYER_KERNEL=numpy`` in the environment (read at import)
-selects numpy anyway. ``NAME`` says which runs, ``REASON`` why numpy runs where it does.
+selects numpy anyway (``compiled`` or unset: the default; any other value is warned about). ``NAME`` says which runs, ``REASON`` why numpy runs where it does.
 """
 from __future__ import annotations
 
@@ -17,7 +17,11 @@ import warnings
 __all__ = ["NAME", "REASON", "compiled"]
 
 compiled = None
-if os.environ.get("SOFTLAYER_KERNEL", "").strip().lower() == "numpy":
+_CHOICE = os.environ.get("SOFTLAYER_KERNEL", "").strip().lower()
+if _CHOICE not in ("", "compiled", "numpy"):
+    warnings.warn(f"SOFTLAYER_KERNEL must be 'numpy' or 'compiled' (or unset), got {_CHOICE!r}: the compiled "
+                  "kernel runs where it is built", RuntimeWarning, stacklevel=2)
+if _CHOICE == "numpy":
     REASON = "SOFTLAYER_KERNEL=numpy"
 else:
     try:

@@ -47,9 +47,10 @@ class StaticSolution:
     spring_energy: float        # penalty springs [J]
 
 
-def contact_width(x_positions: np.ndarray, active: np.ndarray) -> float:
-    """Span [m] between the outermost nodes in contact (0 with fewer than two)."""
-    xs = x_positions[active]
+def contact_width(x_positions: np.ndarray, active: np.ndarray | None = None) -> float:
+    """Span [m] between the outermost nodes in contact, the ``active`` ones (default: all) of ``x_positions``
+    (0 with fewer than two)."""
+    xs = x_positions if active is None else x_positions[active]
     return float(xs.max() - xs.min()) if xs.size > 1 else 0.0
 
 

@@ -235,3 +235,16 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state():
     finally:
         dynamics.LayerIntegrator._advance_compiled = original
     assert compared == config.n_steps and taken >= 0.8 * compared, (taken, compared)
+
+
+@pytest.mark.parametrize("value, name, warned", [("numpy", "numpy", False), ("compiled", None, False),
+                                                 ("nump", None, True)])
+def test_the_kernel_choice_of_the_environment(value, name, warned):
+    """SOFTLAYER_KERNEL=numpy selects numpy; 'compiled' the default; any other value is warned about, by name."""
+    code = ("import warnings; warnings.simplefilter('always');"
+            "import softlayer.kernel as k; print(k.NAME)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env=dict(os.environ, SOFTLAYER_KERNEL=value))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (name or kernel.NAME)
+    assert ("SOFTLAYER_KERNEL must be 'numpy' or 'compiled'" in out.stderr and repr(value) in out.stderr) == warned
