@@ -161,6 +161,70 @@ static void evaluate(const Problem *p, const double *u, const double *z, int der
     *c->spring_energy = 0.5 * energy_n + 0.5 * energy_t;
 }
 
+/* d force / dz (2m, k), row-major, for the disc's pose0 + P z and twist0 + T z, the nodes held
+ * (ContactResult.force_jacobian) */
+static void force_jacobian_z(const Problem *p, const Contact *c, double *d_z)
+{
+    const int m = p->m, k = p->k;
+    for (int i = 0; i < m; i++)
+        for (int a = 0; a < 2; a++)
+            for (int j = 0; j < k; j++) {
+                const double *dX = c->dfdX + 4 * i + 2 * a, *dV = c->dfdV + 4 * i + 2 * a;
+                d_z[(2 * i + a) * k + j] = -(dX[0] * p->P[j] + dX[1] * p->P[k + j])
+                                           - (dV[0] * p->T[j] + dV[1] * p->T[k + j])
+                                           + c->d_theta[2 * i + a] * p->P[2 * k + j]
+                                           + c->d_omega[2 * i + a] * p->T[2 * k + j];
+            }
+}
+
+/* The disc equations at an evaluation (interface._disc_rows): their residual r_z = A z + b + B W (k,) and their
+ * Newton rows over the nd node DOFs ``dofs`` and z, rows (k, nd + k) row-major: B dW/du, then A + B dW/dz.
+ * d_u (m, 2, 2): d force_i / d u_i; d_z (2m, k): force_jacobian_z; dW_du (3 nd), dW_dz (3 k): work space. */
+static void disc_rows(const Problem *p, const Contact *c, const double *z, const double *d_u, const double *d_z,
+                      const int *dofs, int nd, double *dW_du, double *dW_dz, double *r_z, double *rows)
+{
+    const int m = p->m, k = p->k, n = nd + k;
+    const double *f = c->force;
+    for (int q = 0; q < nd; q++) {             /* d wrench / du over the DOFs (3, nd) */
+        const int node = dofs[q] / 2, col = dofs[q] % 2;
+        const double *D = d_u + 4 * node, *arm = c->arm + 2 * node;
+        const double lever = col == 0 ? f[2 * node + 1] : -f[2 * node];
+        dW_du[q] = -D[col];
+        dW_du[nd + q] = -D[2 + col];
+        dW_du[2 * nd + q] = -(lever + arm[0] * D[col] + arm[1] * D[2 + col]);
+    }
+    double lever_x = 0.0, lever_y = 0.0;
+    for (int i = 0; i < m; i++) {
+        lever_x += f[2 * i + 1];
+        lever_y += -f[2 * i];
+    }
+    for (int j = 0; j < k; j++) {              /* d wrench / dz (3, k) */
+        double sx = 0.0, sy = 0.0, moment = 0.0;
+        for (int i = 0; i < m; i++) {
+            const double dzx = d_z[(2 * i) * k + j], dzy = d_z[(2 * i + 1) * k + j];
+            sx += dzx;
+            sy += dzy;
+            moment += c->arm[2 * i] * dzx + c->arm[2 * i + 1] * dzy;
+        }
+        moment -= lever_x * p->P[j] + lever_y * p->P[k + j];
+        dW_dz[j] = -sx;
+        dW_dz[k + j] = -sy;
+        dW_dz[2 * k + j] = -moment;
+    }
+    for (int e = 0; e < k; e++) {
+        const double *Be = p->B + 3 * e;
+        double r = p->b[e] + Be[0] * c->wrench[0] + Be[1] * c->wrench[1] + Be[2] * c->wrench[2];
+        for (int j = 0; j < k; j++)
+            r += p->A[e * k + j] * z[j];
+        r_z[e] = r;
+        for (int q = 0; q < nd; q++)
+            rows[e * n + q] = Be[0] * dW_du[q] + Be[1] * dW_du[nd + q] + Be[2] * dW_du[2 * nd + q];
+        for (int j = 0; j < k; j++)
+            rows[e * n + nd + j] = p->A[e * k + j] + Be[0] * dW_dz[j] + Be[1] * dW_dz[k + j]
+                                   + Be[2] * dW_dz[2 * k + j];
+    }
+}
+
 /* Work space of one Newton solve, one allocation: the compliance between the touching DOFs G_tt (nt, nt) and
  * from them to the others G_nt (nn, nt), row-major, gathered once so that the iterations read them in order. */
 typedef struct {
@@ -265,59 +329,16 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
             col1[q + 1] += 1.0;
         }
         if (k) {
-            /* d force / dz (m, 2, k) */
-            for (int i = 0; i < m; i++)
-                for (int a = 0; a < 2; a++)
-                    for (int j = 0; j < k; j++) {
-                        const double *dX = c->dfdX + 4 * i + 2 * a, *dV = c->dfdV + 4 * i + 2 * a;
-                        w.d_z[(2 * i + a) * k + j] = -(dX[0] * p->P[j] + dX[1] * p->P[k + j])
-                                                     - (dV[0] * p->T[j] + dV[1] * p->T[k + j])
-                                                     + c->d_theta[2 * i + a] * p->P[2 * k + j]
-                                                     + c->d_omega[2 * i + a] * p->T[2 * k + j];
-                    }
+            force_jacobian_z(p, c, w.d_z);
             for (int q = 0; q < nt; q++)
                 for (int j = 0; j < k; j++)
                     w.d_zt[q * k + j] = w.d_z[w.dofs_t[q] * k + j];
-            /* d wrench / du over the touching DOFs (3, nt) and d wrench / dz (3, k) */
-            for (int q = 0; q < nt; q++) {
-                const int node = w.dofs_t[q] / 2, col = w.dofs_t[q] % 2;
-                const double *D = w.d_u + 4 * node, *arm = c->arm + 2 * node;
-                const double lever = col == 0 ? f[2 * node + 1] : -f[2 * node];
-                w.dW_du_t[q] = -D[col];
-                w.dW_du_t[nt + q] = -D[2 + col];
-                w.dW_du_t[2 * nt + q] = -(lever + arm[0] * D[col] + arm[1] * D[2 + col]);
-            }
-            double lever_x = 0.0, lever_y = 0.0;
-            for (int i = 0; i < m; i++) {
-                lever_x += f[2 * i + 1];
-                lever_y += -f[2 * i];
-            }
-            for (int j = 0; j < k; j++) {
-                double sx = 0.0, sy = 0.0, moment = 0.0;
-                for (int i = 0; i < m; i++) {
-                    const double dzx = w.d_z[(2 * i) * k + j], dzy = w.d_z[(2 * i + 1) * k + j];
-                    sx += dzx;
-                    sy += dzy;
-                    moment += c->arm[2 * i] * dzx + c->arm[2 * i + 1] * dzy;
-                }
-                moment -= lever_x * p->P[j] + lever_y * p->P[k + j];
-                w.dW_dz[j] = -sx;
-                w.dW_dz[k + j] = -sy;
-                w.dW_dz[2 * k + j] = -moment;
-            }
-            /* the disc rows: r_z = A z + b + B W; d r_z / du = B dW/du, d r_z / dz = A + B dW/dz */
+            /* the disc rows (into z_rows, as they are kept) and their residual */
+            disc_rows(p, c, z, w.d_u, w.d_z, w.dofs_t, nt, w.dW_du_t, w.dW_dz, w.rhs + nt, z_rows);
             for (int e = 0; e < k; e++) {
-                const double *Be = p->B + 3 * e;
-                double r = p->b[e] + Be[0] * c->wrench[0] + Be[1] * c->wrench[1] + Be[2] * c->wrench[2];
-                for (int j = 0; j < k; j++)
-                    r += p->A[e * k + j] * z[j];
-                w.rhs[nt + e] = -r;
-                for (int q = 0; q < nt; q++)
-                    w.jac[nt + e + (size_t)q * n] = Be[0] * w.dW_du_t[q] + Be[1] * w.dW_du_t[nt + q]
-                                                    + Be[2] * w.dW_du_t[2 * nt + q];
-                for (int j = 0; j < k; j++)
-                    w.jac[nt + e + (size_t)(nt + j) * n] = p->A[e * k + j] + Be[0] * w.dW_dz[j]
-                                                           + Be[1] * w.dW_dz[k + j] + Be[2] * w.dW_dz[2 * k + j];
+                w.rhs[nt + e] = -w.rhs[nt + e];
+                for (int col = 0; col < n; col++)
+                    w.jac[nt + e + (size_t)col * n] = z_rows[e * n + col];
             }
             /* the node rows' disc columns: -G_tt d_z over the touching DOFs */
             for (int j = 0; j < k; j++)
@@ -334,9 +355,6 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
         }
         double *delta = w.rhs;
         if (n > 0) {
-            for (int e = 0; e < k; e++)
-                for (int col = 0; col < n; col++)
-                    z_rows[e * n + col] = w.jac[nt + e + (size_t)col * n];
             for (int row = 0; row < n; row++)
                 for (int j = 0; j < k; j++)
                     z_cols[row * k + j] = w.jac[row + (size_t)(nt + j) * n];
@@ -396,6 +414,419 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
     return status;
 }
 
+/* The modes by the laws that differ from the frozen ones (interface._changed): changed (m); returns whether any. */
+static int modes_changed(const Problem *p, const Contact *c, unsigned char *changed)
+{
+    int any = 0;
+    for (int i = 0; i < p->m; i++) {
+        const int slipping = c->nat_touching[i] && !c->nat_sticking[i];
+        changed[i] = (unsigned char)((c->nat_touching[i] != (p->touching[i] != 0))
+                                     || (c->nat_sticking[i] != (p->sticking[i] != 0))
+                                     || (slipping && c->nat_sign[i] != p->slip_sign[i]));
+        any |= changed[i];
+    }
+    return any;
+}
+
+/* The interface arrays of m nodes, derivatives included, in one allocation (Contact.force is its start). */
+static int contact_alloc(Contact *c, int m)
+{
+    double *d = malloc(sizeof(double) * (25 * (size_t)m + 8) + 5 * (size_t)m + 8);
+    if (!d)
+        return -1;
+    c->force = d;           d += 2 * (size_t)m;
+    c->normal = d;          d += m;
+    c->tangential = d;      d += m;
+    c->penetration = d;     d += m;
+    c->rate = d;            d += m;
+    c->slip_velocity = d;   d += m;
+    c->elongation = d;      d += m;
+    c->nat_sign = d;        d += m;
+    c->dfdX = d;            d += 4 * (size_t)m;
+    c->dfdV = d;            d += 4 * (size_t)m;
+    c->d_theta = d;         d += 2 * (size_t)m;
+    c->d_omega = d;         d += 2 * (size_t)m;
+    c->arm = d;             d += 2 * (size_t)m;
+    c->wrench = d;          d += 3;
+    c->spring_energy = d;   d += 1;
+    unsigned char *b = (unsigned char *)(d + 4);
+    c->active = b;          b += m;
+    c->sliding = b;         b += m;
+    c->nat_touching = b;    b += m;
+    c->nat_sticking = b;    b += m;
+    c->within_bound = b;
+    return 0;
+}
+
+/* The last factorised Newton matrix of a frozen-mode solve (interface._Linear): LU factors (n, n) column-major and
+ * LAPACK's 1-based pivots, over the nt DOFs of the touching nodes and the k disc unknowns; its disc rows (k, n) and
+ * columns (n, k), row-major. */
+typedef struct {
+    const double *lu;
+    int *piv;
+    int nt, n;
+    const double *z_rows, *z_cols;
+} Linear;
+
+static void lu_solve(const Linear *lin, double *rhs, int columns)      /* rhs (n, columns) column-major */
+{
+    int n = lin->n, info = 0;
+    char trans = 'N';
+    lapack_dgetrs(&trans, &n, &columns, (double *)lin->lu, &n, lin->piv, rhs, &n, &info);
+}
+
+/* Work of predict_release's sub-solves (A_ss x = rhs, A_ss = J with the rows and columns of R removed). */
+typedef struct {
+    const Linear *lin;
+    const int *s_idx, *r_idx;
+    int n_s, n_r;
+    const double *b_cols;        /* J^-1 e_j in column j of (n, n), column-major */
+    double *b_rr;                /* B_rr's LU factors (n_r, n_r) */
+    int *b_piv;
+    double *padded, *tmp;        /* (n, columns), (n_r, columns) */
+} SubSolve;
+
+/* out (n_s, columns) = A_ss^-1 rhs (n_s, columns), both column-major: through J's factors,
+ * A_ss^-1 = B_ss - B_sr B_rr^-1 B_rs with B = J^-1 */
+static void solve_sub(const SubSolve *w, const double *rhs, int columns, double *out)
+{
+    const int n = w->lin->n, n_s = w->n_s, n_r = w->n_r;
+    memset(w->padded, 0, sizeof(double) * (size_t)n * columns);
+    for (int col = 0; col < columns; col++)
+        for (int a = 0; a < n_s; a++)
+            w->padded[(size_t)col * n + w->s_idx[a]] = rhs[(size_t)col * n_s + a];
+    lu_solve(w->lin, w->padded, columns);
+    if (n_r) {
+        for (int col = 0; col < columns; col++)
+            for (int b = 0; b < n_r; b++)
+                w->tmp[(size_t)col * n_r + b] = w->padded[(size_t)col * n + w->r_idx[b]];
+        int nr = n_r, info = 0;
+        char trans = 'N';
+        lapack_dgetrs(&trans, &nr, &columns, w->b_rr, &nr, w->b_piv, w->tmp, &nr, &info);
+    }
+    for (int col = 0; col < columns; col++)
+        for (int a = 0; a < n_s; a++) {
+            double v = w->padded[(size_t)col * n + w->s_idx[a]];
+            for (int b = 0; b < n_r; b++)
+                v -= w->b_cols[(size_t)w->r_idx[b] * n + w->s_idx[a]] * w->tmp[(size_t)col * n_r + b];
+            out[(size_t)col * n_s + a] = v;
+        }
+}
+
+/* Solve a small dense system in place (LAPACK getrf/getrs): a (n, n) column-major, x (n,). Returns 0, or 1 where
+ * a is singular (numpy's LinAlgError). */
+static int dense_solve(double *a, int n, double *x, int *piv)
+{
+    int info = 0, one = 1, nn = n;
+    char trans = 'N';
+    lapack_dgetrf(&nn, &nn, a, &nn, piv, &info);
+    if (info != 0)
+        return 1;
+    lapack_dgetrs(&trans, &nn, &one, a, &nn, piv, x, &nn, &info);
+    return 0;
+}
+
+/* softlayer.interface._predict_release: the nodes, besides ``release``, that the linearised interface puts in
+ * tension once those are released, into ``added`` (m). p holds the converged round's frozen modes, u and z its
+ * iterate, lin its factorised Newton matrix. Returns 0, or -1 out of memory. */
+static int predict_release(const Problem *p, const double *u, const double *z, const Linear *lin,
+                           const unsigned char *release, unsigned char *added)
+{
+    const int m = p->m, k = p->k, nt = lin->nt, n = lin->n, m2 = 2 * m;
+    Contact c;
+    if (contact_alloc(&c, m) != 0)
+        return -1;
+    const size_t nn = (size_t)n * n;
+    const size_t dbls = 2 * nn + (size_t)n * (2 * k + 2) + 2 * (size_t)m2 * (k + 4) + 8 * (size_t)(n + k + 2) * (k + 1)
+                        + 3 * (size_t)m + 16 + 12 * (size_t)k * k + 2 * (size_t)m2;
+    double *d = malloc(sizeof(double) * dbls);
+    int *ints = malloc(sizeof(int) * (6 * (size_t)n + 4 * (size_t)m + 16));
+    unsigned char *flags = malloc(5 * (size_t)m + (size_t)n + 8);
+    if (!d || !ints || !flags) {
+        free(d); free(ints); free(flags); free(c.force);
+        return -1;
+    }
+    double *b_cols = d, *b_rr = b_cols + nn, *padded = b_rr + nn, *tmp = padded + (size_t)n * (2 * k + 1),
+           *normal = tmp + (size_t)n * (2 * k + 1) + 1, *d_u = normal + m2, *d_z = d_u + 2 * (size_t)m2,
+           *rhs = d_z + (size_t)m2 * k + 1, *x = rhs + n + k + 1, *z_cols = x + n + k + 1,
+           *delta_rows = z_cols + (size_t)(n + k) * k + 1, *delta_cols = delta_rows + (size_t)k * (n + k) + 1,
+           *left = delta_cols + (size_t)(n + k) * k + 1, *a_left = left + (size_t)(n + k) * 2 * k + 1,
+           *small = a_left + (size_t)(n + k) * 2 * k + 1, *rx = small + 4 * (size_t)k * k + 1,
+           *dW_du = rx + 2 * k + 1, *dW_dz = dW_du + 3 * (size_t)m2 + 1, *r_z = dW_dz + 3 * k + 1,
+           *rows = r_z + k + 1, *f_normal = rows + (size_t)k * (m2 + k) + 1;
+    int *nodes_s = ints, *dofs_keep = nodes_s + m + 1, *s_idx = dofs_keep + m2 + 1, *r_idx = s_idx + n + 1,
+        *b_piv = r_idx + n + 1, *small_piv = b_piv + n + 1;
+    unsigned char *released = flags, *keep = released + m, *t_touch = keep + m, *t_stick = t_touch + m,
+                  *tension = t_stick + m, *have = tension + m;
+    memset(have, 0, (size_t)n);
+    int n_s_nodes = 0;
+    for (int i = 0; i < m; i++) {
+        released[i] = release[i];
+        if (p->touching[i])
+            nodes_s[n_s_nodes++] = i;
+    }
+    double pose[3];
+    for (int a = 0; a < 3; a++) {
+        pose[a] = p->pose0[a];
+        for (int j = 0; j < k; j++)
+            pose[a] += p->P[a * k + j] * z[j];
+    }
+    for (int i = 0; i < m; i++) {
+        const double rx_ = p->X0[2 * i] + u[2 * i] - pose[0], ry_ = p->X0[2 * i + 1] + u[2 * i + 1] - pose[1];
+        const double len = hypot(rx_, ry_);
+        normal[2 * i] = rx_ / len;
+        normal[2 * i + 1] = ry_ / len;
+    }
+    Problem trial = *p;
+    trial.touching = t_touch;
+    trial.sticking = t_stick;
+    for (;;) {
+        int any_keep = 0, n_keep = 0;
+        for (int i = 0; i < m; i++) {
+            t_touch[i] = p->touching[i] && !released[i];
+            t_stick[i] = p->sticking[i] && !released[i];
+            keep[i] = t_touch[i];
+            any_keep |= keep[i];
+            if (keep[i]) {
+                dofs_keep[n_keep++] = 2 * i;
+                dofs_keep[n_keep++] = 2 * i + 1;
+            }
+        }
+        if (!any_keep && k == 0)
+            break;
+        evaluate(&trial, u, z, 1, &c);
+        const double *f = c.force;
+        for (int a = 0; a < n_keep; a++) {               /* r_u = u - u_free - G f over the kept DOFs */
+            const double *g = p->G + (size_t)dofs_keep[a] * m2;
+            double s = 0.0;
+            for (int b = 0; b < n_keep; b++)
+                s += g[dofs_keep[b]] * f[dofs_keep[b]];
+            rhs[a] = -(u[dofs_keep[a]] - p->u_free[dofs_keep[a]] - s);
+        }
+        for (int i = 0; i < m; i++)
+            for (int e = 0; e < 4; e++)
+                d_u[4 * i + e] = c.dfdX[4 * i + e] + p->gain * c.dfdV[4 * i + e];
+        int n_s = 0, n_r = 0;                            /* S' (kept) and R among J's DOFs */
+        for (int q = 0; q < nt; q++) {
+            if (keep[nodes_s[q / 2]]) s_idx[n_s++] = q;
+            else r_idx[n_r++] = q;
+        }
+        for (int j = 0; j < k; j++)
+            s_idx[n_s++] = nt + j;
+        if (k) {
+            force_jacobian_z(p, &c, d_z);
+            disc_rows(p, &c, z, d_u, d_z, dofs_keep, n_keep, dW_du, dW_dz, r_z, rows);
+            for (int e = 0; e < k; e++) {
+                rhs[n_keep + e] = -r_z[e];
+                for (int a = 0; a < n_s; a++)            /* the new disc rows minus J's */
+                    delta_rows[e * n_s + a] = rows[e * (n_keep + k) + a] - lin->z_rows[e * n + s_idx[a]];
+            }
+            for (int a = 0; a < n_keep; a++) {           /* the node rows' new disc columns -G d_z, minus J's */
+                const double *g = p->G + (size_t)dofs_keep[a] * m2;
+                for (int j = 0; j < k; j++) {
+                    double s = 0.0;
+                    for (int b = 0; b < n_keep; b++)
+                        s += g[dofs_keep[b]] * d_z[dofs_keep[b] * k + j];
+                    z_cols[a * k + j] = -s - lin->z_cols[s_idx[a] * k + j];
+                }
+            }
+            for (int j = 0; j < k; j++)                  /* delta_cols (n_s, k), column-major */
+                for (int a = 0; a < n_s; a++)
+                    delta_cols[(size_t)j * n_s + a] = a < n_keep ? z_cols[a * k + j] : 0.0;
+        }
+        for (int b = 0; b < n_r; b++)                    /* J^-1 e_j for the DOFs j of R, once each */
+            if (!have[r_idx[b]]) {
+                double *col = b_cols + (size_t)r_idx[b] * n;
+                memset(col, 0, sizeof(double) * (size_t)n);
+                col[r_idx[b]] = 1.0;
+                lu_solve(lin, col, 1);
+                have[r_idx[b]] = 1;
+            }
+        for (int b = 0; b < n_r; b++)                    /* B_rr, factorised */
+            for (int a = 0; a < n_r; a++)
+                b_rr[(size_t)b * n_r + a] = b_cols[(size_t)r_idx[b] * n + r_idx[a]];
+        int info = 0, nr = n_r;
+        if (n_r) {
+            lapack_dgetrf(&nr, &nr, b_rr, &nr, b_piv, &info);
+            if (info != 0)
+                break;                                   /* singular: numpy's LinAlgError ends the prediction */
+        }
+        SubSolve w = {lin, s_idx, r_idx, n_s, n_r, b_cols, b_rr, b_piv, padded, tmp};
+        solve_sub(&w, rhs, 1, x);
+        if (k) {       /* Woodbury: the disc rows and columns replaced, A' = A_ss + left right */
+            const int k2 = 2 * k;
+            memset(left, 0, sizeof(double) * (size_t)n_s * k2);
+            for (int j = 0; j < k; j++) {
+                left[(size_t)j * n_s + n_s - k + j] = 1.0;
+                memcpy(left + (size_t)(k + j) * n_s, delta_cols + (size_t)j * n_s, sizeof(double) * (size_t)n_s);
+            }
+            solve_sub(&w, left, k2, a_left);
+            /* right (2k, n_s): delta_rows, then the units' transpose */
+            for (int e = 0; e < k2; e++) {
+                for (int col = 0; col < k2; col++) {
+                    double s = e == col ? 1.0 : 0.0;
+                    if (e < k)
+                        for (int a = 0; a < n_s; a++)
+                            s += delta_rows[e * n_s + a] * a_left[(size_t)col * n_s + a];
+                    else
+                        s += a_left[(size_t)col * n_s + n_s - k + (e - k)];
+                    small[(size_t)col * k2 + e] = s;
+                }
+                double s = 0.0;
+                if (e < k)
+                    for (int a = 0; a < n_s; a++)
+                        s += delta_rows[e * n_s + a] * x[a];
+                else
+                    s = x[n_s - k + (e - k)];
+                rx[e] = s;
+            }
+            if (dense_solve(small, k2, rx, small_piv) != 0)
+                break;
+            for (int a = 0; a < n_s; a++) {
+                double s = 0.0;
+                for (int e = 0; e < k2; e++)
+                    s += a_left[(size_t)e * n_s + a] * rx[e];
+                x[a] -= s;
+            }
+        }
+        /* the predicted normal force of each kept node */
+        int any_tension = 0;
+        for (int i = 0, a = 0; i < m; i++) {
+            f_normal[i] = 0.0;
+            if (!keep[i])
+                continue;
+            const double *D = d_u + 4 * i;
+            double dfx = D[0] * x[a] + D[1] * x[a + 1], dfy = D[2] * x[a] + D[3] * x[a + 1];
+            for (int j = 0; j < k; j++) {
+                dfx += d_z[(2 * i) * k + j] * x[n_keep + j];
+                dfy += d_z[(2 * i + 1) * k + j] * x[n_keep + j];
+            }
+            f_normal[i] = normal[2 * i] * (f[2 * i] + dfx) + normal[2 * i + 1] * (f[2 * i + 1] + dfy);
+            a += 2;
+        }
+        /* release the nodes in tension at the edges of the contact */
+        for (int i = 0; i < m; i++) {
+            const int inner = i > 0 && i < m - 1 && keep[i - 1] && keep[i + 1];
+            tension[i] = (unsigned char)(keep[i] && !inner && f_normal[i] < 0.0);
+            any_tension |= tension[i];
+        }
+        if (!any_tension)
+            break;
+        for (int i = 0; i < m; i++)
+            released[i] |= tension[i];
+    }
+    for (int i = 0; i < m; i++)
+        added[i] = (unsigned char)(released[i] && !release[i]);
+    free(d);
+    free(ints);
+    free(flags);
+    free(c.force);
+    return 0;
+}
+
+enum { INTERFACE_DONE = 0, INTERFACE_NOT_CONVERGED = 1, INTERFACE_SINGULAR = 2, INTERFACE_ROUNDS = 3 };
+
+/* softlayer.interface.solve_interface from the modes in touching, sticking, sign and mu (m each, changed: they end
+ * as the last round's), which p's modes point to. u (2m), z (k) updated in place; c the interface at the solution;
+ * *iterations, *rounds. Returns INTERFACE_*, or -1 out of memory. No more than 3 m + 8 rounds (the numpy solver
+ * needs at most 3 m + 2): INTERFACE_ROUNDS beyond. */
+static int solve_interface(Problem *p, unsigned char *touching, unsigned char *sticking, double *sign, double *mu,
+                           double *u, double *z, Contact *c, int *iterations, int *rounds)
+{
+    const int m = p->m, k = p->k, n_max = 2 * m + k;
+    p->touching = touching;
+    p->sticking = sticking;
+    p->slip_sign = sign;
+    p->slip_mu = mu;
+    double *lu = malloc(sizeof(double) * ((size_t)n_max * n_max + 2 * (size_t)k * n_max + 2 * (size_t)m + 1));
+    int *piv = malloc(sizeof(int) * (2 * (size_t)n_max + 1) + sizeof(int) * (size_t)m);
+    unsigned char *flags = malloc(8 * (size_t)m + 1);
+    if (!lu || !piv || !flags) {
+        free(lu); free(piv); free(flags);
+        return -1;
+    }
+    double *z_rows = lu + (size_t)n_max * n_max, *z_cols = z_rows + (size_t)k * n_max, *nat_sign = z_cols + (size_t)k * n_max;
+    int *piv1 = piv + n_max, *excused = piv1 + n_max;
+    unsigned char *changed = flags, *toggled = changed + m, *speculative = toggled + m, *was_sliding = speculative + m,
+                  *nat_touch = was_sliding + m, *nat_stick = nat_touch + m, *release = nat_stick + m,
+                  *outside = release + m;
+    for (int i = 0; i < m; i++) {
+        toggled[i] = speculative[i] = 0;
+        excused[i] = 0;
+        was_sliding[i] = (unsigned char)(p->active0[i] && p->sliding0[i]);
+    }
+    int status = INTERFACE_DONE;
+    *iterations = 0;
+    *rounds = 0;
+    for (;;) {
+        if (++*rounds > 3 * m + 8) { status = INTERFACE_ROUNDS; break; }
+        int round_iterations = 0, have_linear = 0, nt = 0;
+        for (int i = 0; i < m; i++)
+            nt += touching[i] ? 2 : 0;
+        const int newton_status = newton(p, u, z, c, &round_iterations, &have_linear, lu, piv, z_rows, z_cols);
+        *iterations += round_iterations;
+        if (newton_status != 0) { status = newton_status; break; }
+        if (!modes_changed(p, c, changed))
+            break;
+        int any_new = 0, any_release = 0;
+        for (int i = 0; i < m; i++) {
+            nat_touch[i] = c->nat_touching[i];
+            nat_stick[i] = c->nat_sticking[i];
+            nat_sign[i] = c->nat_sign[i];
+            /* a node in tension outside the disc is released whether or not it toggled (twice per node at most) */
+            outside[i] = (unsigned char)(touching[i] && !nat_touch[i] && c->penetration[i] <= 0.0
+                                         && c->normal[i] < 0.0 && excused[i] < 2);
+            any_new |= changed[i] && (!toggled[i] || outside[i]);
+        }
+        if (!any_new) {
+            /* the laws jump there: keep contact as frozen and friction within its bound, one more round */
+            for (int i = 0; i < m; i++) {
+                if (changed[i]) {
+                    nat_touch[i] = touching[i];
+                    nat_stick[i] = (unsigned char)(c->within_bound[i] && touching[i]);
+                }
+                touching[i] = nat_touch[i];
+                sticking[i] = nat_stick[i];
+                sign[i] = nat_sign[i];
+                mu[i] = changed[i] ? (was_sliding[i] ? p->mu_k : p->mu_s) : p->mu_k;
+            }
+            ++*rounds;
+            round_iterations = 0;
+            status = newton(p, u, z, c, &round_iterations, &have_linear, lu, piv, z_rows, z_cols);
+            *iterations += round_iterations;
+            break;
+        }
+        for (int i = 0; i < m; i++) {
+            /* a node that the laws take back after the prediction released it has not toggled */
+            toggled[i] |= changed[i] && !(speculative[i] && nat_touch[i]);
+            excused[i] += outside[i];
+            release[i] = (unsigned char)(touching[i] && !nat_touch[i]);
+            any_release |= release[i];
+            speculative[i] = 0;
+        }
+        if (any_release && have_linear) {
+            const int n = nt + k;
+            for (int e = 0; e < n; e++)
+                piv1[e] = piv[e] + 1;
+            Linear lin = {lu, piv1, nt, n, z_rows, z_cols};
+            if (predict_release(p, u, z, &lin, release, speculative) != 0) { status = -1; break; }
+            for (int i = 0; i < m; i++)
+                if (speculative[i])
+                    nat_touch[i] = nat_stick[i] = 0;
+        }
+        for (int i = 0; i < m; i++) {
+            touching[i] = nat_touch[i];
+            sticking[i] = nat_stick[i];
+            sign[i] = nat_sign[i];
+            mu[i] = p->mu_k;
+        }
+    }
+    free(lu);
+    free(piv);
+    free(flags);
+    return status;
+}
+
 static void release(Py_buffer *views, int count)
 {
     for (int i = 0; i < count; i++)
@@ -439,6 +870,33 @@ enum {  /* the array arguments, in order */
     A_LU, A_PIV, A_ZROWS, A_ZCOLS, A_COUNT
 };
 
+/* The (bytes, item size) of newton's array arguments (the first A_LU of them: interface's), for m nodes, k disc
+ * unknowns and an n x n Newton matrix. */
+static void newton_spec(Py_ssize_t m, Py_ssize_t k, Py_ssize_t n, Py_ssize_t (*spec)[2])
+{
+    const Py_ssize_t d = sizeof(double), i4 = sizeof(int);
+    const Py_ssize_t all[A_COUNT][2] = {
+        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1},
+        {m, 1}, {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d},
+        {3 * k * d, d}, {4 * m * m * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
+        {2 * m * d, d}, {k * d, d},
+        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
+        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {m, 1}, {4 * m * d, d}, {4 * m * d, d},
+        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {n * n * d, d}, {n * i4, i4}, {k * n * d, d}, {n * k * d, d}};
+    memcpy(spec, all, sizeof all);
+}
+
+/* The interface outputs among newton's (and interface's) array arguments. */
+static Contact newton_contact(Py_buffer *v)
+{
+#define BUF(i) (v[i].buf)
+    return (Contact){BUF(A_FORCE), BUF(A_NORMAL), BUF(A_TANGENTIAL), BUF(A_PENETRATION), BUF(A_RATE),
+                     BUF(A_SLIP_VELOCITY), BUF(A_ELONGATION), BUF(A_WRENCH), BUF(A_ENERGY), BUF(A_NAT_SIGN),
+                     BUF(A_ACTIVE), BUF(A_SLIDING), BUF(A_NAT_TOUCHING), BUF(A_NAT_STICKING), BUF(A_WITHIN),
+                     BUF(A_DFDX), BUF(A_DFDV), BUF(A_DTHETA), BUF(A_DOMEGA), BUF(A_ARM)};
+#undef BUF
+}
+
 static PyObject *py_newton(PyObject *self, PyObject *args)
 {
     int m, k, max_iter;
@@ -460,15 +918,8 @@ static PyObject *py_newton(PyObject *self, PyObject *args)
     for (Py_ssize_t i = 0; i < m && i < touching.len; i++)
         n += ((const unsigned char *)touching.buf)[i] ? 2 : 0;
     PyBuffer_Release(&touching);
-    const Py_ssize_t d = sizeof(double), i4 = sizeof(int);
-    const Py_ssize_t spec[A_COUNT][2] = {
-        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1},
-        {m, 1}, {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {(Py_ssize_t)k * k * d, d}, {k * d, d},
-        {3 * k * d, d}, {4 * (Py_ssize_t)m * m * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
-        {2 * m * d, d}, {k * d, d},
-        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
-        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {m, 1}, {4 * m * d, d}, {4 * m * d, d},
-        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {n * n * d, d}, {n * i4, i4}, {k * n * d, d}, {n * k * d, d}};
+    Py_ssize_t spec[A_COUNT][2];
+    newton_spec(m, k, n, spec);
     Py_buffer v[A_COUNT];
     if (acquire("newton", arrays, v, A_COUNT, A_U, spec) != 0)
         return NULL;
@@ -477,27 +928,72 @@ static PyObject *py_newton(PyObject *self, PyObject *args)
                  BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
                  BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
                  BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), BUF(A_TOUCHING), BUF(A_STICKING), BUF(A_SIGN), BUF(A_MU)};
-    Contact c = {BUF(A_FORCE), BUF(A_NORMAL), BUF(A_TANGENTIAL), BUF(A_PENETRATION), BUF(A_RATE),
-                 BUF(A_SLIP_VELOCITY), BUF(A_ELONGATION),
-                 BUF(A_WRENCH), BUF(A_ENERGY), BUF(A_NAT_SIGN), BUF(A_ACTIVE), BUF(A_SLIDING), BUF(A_NAT_TOUCHING),
-                 BUF(A_NAT_STICKING), BUF(A_WITHIN), BUF(A_DFDX), BUF(A_DFDV), BUF(A_DTHETA), BUF(A_DOMEGA),
-                 BUF(A_ARM)};
+    Contact c = newton_contact(v);
     int iterations = 0, have_linear = 0;
     int status = newton(&p, BUF(A_U), BUF(A_Z), &c, &iterations, &have_linear, BUF(A_LU), BUF(A_PIV),
                         BUF(A_ZROWS), BUF(A_ZCOLS));
     /* the nodes whose modes by the laws differ from the frozen ones (softlayer.interface._changed) */
-    unsigned char *changed = BUF(A_CHANGED);
-    for (int i = 0; i < m; i++) {
-        const int slipping = c.nat_touching[i] && !c.nat_sticking[i];
-        changed[i] = (unsigned char)(status == 0 && ((c.nat_touching[i] != (p.touching[i] != 0))
-                                                     || (c.nat_sticking[i] != (p.sticking[i] != 0))
-                                                     || (slipping && c.nat_sign[i] != p.slip_sign[i])));
-    }
+    if (status == 0)
+        modes_changed(&p, &c, BUF(A_CHANGED));
+    else
+        memset(BUF(A_CHANGED), 0, (size_t)m);
 #undef BUF
     release(v, A_COUNT);
     if (status < 0)
         return PyErr_NoMemory();
     return Py_BuildValue("iii", status, iterations, have_linear);
+}
+
+/* Python entry: interface(ints, reals, arrays) -> (status, iterations, rounds): solve_interface from the frozen
+ * modes given, with newton's arguments less its last four (the Newton matrix); ``changed`` ends as the last
+ * round's. Status: 0 converged, 1 not converged, 2 singular Newton matrix, 3 too many rounds. */
+static PyObject *py_interface(PyObject *self, PyObject *args)
+{
+    int m, k, max_iter;
+    double k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol;
+    PyObject *arrays;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "iiiddddddddd" "O!", &m, &k, &max_iter, &k_n, &r_n, &k_t, &r_t, &mu_s, &mu_k,
+                          &radius, &gain, &tol, &PyTuple_Type, &arrays))
+        return NULL;
+    if (m < 0 || k < 0) {
+        PyErr_SetString(PyExc_ValueError, "interface: m and k must be >= 0");
+        return NULL;
+    }
+    Py_ssize_t spec[A_LU][2];
+    newton_spec(m, k, 0, spec);
+    Py_buffer v[A_LU];
+    if (acquire("interface", arrays, v, A_LU, A_U, spec) != 0)
+        return NULL;
+    unsigned char *flags = malloc(2 * (size_t)m + 1);
+    double *modes = malloc(sizeof(double) * (2 * (size_t)m + 1));
+    if (!flags || !modes) {
+        free(flags); free(modes);
+        release(v, A_LU);
+        return PyErr_NoMemory();
+    }
+#define BUF(i) (v[i].buf)
+    memcpy(flags, BUF(A_TOUCHING), (size_t)m);
+    memcpy(flags + m, BUF(A_STICKING), (size_t)m);
+    memcpy(modes, BUF(A_SIGN), sizeof(double) * (size_t)m);
+    memcpy(modes + m, BUF(A_MU), sizeof(double) * (size_t)m);
+    Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
+                 BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
+                 BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
+                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), NULL, NULL, NULL, NULL};
+    Contact c = newton_contact(v);
+    int iterations = 0, rounds = 0;
+    int status = solve_interface(&p, flags, flags + m, modes, modes + m, BUF(A_U), BUF(A_Z), &c, &iterations,
+                                 &rounds);
+    if (status >= 0)
+        modes_changed(&p, &c, BUF(A_CHANGED));
+#undef BUF
+    free(flags);
+    free(modes);
+    release(v, A_LU);
+    if (status < 0)
+        return PyErr_NoMemory();
+    return Py_BuildValue("iii", status, iterations, rounds);
 }
 
 /* Python entry: evaluate(...) -> None, the interface at (u, z) under the given modes (evaluate_contact with
@@ -546,13 +1042,13 @@ static PyObject *py_evaluate(PyObject *self, PyObject *args)
 }
 
 /* ---------------------------------------------------------------------------------------------------------
- * One BDF2 step of the layer on its common path (softlayer.dynamics.LayerIntegrator.advance): the free response,
- * the candidate nodes, one frozen-mode Newton solve whose modes the laws confirm, the contact response and the
- * dissipation rates. Anything else (a candidate not yet in the compliance pool, a Newton solve that does not
- * converge, a mode that changes, a node outside the candidates inside the disc) returns a status and changes
- * nothing: the caller then takes the step in Python, which handles every case.
+ * One BDF2 step of the layer (softlayer.dynamics.LayerIntegrator.advance): the free response, the candidate nodes,
+ * the interface's active-set solve (solve_interface), the contact response and the dissipation rates. Anything
+ * else (a candidate not yet in the compliance pool, an interface that does not converge, a node outside the
+ * candidates inside the disc) returns a status and changes nothing: the caller then takes the step in Python,
+ * which handles every case.
  */
-enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_MODES = 3, ADVANCE_INSIDE = 4 };
+enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_INSIDE = 4 };   /* 3: no longer */
 
 typedef struct {
     int n, t, kd, k, max_iter, pool;                 /* free DOFs, top nodes, half-bandwidth, disc unknowns, slots */
@@ -653,6 +1149,87 @@ static void banded_solve(const Advance *g, double *x)
         for (int i = first; i < j; i++)
             x[i] -= col[kd + i - j] * xj;
     }
+}
+
+/* X = A^-1 X in place for r right-hand sides (X (n, r), row-major), as banded_solve, with two savings for the
+ * compliance columns (unit vectors): the forward substitution starts at the first row of X that is not zero (the
+ * rows before it stay zero), and the backward one stops at row lo (the rows below it are set to NaN: not solved) */
+static void banded_solve_many(int n, int kd, const double *f, double *x, int r, int lo)
+{
+    const int ld = kd + 1;
+    int start = 0;
+    while (start < n) {
+        int nonzero = 0;
+        for (int c = 0; c < r && !nonzero; c++)
+            nonzero = x[(size_t)start * r + c] != 0.0;
+        if (nonzero)
+            break;
+        start++;
+    }
+    /* each entry's sum is kept in a register: the chains of the r right-hand sides interleave */
+    for (int j = start; j < n; j++) {                 /* U^T Y = X, forward, row by row */
+        const double *col = f + (size_t)j * ld;
+        const double inverse = 1.0 / col[kd];
+        const int first = j - kd > start ? j - kd : start;
+        for (int c = 0; c < r; c++) {
+            double s = x[(size_t)j * r + c];
+            for (int i = first; i < j; i++)
+                s -= col[kd + i - j] * x[(size_t)i * r + c];
+            x[(size_t)j * r + c] = s * inverse;
+        }
+    }
+    for (int i = n - 1; i >= lo; i--) {               /* U X = Y, backward, row by row: U[i, j] = f[j ld + kd + i - j] */
+        const double inverse = 1.0 / f[(size_t)i * ld + kd];
+        const int last = i + kd < n - 1 ? i + kd : n - 1;
+        for (int c = 0; c < r; c++) {
+            double s = x[(size_t)i * r + c];
+            for (int j = i + 1; j <= last; j++)
+                s -= f[(size_t)j * ld + kd + i - j] * x[(size_t)j * r + c];
+            x[(size_t)i * r + c] = s * inverse;
+        }
+    }
+    for (size_t e = 0; e < (size_t)lo * r; e++)
+        x[e] = NAN;
+}
+
+/* Python entry: solve(factor, x, lo): x = A^-1 x in place, factor the (n, kd + 1) C-contiguous band of
+ * softlayer.model.CondensedOperator.factor_columns, x (n, r) C-contiguous float64; rows below lo not solved. */
+static PyObject *py_solve(PyObject *self, PyObject *args)
+{
+    PyObject *factor_obj, *x_obj;
+    int lo;
+    Py_buffer fv, xv;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOi", &factor_obj, &x_obj, &lo))
+        return NULL;
+    if (PyObject_GetBuffer(factor_obj, &fv, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) != 0)
+        return NULL;
+    if (PyObject_GetBuffer(x_obj, &xv, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND | PyBUF_WRITABLE) != 0) {
+        PyBuffer_Release(&fv);
+        return NULL;
+    }
+    const char *bad = NULL;
+    if (fv.ndim != 2 || fv.itemsize != 8 || strcmp(fv.format, "d") != 0 || fv.shape[1] < 1)
+        bad = "the factor must be a (n, kd + 1) float64 array";
+    else if (xv.itemsize != 8 || strcmp(xv.format, "d") != 0 || xv.ndim < 1 || xv.ndim > 2 || xv.shape[0] != fv.shape[0])
+        bad = "x must be a float64 array (n,) or (n, r) with the factor's n rows";
+    else if (lo < 0 || lo > fv.shape[0])
+        bad = "lo must be within 0..n";
+    else if (fv.shape[0] > INT_MAX || (xv.ndim == 2 && xv.shape[1] > INT_MAX))
+        bad = "the arrays are too large";
+    if (bad) {
+        PyErr_Format(PyExc_ValueError, "solve: %s", bad);
+    } else {
+        const int n = (int)fv.shape[0], kd = (int)fv.shape[1] - 1, r = xv.ndim == 2 ? (int)xv.shape[1] : 1;
+        Py_BEGIN_ALLOW_THREADS
+        banded_solve_many(n, kd, fv.buf, xv.buf, r, lo);
+        Py_END_ALLOW_THREADS
+    }
+    PyBuffer_Release(&fv);
+    PyBuffer_Release(&xv);
+    if (bad)
+        return NULL;
+    Py_RETURN_NONE;
 }
 
 static void disc_pose(const double *pose0, const double *P, const double *z, int k, double *pose)
@@ -757,42 +1334,13 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     out.d_theta = deriv + 8 * m;
     out.d_omega = deriv + 10 * m;
     out.arm = deriv + 12 * m;
-    const int n_lin = (int)m2 + k;
-    double *lin = malloc(sizeof(double) * ((size_t)n_lin * n_lin + 2 * (size_t)k * n_lin + 1));
-    int *piv = malloc(sizeof(int) * ((size_t)n_lin + 1));
-    free(slot_dof);
-    if (!lin || !piv) { free(lin); free(piv); free(c); free(flags); free(work); return -1; }
-    /* the active-set rounds of softlayer.interface.solve_interface while no node leaves contact: a round whose
-     * modes the laws confirm ends the step; one whose laws bring nodes into contact or change their friction
-     * mode is followed by one round with the laws' modes; anything else goes back to the caller */
+    /* the active-set rounds of softlayer.interface.solve_interface */
     *iterations = 0;
-    for (;;) {
-        int have_linear = 0, round_iterations = 0;
-        const int newton_status = newton(&prob, g->u_c, g->z, &out, &round_iterations, &have_linear, lin, piv,
-                                         lin + (size_t)n_lin * n_lin,
-                                         lin + (size_t)n_lin * n_lin + (size_t)k * n_lin);
-        *iterations += round_iterations;
-        if (newton_status != 0) { status = newton_status < 0 ? -1 : ADVANCE_NEWTON; break; }
-        int changed = 0, released = 0;
-        for (int p = 0; p < m; p++) {
-            const int slipping = out.nat_touching[p] && !out.nat_sticking[p];
-            changed |= out.nat_touching[p] != touching[p] || out.nat_sticking[p] != sticking[p]
-                       || (slipping && out.nat_sign[p] != sign[p]);
-            released |= touching[p] && !out.nat_touching[p];
-        }
-        if (!changed)
-            break;
-        if (released || *rounds == 2) { status = ADVANCE_MODES; break; }
-        for (int p = 0; p < m; p++) {
-            touching[p] = out.nat_touching[p];
-            sticking[p] = out.nat_sticking[p];
-            sign[p] = out.nat_sign[p];
-            mu[p] = g->mu_k;
-        }
-        ++*rounds;
-    }
-    free(lin);
-    free(piv);
+    const int interface_status = solve_interface(&prob, touching, sticking, sign, mu, g->u_c, g->z, &out, iterations,
+                                                 rounds);
+    free(slot_dof);
+    if (interface_status != INTERFACE_DONE)
+        status = interface_status < 0 ? -1 : ADVANCE_NEWTON;
     if (status != ADVANCE_DONE) {
         free(c);
         free(flags);
@@ -923,8 +1471,10 @@ static void *lapack_function(PyObject *capi, const char *name)
 
 static PyMethodDef methods[] = {
     {"newton", py_newton, METH_VARARGS, "The frozen-mode Newton solve of the contact interface."},
+    {"interface", py_interface, METH_VARARGS, "The contact interface's active-set solve."},
     {"evaluate", py_evaluate, METH_VARARGS, "The contact law with its derivatives."},
     {"advance", py_advance, METH_VARARGS, "One BDF2 step of the layer on its common path."},
+    {"solve", py_solve, METH_VARARGS, "Banded Cholesky back-substitution, in place, for one or more vectors."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",

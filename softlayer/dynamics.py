@@ -178,9 +178,9 @@ class LayerIntegrator:
     def _advance_compiled(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns,
                           pose_prev):
         """``_advance_numpy`` in one call of ``softlayer._kernel.advance``, on the step's common path: the
-        candidates pooled (the kernel says which to pool, and is called again), at most two active-set rounds
-        with no node leaving contact, and no node outside the candidates inside the disc. None otherwise (nothing
-        is changed: the numpy path then takes the step)."""
+        candidates pooled (the kernel says which to pool, and is called again), an interface that converges, and
+        no node outside the candidates inside the disc. None otherwise (nothing is changed: the numpy path then
+        takes the step)."""
         m, contact, state = self.model, self.contact, self.state
         csr = m.csr_arrays
         if csr is None:

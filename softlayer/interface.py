@@ -163,6 +163,65 @@ def solve_surface(contact: ContactParameters, radius: float, operator, step: Sur
 def solve_interface(contact: ContactParameters, radius: float, compliance: np.ndarray, step: SurfaceStep,
                     disc: DiscUnknowns, *, u_guess: Optional[np.ndarray] = None, tol: float = 1e-12,
                     max_iter: int = 40) -> InterfaceSolution:
+    """Solve ``u = u_free + G f(u, z)`` and the disc equations for the m nodes of ``step``: the compiled kernel
+    where it is built (``softlayer.kernel``), else ``_solve_interface_numpy``, its specification (see there); both
+    give the same solution to round-off."""
+    if kernel.compiled is not None:
+        solution = _solve_interface_compiled(contact, radius, compliance, step, disc, u_guess, tol, max_iter)
+        if solution is not None:
+            return solution
+    return _solve_interface_numpy(contact, radius, compliance, step, disc, u_guess=u_guess, tol=tol,
+                                  max_iter=max_iter)
+
+
+def _start_modes(contact: ContactParameters, radius: float, step: SurfaceStep, disc: DiscUnknowns, u, z):
+    """The frozen modes of the first round: those of the step start (they rarely change within a step), plus the
+    nodes that penetrate at the initial guess u, z, which start sticking."""
+    state = step.state
+    offset = step.X0 + u - disc.pose(z)[:2]
+    touching = state.active | ((offset * offset).sum(axis=1) < radius * radius)
+    was_sliding = state.active & state.sliding
+    return ContactModes(touching, touching & ~was_sliding, np.where(was_sliding, np.sign(state.elongation), 0.0),
+                        _filled(len(step.X0), contact.mu_kinetic))
+
+
+def _solve_interface_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u_guess, tol,
+                              max_iter) -> Optional[InterfaceSolution]:
+    """``_solve_interface_numpy`` in one call of ``softlayer._kernel.interface`` (the arrays of ``_newton_compiled``
+    less the Newton matrix); None where the kernel stops at its limit of 3 m + 8 rounds (the numpy solver then
+    takes over)."""
+    m, k = len(step.X0), len(disc.z0)
+    u = np.array(step.u_free if u_guess is None else u_guess, float)          # the kernel updates u, z in place
+    z = np.array(disc.z0, float)
+    modes = _start_modes(contact, radius, step, disc, u, z)
+    law = disc.law if k else NO_DISC_LAW
+    state, out = step.state, KernelContact(m)
+    status, iterations, rounds = kernel.compiled.interface(
+        m, k, max_iter, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
+        contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol,
+        (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
+         state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
+         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu, u, z, *out.outputs(), out.changed,
+         *out.derivative_outputs()))
+    if status == _TOO_MANY_ROUNDS:
+        return None
+    result = out.result(contact.mu_kinetic)
+    if status == _SINGULAR:
+        raise ConvergenceError(f"singular interface Jacobian in active-set round {rounds} "
+                               f"({int(result.state.active.sum())} of {m} candidate nodes in contact)")
+    if status != 0:
+        raise ConvergenceError(f"contact interface did not converge ({iterations} Newton iterations in {rounds} "
+                               f"active-set rounds, {m} candidate nodes, {int(result.state.active.sum())} in contact)")
+    return InterfaceSolution(u, z, result, iterations, rounds)
+
+
+#: softlayer._kernel.interface's statuses besides 0 (converged) and 1 (not converged)
+_SINGULAR, _TOO_MANY_ROUNDS = 2, 3
+
+
+def _solve_interface_numpy(contact: ContactParameters, radius: float, compliance: np.ndarray, step: SurfaceStep,
+                           disc: DiscUnknowns, *, u_guess: Optional[np.ndarray] = None, tol: float = 1e-12,
+                           max_iter: int = 40) -> InterfaceSolution:
     """Solve ``u = u_free + G f(u, z)`` and the disc equations for the m nodes of ``step``.
 
     compliance : (2m, 2m) G [m/N]; radius R [m]; u_guess : (m, 2) [m] (default u_free);
@@ -188,13 +247,8 @@ def solve_interface(contact: ContactParameters, radius: float, compliance: np.nd
     z = np.array(disc.z0, float)
     m = len(step.X0)
     iterations = 0
-    # start from the modes of the step start (they rarely change within a step), plus the nodes that
-    # penetrate at the initial guess, which start sticking
-    offset = step.X0 + u - disc.pose(z)[:2]
-    touching = state.active | ((offset * offset).sum(axis=1) < radius * radius)
+    modes = _start_modes(contact, radius, step, disc, u, z)
     was_sliding = state.active & state.sliding
-    modes = ContactModes(touching, touching & ~was_sliding, np.where(was_sliding, np.sign(state.elongation), 0.0),
-                         _filled(m, contact.mu_kinetic))
     toggled = np.zeros(m, bool)
     speculative = np.zeros(m, bool)             # released by the prediction of the last round, not by the laws
     excused = np.zeros(m, int)                  # releases from tension outside the disc (see below)

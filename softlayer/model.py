@@ -10,6 +10,7 @@ import scipy.linalg as la
 from scipy.linalg import lapack
 
 from .fields import mass_matrix, rayleigh_damping, stiffness_matrix
+from . import kernel
 from .mesh import QuadMesh
 from .parameters import LayerParameters
 
@@ -63,8 +64,15 @@ class CondensedOperator:
         return int(self._factor[0].nbytes + self._block.nbytes + self._slot.nbytes + self._node.nbytes
                    + self._used.nbytes)
 
-    def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """A^-1 rhs for rhs (n_free,) or (n_free, k) (LAPACK pbtrs on the banded factor)."""
+    def solve(self, rhs: np.ndarray, rows_from: int = 0) -> np.ndarray:
+        """A^-1 rhs for rhs (n_free,) or (n_free, k): the compiled kernel's substitutions where it is built, else
+        LAPACK's pbtrs. The kernel's skip the leading zero rows of rhs and stop at row ``rows_from``: the rows
+        before it are NaN (not solved) where ``rows_from`` > 0; the compliance columns need only the rows of the
+        pooled nodes."""
+        if kernel.compiled is not None:
+            x = np.array(rhs, dtype=float, order="C")
+            kernel.compiled.solve(self.factor_columns, x, int(rows_from))
+            return x
         x, info = lapack.dpbtrs(self._factor[0], rhs, lower=0)
         if info != 0:
             raise ValueError(f"banded solve failed (LAPACK dpbtrs info = {info})")
@@ -128,11 +136,12 @@ class CondensedOperator:
         pooled = np.flatnonzero(self._node >= 0)
         rows = self.top_dofs[self._node[pooled]].ravel()
         pooled_dofs = _pair(pooled)
+        lowest = int(rows.min())
         for start in range(0, new.size, self.batch):
             chunk, chunk_slots = new[start:start + self.batch], slots[start:start + self.batch]
             unit = np.zeros((self.n_free, 2 * chunk.size))
             unit[self.top_dofs[chunk].ravel(), np.arange(2 * chunk.size)] = 1.0
-            columns = self.solve(unit)[rows]                     # (2 p, 2 c): G at every pooled DOF
+            columns = self.solve(unit, lowest)[rows]             # (2 p, 2 c): G at every pooled DOF
             cols = _pair(chunk_slots)
             self._block[np.ix_(pooled_dofs, cols)] = columns
             self._block[np.ix_(cols, pooled_dofs)] = columns.T   # G is symmetric

@@ -1,8 +1,10 @@
-"""The compiled Newton kernel (softlayer/_kernel.c) against its specification, the numpy ``_newton_numpy``.
+"""The compiled kernel (softlayer/_kernel.c) against its specification, the numpy code: the frozen-mode Newton
+solve (``_newton_numpy``), the active-set interface solve (``_solve_interface_numpy``, releases predicted by
+``_predict_release`` included), the banded solves and the whole layer step.
 
 Held to the same iterates to round-off: on random interfaces (every branch of the contact law, k = 0, 1 and 3 disc
-unknowns) and on every frozen-mode solve of real runs (statics, the monolithic reference, the layer stepper);
-then whole runs with either kernel; and the kernel's refusal of wrongly sized arrays.
+unknowns) and on every solve of real runs (statics, the monolithic reference, the layer stepper, on the default
+mesh and a finer one); then whole runs with either kernel; and the kernel's refusal of wrongly sized arrays.
 """
 import os
 import subprocess
@@ -14,7 +16,9 @@ import pytest
 
 from softlayer import ContactParameters, ContactState, kernel
 from softlayer.contact import ContactModes
-from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, _newton_compiled, _newton_numpy
+import softlayer.interface as interface
+from softlayer.interface import (ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep, _newton_compiled,
+                                 _newton_numpy, _solve_interface_compiled, _solve_interface_numpy)
 from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -107,7 +111,6 @@ def _captured_solves(run):
     """Every frozen-mode solve of ``run()`` with the inputs it was given, the steps taken by the Python path
     (whose solves go through ``_newton``; the compiled step does its own)."""
     import softlayer.dynamics as dynamics
-    import softlayer.interface as interface
     calls = []
 
     def spy(*args):
@@ -115,12 +118,14 @@ def _captured_solves(run):
         return _newton_compiled(*args)
 
     original, compiled_step = interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled
+    compiled_interface = interface._solve_interface_compiled
     interface._newton_compiled = spy
-    dynamics.LayerIntegrator._advance_compiled = lambda *args: None
+    dynamics.LayerIntegrator._advance_compiled = interface._solve_interface_compiled = lambda *args: None
     try:
         run()
     finally:
         interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled = original, compiled_step
+        interface._solve_interface_compiled = compiled_interface
     return calls
 
 
@@ -151,6 +156,144 @@ def test_the_kernel_matches_the_numpy_newton_on_every_solve_of_real_runs():
         step = args[3]
         speed = step.velocity_gain * np.abs(args[5]).max(initial=0.0) + np.abs(args[4].twist0).max()
         _assert_same(_newton_compiled(*args), _newton_numpy(*args), f"solve {i} (k = {len(args[4].z0)})", speed)
+
+
+def _numpy_interface(*args, **kwargs):
+    """``_solve_interface_numpy`` all on numpy (its Newton solves and contact law too), or the error it raises."""
+    saved, kernel.compiled = kernel.compiled, None
+    try:
+        return _solve_interface_numpy(*args, **kwargs)
+    except ConvergenceError as exc:
+        return exc
+    finally:
+        kernel.compiled = saved
+
+
+def _compiled_interface(contact, radius, compliance, step, disc, u_guess=None, tol=1e-12, max_iter=40):
+    try:
+        return _solve_interface_compiled(contact, radius, compliance, step, disc, u_guess, tol, max_iter)
+    except ConvergenceError as exc:
+        return exc
+
+
+def _assert_same_solution(a, b, label, velocity_scale=0.0):
+    """Two interface solves agree: rounds, iterations, solution and contact; or both raised ConvergenceError."""
+    if isinstance(b, ConvergenceError):
+        assert isinstance(a, ConvergenceError), label
+        return
+    assert not isinstance(a, ConvergenceError), (label, a)
+    assert (a.rounds, a.iterations) == (b.rounds, b.iterations), label
+    scale_u = max(np.abs(b.u).max(), 1e-12)
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * scale_u, err_msg=label)
+    np.testing.assert_allclose(a.z, b.z, rtol=1e-9, atol=1e-15, err_msg=label)
+    ra, rb = a.contact, b.contact
+    scale_f = max(np.abs(rb.force).max(), 1e-12)
+    for name in ("force", "normal", "tangential"):
+        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=0, atol=1e-8 * scale_f,
+                                   err_msg=f"{label}: {name}")
+    np.testing.assert_allclose(ra.wrench, rb.wrench, rtol=0, atol=1e-9 * np.abs(rb.wrench).max(), err_msg=label)
+    speed = velocity_scale + np.abs(rb.normal_rate).max(initial=0.0)
+    for name in ("normal_rate", "slip_velocity"):
+        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=1e-8, atol=1e-12 * speed,
+                                   err_msg=f"{label}: {name}")
+    np.testing.assert_allclose(ra.state.elongation, rb.state.elongation, rtol=1e-8, atol=1e-15, err_msg=label)
+    for x, y in ((ra.state.active, rb.state.active), (ra.state.sliding, rb.state.sliding), *zip(ra.natural, rb.natural)):
+        np.testing.assert_array_equal(x, y, err_msg=label)
+
+
+class _Releases:
+    """Counts the nodes that the numpy solver's ``_predict_release`` releases ahead of the laws."""
+
+    def __init__(self, monkeypatch):
+        self.count, original = 0, interface._predict_release
+
+        def spy(*args):
+            added = original(*args)
+            self.count += int(added.sum())
+            return added
+        monkeypatch.setattr(interface, "_predict_release", spy)
+
+
+@compiled
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_the_kernel_matches_the_numpy_interface_solve_on_random_interfaces(k, monkeypatch):
+    """Whole active-set solves from random starts: many rounds, releases predicted ahead of the laws, and
+    interfaces that do not converge (both refuse them)."""
+    contact = ContactParameters(r_normal=3.0 / AREA, r_tangential=2.0 / AREA)
+    releases = _Releases(monkeypatch)
+    rng = np.random.default_rng(5 + k)
+    rounds, refused = [], 0
+    for case in range(60):
+        step, disc, compliance, modes, u0 = _random_problem(rng, int(rng.integers(1, 14)), k)
+        b = _numpy_interface(contact, R, compliance, step, disc, u_guess=u0)
+        _assert_same_solution(_compiled_interface(contact, R, compliance, step, disc, u0), b, f"k = {k}, case {case}")
+        if isinstance(b, ConvergenceError):
+            refused += 1
+        else:
+            rounds.append(b.rounds)
+    assert max(rounds) >= 3 and releases.count > 0, (rounds, releases.count)
+    if k == 3:
+        assert refused > 0
+
+
+def _captured_interfaces(run):
+    """Every interface solve of ``run()`` with its inputs (the steps all taken by the Python path)."""
+    import softlayer.dynamics as dynamics
+    calls, original = [], interface.solve_interface
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs))
+        return original(*args, **kwargs)
+
+    compiled_step = dynamics.LayerIntegrator._advance_compiled
+    interface.solve_interface = spy
+    dynamics.LayerIntegrator._advance_compiled = lambda *args: None
+    try:
+        run()
+    finally:
+        interface.solve_interface, dynamics.LayerIntegrator._advance_compiled = original, compiled_step
+    return calls
+
+
+@compiled
+def test_the_kernel_matches_the_numpy_interface_solve_on_every_solve_of_real_runs(monkeypatch):
+    """Statics (k = 1), the monolithic reference (k = 3, 0.2 s at nx = 200 and 0.1 s at nx = 1600, where nodes
+    leave contact every step and releases are predicted) and the layer stepper (k = 0)."""
+    from dataclasses import replace
+    from softlayer.dynamics import LayerStepper
+    from softroll.monolithic import MonolithicReference
+    from softroll.scenarios import RollConfig
+
+    def reference(nx, stop_time):
+        config = RollConfig(stop_time=stop_time)
+        config = replace(config, layer=replace(config.layer, nx=nx))
+
+        def run():
+            ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
+            ref.start_at_equilibrium(config.x0)
+            for _ in range(config.n_steps):
+                ref.step(config.step)
+        return run
+
+    def stepper():
+        config = RollConfig(stop_time=0.15)
+        s = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
+        pose = s.set_equilibrium(config.x0, config.disc.weight)
+        for i in range(120):
+            s.step(config.step, pose + [2e-5 * i, 0.0, -4e-4 * i], [0.016, 0.0, -0.32])
+
+    calls = (_captured_interfaces(reference(200, 0.2)) + _captured_interfaces(reference(1600, 0.1))
+             + _captured_interfaces(stepper))
+    releases = _Releases(monkeypatch)
+    ks, rounds = set(), []
+    for i, (args, kwargs) in enumerate(calls):
+        step, disc = args[3], args[4]
+        speed = step.velocity_gain * np.abs(step.u_free).max(initial=0.0) + np.abs(disc.twist0).max()
+        b = _numpy_interface(*args, **kwargs)
+        _assert_same_solution(_compiled_interface(*args, **kwargs), b, f"solve {i} (k = {len(disc.z0)})", speed)
+        ks.add(len(disc.z0))
+        rounds.append(b.rounds)
+    assert ks == {0, 1, 3} and max(rounds) >= 2 and releases.count > 0, (ks, max(rounds), releases.count)
 
 
 @compiled
