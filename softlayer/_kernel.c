@@ -161,6 +161,22 @@ static void evaluate(const Problem *p, const double *u, const double *z, int der
     *c->spring_energy = 0.5 * energy_n + 0.5 * energy_t;
 }
 
+/* a . b over n entries, in four interleaved sums (so that the additions do not wait on one another) */
+static double dot(const double *a, const double *b, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i = 0;
+    for (; i + 3 < n; i += 4) {
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
+    }
+    for (; i < n; i++)
+        s0 += a[i] * b[i];
+    return (s0 + s1) + (s2 + s3);
+}
+
 /* d force / dz (2m, k), row-major, for the disc's pose0 + P z and twist0 + T z, the nodes held
  * (ContactResult.force_jacobian) */
 static void force_jacobian_z(const Problem *p, const Contact *c, double *d_z)
@@ -309,10 +325,7 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
             w.f_t[q] = f[w.dofs_t[q]];
         /* r_t = u_t - u_free_t - G_tt f_t */
         for (int r = 0; r < nt; r++) {
-            const double *g = w.G_tt + (size_t)r * nt;
-            double s = 0.0;
-            for (int q = 0; q < nt; q++)
-                s += g[q] * w.f_t[q];
+            const double s = dot(w.G_tt + (size_t)r * nt, w.f_t, nt);
             w.rhs[r] = -(u[w.dofs_t[r]] - p->u_free[w.dofs_t[r]] - s);
         }
         /* the node block I - G_tt D of the Newton matrix, column by column (column-major): columns 2j, 2j + 1
@@ -340,17 +353,13 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
                 for (int col = 0; col < n; col++)
                     w.jac[nt + e + (size_t)col * n] = z_rows[e * n + col];
             }
-            /* the node rows' disc columns: -G_tt d_z over the touching DOFs */
-            for (int j = 0; j < k; j++)
+            /* the node rows' disc columns: -G_tt d_z over the touching DOFs, a column of d_z at a time */
+            for (int j = 0; j < k; j++) {
+                for (int q = 0; q < nt; q++)
+                    w.d_f[q] = w.d_zt[q * k + j];
+                double *col = w.jac + (size_t)(nt + j) * n;
                 for (int r = 0; r < nt; r++)
-                    w.jac[r + (size_t)(nt + j) * n] = 0.0;
-            for (int r = 0; r < nt; r++) {
-                const double *g = w.G_tt + (size_t)r * nt;
-                for (int q = 0; q < nt; q++) {
-                    const double gq = g[q];
-                    for (int j = 0; j < k; j++)
-                        w.jac[r + (size_t)(nt + j) * n] -= gq * w.d_zt[q * k + j];
-                }
+                    col[r] = -dot(w.G_tt + (size_t)r * nt, w.d_f, nt);
             }
         }
         double *delta = w.rhs;
@@ -383,11 +392,7 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
             w.step_u[w.dofs_t[q]] = delta[q];
         for (int r = 0; r < nn; r++) {
             const double *g = w.G_nt + (size_t)r * nt;
-            double s = 0.0, fs = 0.0;
-            for (int q = 0; q < nt; q++) {
-                s += g[q] * w.d_f[q];
-                fs += g[q] * w.f_t[q];
-            }
+            const double s = dot(g, w.d_f, nt), fs = dot(g, w.f_t, nt);
             const double r_n = u[w.dofs_n[r]] - p->u_free[w.dofs_n[r]] - fs;
             w.step_u[w.dofs_n[r]] = s - r_n;
         }
