@@ -1057,6 +1057,7 @@ enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_INSIDE =
 
 typedef struct {
     int n, t, kd, k, max_iter, pool;                 /* free DOFs, top nodes, half-bandwidth, disc unknowns, slots */
+    int have_free;                                   /* u_new holds the free response already (a call after ADMIT) */
     double gain, a, b, ratio, h, radius, near, tol, k_n, r_n, k_t, r_t, mu_s, mu_k;
     const int *indptr, *indices;                     /* the CSR pattern of the mass and damping matrices */
     const double *M_data, *C_data, *K_data, *factor, *u, *u_prev, *v, *v_prev;
@@ -1258,18 +1259,23 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     double *work = malloc(sizeof(double) * (size_t)(4 * n + 2 * t));
     if (!work)
         return -1;
-    double *bv = work, *ba = work + n, *y = work + 2 * n, *u_free = work + 3 * n, *X_free = work + 4 * n;
+    /* the free response is kept in u_new until the step's end is known (so that a second call after ADMIT, with
+     * have_free, reuses it) */
+    double *bv = work, *ba = work + n, *y = work + 2 * n, *Ku = work + 3 * n, *X_free = work + 4 * n;
+    double *u_free = g->u_new;
     int status = ADVANCE_DONE;
     for (int i = 0; i < n; i++) {
         bv[i] = g->b * g->u_prev[i] - g->a * g->u[i];
         ba[i] = g->b * g->v_prev[i] - g->a * g->v[i];
         y[i] = g->gain * bv[i] + ba[i];
     }
-    /* rhs = -(M (gain bv + ba)) - C bv, then the free response u_free = A^-1 rhs */
-    csr_matvec2(n, g->indptr, g->indices, g->M_data, y, g->C_data, bv, u_free, g->response);
-    for (int i = 0; i < n; i++)
-        u_free[i] = -u_free[i] - g->response[i];
-    banded_solve(g, u_free);
+    if (!g->have_free) {
+        /* rhs = -(M (gain bv + ba)) - C bv, then the free response u_free = A^-1 rhs */
+        csr_matvec2(n, g->indptr, g->indices, g->M_data, y, g->C_data, bv, u_free, g->response);
+        for (int i = 0; i < n; i++)
+            u_free[i] = -u_free[i] - g->response[i];
+        banded_solve(g, u_free);
+    }
     /* the candidates: in contact at the step start, or near the disc at its guessed pose */
     double pose[3];
     disc_pose(g->pose0, g->P, g->z0, k, pose);
@@ -1370,17 +1376,17 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     }
     /* commit: u, v at the step end and the dissipation rates (LayerIntegrator._rates) */
     for (int i = 0; i < n; i++) {
-        g->u_new[i] = u_free[i] + g->response[i];
+        g->u_new[i] = u_free[i] + g->response[i];          /* in place: u_free is u_new */
         g->v_new[i] = g->gain * g->u_new[i] + bv[i];
         y[i] = (g->u_new[i] - g->u[i]) / g->h;                            /* v_mid */
     }
     /* C v_new, C v_mid and K u_new, into the vectors no longer needed */
-    csr_matvec3(n, g->indptr, g->indices, g->C_data, g->v_new, g->C_data, y, g->K_data, g->u_new, ba, bv, u_free);
+    csr_matvec3(n, g->indptr, g->indices, g->C_data, g->v_new, g->C_data, y, g->K_data, g->u_new, ba, bv, Ku);
     double material = 0.0, mid = 0.0, strain = 0.0, dampers = 0.0, friction = 0.0;
     for (int i = 0; i < n; i++) {
         material += g->v_new[i] * ba[i];
         mid += y[i] * bv[i];
-        strain += g->u_new[i] * u_free[i];
+        strain += g->u_new[i] * Ku[i];
     }
     for (int p = 0; p < m; p++) {
         const double rate = out.rate[p], v_t = out.slip_velocity[p];
@@ -1408,8 +1414,8 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
     int nnz;
     PyObject *arrays;
     (void)self;
-    if (!PyArg_ParseTuple(args, "iiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
-                          &nnz, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
+    if (!PyArg_ParseTuple(args, "iiiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
+                          &nnz, &g.have_free, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
                           &g.r_n, &g.k_t, &g.r_t, &g.mu_s, &g.mu_k, &PyTuple_Type, &arrays))
         return NULL;
     enum { COUNT = 49, FIRST_OUTPUT = 27 };

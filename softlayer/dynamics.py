@@ -195,7 +195,7 @@ class LayerIntegrator:
         for attempt in range(2):
             pool_slots, pool_block = op.pool
             status, nc, iterations, rounds = kernel.compiled.advance(
-                n, t, op.bandwidth, k, 40, pool_block.shape[0], csr[1].size,
+                n, t, op.bandwidth, k, 40, pool_block.shape[0], csr[1].size, attempt,     # attempt 1: u_new is u_free
                 co.gain, co.a, co.b, h / (self.h_prev or h), h, self.radius, self.radius + self.margin,
                 self.tolerance, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
                 contact.mu_static, contact.mu_kinetic,
