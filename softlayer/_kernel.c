@@ -1130,72 +1130,74 @@ static void csr_matvec3(int n, const int *indptr, const int *indices, const doub
 }
 
 /* x = A^-1 x for A = U^T U, U upper with kd superdiagonals in LAPACK's band storage (column j of the band at
- * factor[j (kd + 1)], U[i, j] at factor[j (kd + 1) + kd + i - j]): what LAPACK's dpbtrs does, with loops that
- * suit a narrow band (OpenBLAS calls a vector kernel per column) */
-static void banded_solve(const Advance *g, double *x)
-{
-    const int n = g->n, kd = g->kd, ld = kd + 1;
-    const double *f = g->factor;
-    /* the reciprocal of each diagonal entry does not depend on x, so that its division stays off the chain of
-     * dependent operations that the substitutions are */
-    for (int j = 0; j < n; j++) {                    /* U^T y = x, forward */
-        const double *col = f + (size_t)j * ld;
-        const double inverse = 1.0 / col[kd];
-        const int first = j - kd > 0 ? j - kd : 0;
-        double s = x[j];
-        for (int i = first; i < j; i++)
-            s -= col[kd + i - j] * x[i];
-        x[j] = s * inverse;
-    }
-    for (int j = n - 1; j >= 0; j--) {               /* U x = y, backward, column by column */
-        const double *col = f + (size_t)j * ld;
-        const int first = j - kd > 0 ? j - kd : 0;
-        const double xj = x[j] * (1.0 / col[kd]);
-        x[j] = xj;
-        for (int i = first; i < j; i++)
-            x[i] -= col[kd + i - j] * xj;
-    }
-}
-
-/* X = A^-1 X in place for r right-hand sides (X (n, r), row-major), as banded_solve, with two savings for the
- * compliance columns (unit vectors): the forward substitution starts at the first row of X that is not zero (the
- * rows before it stay zero), and the backward one stops at row lo (the rows below it are set to NaN: not solved) */
-static void banded_solve_many(int n, int kd, const double *f, double *x, int r, int lo)
+ * f[j (kd + 1)], U[i, j] at f[j (kd + 1) + kd + i - j]): what LAPACK's dpbtrs does, row by row in both passes.
+ * Each row's sum is split in two, with the term of the row just solved added last: the chain of dependent
+ * operations from one row to the next is then one multiply-add and one multiply (the reciprocal of each diagonal
+ * entry does not depend on x, so its division stays off that chain). Two savings for the compliance columns (unit
+ * vectors): the forward pass starts at row ``start`` (the rows before it must be zero: they stay zero), and the
+ * backward one stops at row lo (the rows below it are set to NaN: not solved). */
+static void banded_substitute(int n, int kd, const double *f, double *x, int start, int lo)
 {
     const int ld = kd + 1;
-    int start = 0;
-    while (start < n) {
-        int nonzero = 0;
-        for (int c = 0; c < r && !nonzero; c++)
-            nonzero = x[(size_t)start * r + c] != 0.0;
-        if (nonzero)
-            break;
-        start++;
-    }
-    /* each entry's sum is kept in a register: the chains of the r right-hand sides interleave */
-    for (int j = start; j < n; j++) {                 /* U^T Y = X, forward, row by row */
-        const double *col = f + (size_t)j * ld;
-        const double inverse = 1.0 / col[kd];
+    for (int j = start; j < n; j++) {                /* U^T y = x, forward: U[i, j] for i < j in column j */
+        const double *col = f + (size_t)j * ld + kd - j;       /* col[i] = U[i, j] */
         const int first = j - kd > start ? j - kd : start;
-        for (int c = 0; c < r; c++) {
-            double s = x[(size_t)j * r + c];
-            for (int i = first; i < j; i++)
-                s -= col[kd + i - j] * x[(size_t)i * r + c];
-            x[(size_t)j * r + c] = s * inverse;
+        double s0 = x[j], s1 = 0.0;
+        int i = first;
+        for (; i + 2 < j; i += 2) {
+            s0 -= col[i] * x[i];
+            s1 -= col[i + 1] * x[i + 1];
         }
+        for (; i < j - 1; i++)
+            s0 -= col[i] * x[i];
+        double s = s0 + s1;
+        if (j > first)
+            s -= col[j - 1] * x[j - 1];
+        x[j] = s * (1.0 / col[j]);
     }
-    for (int i = n - 1; i >= lo; i--) {               /* U X = Y, backward, row by row: U[i, j] = f[j ld + kd + i - j] */
-        const double inverse = 1.0 / f[(size_t)i * ld + kd];
-        const int last = i + kd < n - 1 ? i + kd : n - 1;
-        for (int c = 0; c < r; c++) {
-            double s = x[(size_t)i * r + c];
-            for (int j = i + 1; j <= last; j++)
-                s -= f[(size_t)j * ld + kd + i - j] * x[(size_t)j * r + c];
-            x[(size_t)i * r + c] = s * inverse;
+    for (int i = n - 1; i >= lo; i--) {              /* U x = y, backward: U[i, j] for j > i in row i */
+        const double *row = f + (size_t)i * ld + kd;           /* row[j kd] = U[i, i + j] */
+        const int last = i + kd < n - 1 ? kd : n - 1 - i;
+        double s0 = x[i], s1 = 0.0;
+        int j = last;
+        for (; j > 2; j -= 2) {
+            s0 -= row[(size_t)j * kd] * x[i + j];
+            s1 -= row[(size_t)(j - 1) * kd] * x[i + j - 1];
         }
+        for (; j > 1; j--)
+            s0 -= row[(size_t)j * kd] * x[i + j];
+        double s = s0 + s1;
+        if (last >= 1)
+            s -= row[kd] * x[i + 1];
+        x[i] = s * (1.0 / row[0]);
     }
-    for (size_t e = 0; e < (size_t)lo * r; e++)
+    for (int e = 0; e < lo; e++)
         x[e] = NAN;
+}
+
+static void banded_solve(const Advance *g, double *x)
+{
+    banded_substitute(g->n, g->kd, g->factor, x, 0, 0);
+}
+
+/* X = A^-1 X in place for r right-hand sides (X (n, r), row-major), each column by banded_substitute (from its
+ * first row that is not zero, down to row lo); column: n numbers of work space where r > 1. */
+static void banded_solve_many(int n, int kd, const double *f, double *x, int r, int lo, double *column)
+{
+    for (int c = 0; c < r; c++) {
+        int start = 0;
+        while (start < n && x[(size_t)start * r + c] == 0.0)
+            start++;
+        if (r == 1) {
+            banded_substitute(n, kd, f, x, start, lo);
+            continue;
+        }
+        for (int i = 0; i < n; i++)
+            column[i] = x[(size_t)i * r + c];
+        banded_substitute(n, kd, f, column, start, lo);
+        for (int i = 0; i < n; i++)
+            x[(size_t)i * r + c] = column[i];
+    }
 }
 
 /* Python entry: solve(factor, x, lo): x = A^-1 x in place, factor the (n, kd + 1) C-contiguous band of
@@ -1227,9 +1229,16 @@ static PyObject *py_solve(PyObject *self, PyObject *args)
         PyErr_Format(PyExc_ValueError, "solve: %s", bad);
     } else {
         const int n = (int)fv.shape[0], kd = (int)fv.shape[1] - 1, r = xv.ndim == 2 ? (int)xv.shape[1] : 1;
+        double *column = r > 1 ? malloc(sizeof(double) * (size_t)n) : NULL;
+        if (r > 1 && !column) {
+            PyBuffer_Release(&fv);
+            PyBuffer_Release(&xv);
+            return PyErr_NoMemory();
+        }
         Py_BEGIN_ALLOW_THREADS
-        banded_solve_many(n, kd, fv.buf, xv.buf, r, lo);
+        banded_solve_many(n, kd, fv.buf, xv.buf, r, lo, column);
         Py_END_ALLOW_THREADS
+        free(column);
     }
     PyBuffer_Release(&fv);
     PyBuffer_Release(&xv);
