@@ -7,7 +7,9 @@
              driven by a prescribed rolling motion (the disc at its static height, x(t) of Case 2's trajectory,
              theta = -(x - x0) / (R - sinkage)), the same number of steps. The FMU adds its variable copies
              and state checks per call; the layer step is what grows with nx.
-  Each (engine, nx) runs in a fresh process: its peak resident memory (interpreter and libraries included:
+  Each (engine, nx) runs in a fresh process, ``--repeats`` times (default 3) in turn with the others, so that a slow
+  spell of a shared machine falls on every mesh; the table shows the run of median ms/step and the spread of
+  all. A process's peak resident memory (interpreter and libraries included:
   the 'base' column is that process before it builds the layer) is the memory figure. BLAS runs
   single-threaded (OPENBLAS_NUM_THREADS=1 and the like, unless --blas-threads says otherwise): the dense
   solves are small, and a shared machine makes multithreaded OpenBLAS erratic. Also printed: contact nodes
@@ -21,8 +23,8 @@
   one element), and the final x. Each column is followed by its successive differences and the observed order
   p = log2(|d_i| / |d_{i+1}|) of the last three meshes, with a least-squares slope over all of them.
 
-Run from the repository root: ``python benchmarks/bench_scaling.py`` (about 1 minute on 2 cores, half of it the
-refinement's five runs of Case 2). ``--no-refine`` skips part (2), ``--no-scaling`` part (1).
+Run from the repository root: ``python benchmarks/bench_scaling.py`` (about 2 minutes on 2 cores: the scaling's
+three rounds, then the refinement's five runs of Case 2). ``--no-refine`` skips part (2), ``--no-scaling`` part (1).
 """
 from __future__ import annotations
 
@@ -121,24 +123,32 @@ def _spawn(engine: str, nx: int, steps: int, threads: int | None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def scaling(nx_values, steps: int, threads: int | None, log) -> bool:
-    log(f"(1) scaling: {steps} steps of 1.25 ms per run, one process per run; BLAS threads "
-        f"{threads if threads is not None else 'as set'}; load average {os.getloadavg()[0]:.1f} on "
-        f"{os.cpu_count()} CPUs")
+def scaling(nx_values, steps: int, threads: int | None, log, repeats: int = 3) -> bool:
+    log(f"(1) scaling: {steps} steps of 1.25 ms per run, one process per run, {repeats} runs of each (engine, nx) "
+        f"in turn; BLAS threads {threads if threads is not None else 'as set'}; load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    runs: dict[tuple[str, int], list[dict]] = {}
+    for repeat in range(repeats):              # in turn, so that a slow spell of the machine hits every mesh
+        for engine in ("reference", "stepper"):
+            for nx in nx_values:
+                row = _spawn(engine, nx, steps, threads)
+                runs.setdefault((engine, nx), []).append(row)
+                log(f"  run {repeat + 1}/{repeats}: {engine} nx = {nx}: {row['ms_per_step']:.2f} ms/step")
+    # each (engine, nx): the run of median ms/step, with the spread of all its runs
     rows = []
-    for engine in ("reference", "stepper"):
-        for nx in nx_values:
-            row = _spawn(engine, nx, steps, threads)
-            rows.append(row)
-            log(f"  {engine} nx = {nx}: {row['ms_per_step']:.2f} ms/step")
-    log(f"\n{'engine':<10} {'nx':>5} {'ms/step':>8} {'median':>7} {'x nx=' + str(nx_values[0]):>9} {'set-up s':>8} "
-        f"{'contact':>7} {'cand.':>5} {'rounds':>11} {'columns':>7} {'ops MB':>6} {'peak MB':>8} {'base MB':>7}")
+    for (engine, nx), mine in runs.items():
+        ordered = sorted(mine, key=lambda r: r["ms_per_step"])
+        rows.append({**ordered[len(ordered) // 2], "spread": (ordered[0]["ms_per_step"], ordered[-1]["ms_per_step"])})
+    log(f"\n{'engine':<10} {'nx':>5} {'ms/step':>8} {'min-max':>13} {'median':>7} {'x nx=' + str(nx_values[0]):>9} "
+        f"{'set-up s':>8} {'contact':>7} {'cand.':>5} {'rounds':>11} {'columns':>7} {'ops MB':>6} {'peak MB':>8} "
+        f"{'base MB':>7}")
     ok = True
     for engine in ("reference", "stepper"):
         mine = [r for r in rows if r["engine"] == engine]
         first = mine[0]["ms_per_step"]
         for r in mine:
-            log(f"{engine:<10} {r['nx']:>5} {r['ms_per_step']:>8.2f} {r['ms_median']:>7.2f} "
+            spread = f"{r['spread'][0]:.2f}-{r['spread'][1]:.2f}"
+            log(f"{engine:<10} {r['nx']:>5} {r['ms_per_step']:>8.2f} {spread:>13} {r['ms_median']:>7.2f} "
                 f"{r['ms_per_step'] / first:>9.1f} {r['setup_s']:>8.2f} {r['contact_nodes']:>7} "
                 f"{r['candidates_max']:>5} {r['rounds_mean']:>5.2f} / {r['rounds_max']:<3} {r['column_solves']:>7} "
                 f"{r['operators_mb']:>6.1f} {r['peak_rss_mb']:>8.0f} {r['base_rss_mb']:>7.0f}")
@@ -150,7 +160,8 @@ def scaling(nx_values, steps: int, threads: int | None, log) -> bool:
                 f"{'PASS' if time_ok else 'FAIL'}; peak memory at nx = 3200 {last['peak_rss_mb']:.0f} MB "
                 f"(target < 500 MB): {'PASS' if mem_ok else 'FAIL'}")
             ok &= time_ok and mem_ok
-    log("  rounds: active-set rounds per step (mean / max); columns: compliance columns solved (two banded solves "
+    log("  ms/step: mean over the run's steps, of the run with the median of the repeats (min-max: all runs); median: "
+        "that run's median step; rounds: active-set rounds per step (mean / max); columns: compliance columns solved (two banded solves "
         "each), in all; ops MB: the banded factors and compliance pools kept; peak MB: the process's peak "
         "resident memory, base MB: the same process before building the layer")
     return ok
@@ -222,6 +233,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nx", type=int, nargs="+", default=list(NX), help="meshes (elements along x)")
     ap.add_argument("--steps", type=int, default=240, help="steps per scaling run (1.25 ms each)")
     ap.add_argument("--blas-threads", type=int, default=1, help="BLAS threads of the scaling runs (0: as set)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each (engine, nx), in turn; the median is shown")
     ap.add_argument("--no-scaling", action="store_true", help="skip part (1)")
     ap.add_argument("--no-refine", action="store_true", help="skip part (2)")
     ap.add_argument("--stop-time", type=float, default=2.0, help="simulated time of Case 2 in part (2) [s]")
@@ -235,7 +247,9 @@ def main(argv=None) -> int:
     log = lambda s: print(s, flush=True)  # noqa: E731
     ok = True
     if not args.no_scaling:
-        ok &= scaling(args.nx, args.steps, args.blas_threads or None, log)
+        if args.repeats < 1:
+            ap.error(f"--repeats must be >= 1, got {args.repeats}")
+        ok &= scaling(args.nx, args.steps, args.blas_threads or None, log, args.repeats)
     if not args.no_refine:
         refinement(args.nx, args.stop_time, log)
     return 0 if ok else 1

@@ -2,7 +2,7 @@
 condensation of a linear operator onto the top-surface DOFs where the contact forces act."""
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -27,7 +27,9 @@ class CondensedOperator:
     * ``compliance(nodes)``: the block of G = E^T A^-1 E between the (u_x, u_y) DOFs of some top nodes, the
       only part of G the contact solve needs. A node's columns are two banded solves on unit vectors, done once
       and kept in a small pool with the block between the pooled nodes; a rolling disc adds a node or two per
-      step, so a step costs O(n b) per new candidate, and the pool keeps O(m^2) numbers for m candidates.
+      step, and the pool keeps O(m^2) numbers for m candidates. The solves run on the window of DOFs that the
+      pooled nodes span (its Schur complement, ``_window_columns``), so on a long layer a new candidate costs
+      O(w b) for a window of w DOFs, not O(n b).
     * ``response(nodes, forces)``: the free-DOF displacement A^-1 E f under forces at some top nodes, one
       banded solve.
 
@@ -43,7 +45,9 @@ class CondensedOperator:
         bandwidth = int(np.max(coo.col[upper] - coo.row[upper]))
         banded = np.zeros((bandwidth + 1, matrix.shape[0]))
         banded[bandwidth + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]   # upper form
+        self._band = banded                              # A itself, for the windows of ``_window_columns``
         self._factor = (la.cholesky_banded(banded, lower=False), False)
+        self._reverse = None                             # the factor of A with its DOFs in reverse order, on demand
         self.bandwidth = bandwidth
         #: the factor in LAPACK's column-major band storage (kd + 1, n), as the C-contiguous (n, kd + 1) array
         #: the compiled kernel reads
@@ -60,9 +64,10 @@ class CondensedOperator:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held: the banded factor and the compliance pool."""
-        return int(self._factor[0].nbytes + self._block.nbytes + self._slot.nbytes + self._node.nbytes
-                   + self._used.nbytes)
+        """Bytes held: the operator's band, its banded factors and the compliance pool."""
+        reverse = 0 if self._reverse is None else self._reverse.nbytes
+        return int(self._band.nbytes + self._factor[0].nbytes + reverse + self._block.nbytes + self._slot.nbytes
+                   + self._node.nbytes + self._used.nbytes)
 
     def solve(self, rhs: np.ndarray, rows_from: int = 0) -> np.ndarray:
         """A^-1 rhs for rhs (n_free,) or (n_free, k): the compiled kernel's substitutions where it is built, else
@@ -139,9 +144,7 @@ class CondensedOperator:
         lowest = int(rows.min())
         for start in range(0, new.size, self.batch):
             chunk, chunk_slots = new[start:start + self.batch], slots[start:start + self.batch]
-            unit = np.zeros((self.n_free, 2 * chunk.size))
-            unit[self.top_dofs[chunk].ravel(), np.arange(2 * chunk.size)] = 1.0
-            columns = self.solve(unit, lowest)[rows]             # (2 p, 2 c): G at every pooled DOF
+            columns = self._columns(self.top_dofs[chunk].ravel(), rows, lowest)   # (2 p, 2 c): G at every pooled DOF
             cols = _pair(chunk_slots)
             self._block[np.ix_(pooled_dofs, cols)] = columns
             self._block[np.ix_(cols, pooled_dofs)] = columns.T   # G is symmetric
@@ -149,6 +152,51 @@ class CondensedOperator:
         within = self._block[np.ix_(fresh, fresh)]
         self._block[np.ix_(fresh, fresh)] = 0.5 * (within + within.T)
         self.column_solves += int(new.size)
+
+    def _columns(self, dofs: np.ndarray, rows: np.ndarray, lowest: int) -> np.ndarray:
+        """A^-1 e_j at ``rows`` for the free DOFs j of ``dofs``: (rows, dofs). On a window of the DOFs where the
+        rows span much less than the layer (``_window_columns``), else by banded solves over all of it."""
+        first, last = int(min(rows.min(), dofs.min())), int(max(rows.max(), dofs.max()))
+        kd, n = self.bandwidth, self.n_free
+        start, stop = max(0, first - kd), min(n, last + kd + 1)
+        if stop - start <= n // 2 and stop - start > 2 * kd + 1:
+            return self._window_columns(dofs, rows, start, stop)
+        unit = np.zeros((n, dofs.size))
+        unit[dofs, np.arange(dofs.size)] = 1.0
+        return self.solve(unit, lowest)[rows]
+
+    def _window_columns(self, dofs: np.ndarray, rows: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """``_columns`` on the window W = [start, stop) of the free DOFs, which holds ``dofs`` and ``rows``.
+
+        Where a load acts inside W only, A^-1 restricted to W is S^-1, S = A_WW - A_WO A_OO^-1 A_OW the Schur
+        complement of A onto W (O: the DOFs outside W). A is banded (half-bandwidth kd), so O's two parts, before
+        and after W, do not couple, and each changes only the kd x kd corner of A_WW it touches. With A = U^T U,
+        the Schur complement onto the DOFs from s on is U[s:, s:]^T U[s:, s:]: its corner before W comes from U's
+        columns there, that after W the same way from the factor of A with its DOFs reversed. S keeps A's band,
+        so its factorisation and the solves cost O(|W| kd^2), not O(n kd) per column."""
+        kd, n = self.bandwidth, self.n_free
+        band = self._band[:, start:stop].copy()
+        for d in range(1, kd + 1):                       # entries coupling W to the DOFs before it
+            band[kd - d, :d] = 0.0
+        if start > 0:
+            _set_corner(band, _trailing_schur(self._factor[0], start, kd))
+        if stop < n:
+            if self._reverse is None:
+                self._reverse = la.cholesky_banded(_reversed_band(self._band), lower=False)
+            corner = _trailing_schur(self._reverse, n - stop, kd)[::-1, ::-1]
+            _set_corner(band, corner, at_end=True)
+        factor, info = lapack.dpbtrf(band, lower=0)
+        if info != 0:
+            raise ValueError(f"the Schur complement on DOFs {start}..{stop - 1} is not positive definite "
+                             f"(LAPACK dpbtrf info = {info})")
+        unit = np.zeros((stop - start, dofs.size))
+        unit[dofs - start, np.arange(dofs.size)] = 1.0
+        if kernel.compiled is not None:
+            kernel.compiled.solve(np.ascontiguousarray(factor.T), unit, 0)
+            columns = unit
+        else:
+            columns, info = lapack.dpbtrs(factor, unit, lower=0)
+        return columns[rows - start]
 
     def _grow(self, size: int) -> None:
         """Enlarge the pool to ``size`` slots, keeping the pooled nodes in their slots."""
@@ -158,6 +206,39 @@ class CondensedOperator:
         self._block = block
         self._node = np.concatenate([self._node, np.full(size - old, -1)])
         self._used = np.concatenate([self._used, np.zeros(size - old, int)])
+
+
+def _trailing_schur(factor: np.ndarray, s: int, kd: int) -> np.ndarray:
+    """The leading kd x kd block of U[s:, s:]^T U[s:, s:] for the upper banded factor U in LAPACK's band storage
+    (U[i, j] at factor[kd + i - j, j]): the Schur complement of A = U^T U onto the DOFs from s on, there. It is
+    B^T B for the upper triangle B = U[s:s + kd, s:s + kd] (U[l, s + a] is zero below the diagonal)."""
+    size = min(kd, factor.shape[1] - s)
+    i, j = _upper_triangle(size)
+    corner = np.zeros((size, size))
+    corner[i, j] = factor[kd + i - j, s + j]
+    return corner.T @ corner
+
+
+def _set_corner(band: np.ndarray, block: np.ndarray, at_end: bool = False) -> None:
+    """Put the symmetric ``block`` into the leading (or the trailing) corner of an upper-form band."""
+    kd, size = band.shape[0] - 1, block.shape[0]
+    offset = band.shape[1] - size if at_end else 0
+    i, j = _upper_triangle(size)
+    band[kd + i - j, offset + j] = block[i, j]
+
+
+@lru_cache(maxsize=8)
+def _upper_triangle(size: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(size)
+
+
+def _reversed_band(band: np.ndarray) -> np.ndarray:
+    """The upper-form band of P A P, A's DOFs in reverse order, from A's upper-form band."""
+    kd, n = band.shape[0] - 1, band.shape[1]
+    out = np.zeros_like(band)
+    for d in range(kd + 1):              # A[j - d, j] (upper) becomes (P A P)[n-1-j, n-1-j+d], column n-1-j+d
+        out[kd - d, d:] = band[kd - d, d:][::-1]
+    return out
 
 
 def _pair(positions: np.ndarray) -> np.ndarray:

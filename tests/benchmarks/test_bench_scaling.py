@@ -23,8 +23,10 @@ def test_worker_reports_time_memory_and_solver_statistics():
 
 @pytest.mark.slow
 def test_main_prints_both_tables(capsys):
-    assert bench.main(["--nx", "50", "100", "--steps", "4", "--stop-time", "0.05", "--blas-threads", "0"]) in (0, 1)
+    assert bench.main(["--nx", "50", "100", "--steps", "4", "--stop-time", "0.05", "--blas-threads", "0",
+                       "--repeats", "2"]) in (0, 1)
     out = capsys.readouterr().out
     assert "(1) scaling" in out and "(2) refinement" in out
+    assert "run 2/2: stepper nx = 100" in out and "min-max" in out
     assert "reference    100" in out and "stepper      100" in out
     assert "49.05 N defl. [mm]" in out

@@ -46,6 +46,54 @@ def test_compliance_blocks_match_the_dense_condensation(small):
     assert op.column_solves == solves
 
 
+def _windows_of(op, monkeypatch):
+    """The DOF windows [start, stop) on which ``op`` solves its compliance columns, as it does."""
+    windows, original = [], op._window_columns
+    monkeypatch.setattr(op, "_window_columns", lambda *args: windows.append(args[2:]) or original(*args))
+    return windows
+
+
+@pytest.mark.parametrize("numpy_only", [False, True])
+def test_columns_on_a_window_of_the_layer_match_the_dense_condensation(numpy_only, monkeypatch):
+    """Compliance columns solved on a window of the DOFs (its Schur complement: the corners that the rest of the
+    layer adds, from the factors in both DOF orders) equal those of the dense condensation: in the middle of the
+    layer and at either end; then, on a longer layer, as the candidates of a rolling disc move (against LAPACK's
+    banded solves over the whole layer); with the compiled kernel and without."""
+    from scipy.linalg import lapack
+    from softlayer import CondensedOperator, kernel
+    if numpy_only:
+        monkeypatch.setattr(kernel, "compiled", None)
+
+    def operator(nx):
+        model = LayerModel(LayerParameters(nx=nx))
+        a = 1600.0**2 * model.mass + 1600.0 * model.damping + model.stiffness
+        return model, a, CondensedOperator(a, model.top_dofs)
+
+    model, a, _ = operator(120)
+    unit = np.zeros((model.n_free, 2 * model.n_top))
+    unit[model.top_dofs.ravel(), np.arange(2 * model.n_top)] = 1.0
+    dense = unit.T @ np.linalg.solve(a.toarray(), unit)
+    for nodes in (np.arange(55, 66), np.arange(0, 9), np.arange(112, 121)):
+        op = operator(120)[2]
+        windows = _windows_of(op, monkeypatch)
+        np.testing.assert_allclose(op.compliance(nodes), dense[np.ix_(_dofs(nodes), _dofs(nodes))], rtol=1e-10,
+                                   atol=1e-12 * np.abs(dense).max())
+        (start, stop), = windows
+        assert stop - start <= model.n_free // 2 and (start == 0) == (nodes[0] == 0)
+        assert (stop == model.n_free) == (nodes[-1] == model.n_top - 1)
+    model, a, op = operator(400)
+    windows = _windows_of(op, monkeypatch)
+    for shift in range(8):                               # a rolling disc: a node or two enters per step
+        nodes = np.arange(180 + 2 * shift, 195 + 2 * shift)
+        dofs = model.top_dofs[nodes].ravel()
+        unit = np.zeros((model.n_free, dofs.size))
+        unit[dofs, np.arange(dofs.size)] = 1.0
+        whole = lapack.dpbtrs(op._factor[0], unit, lower=0)[0][dofs]
+        np.testing.assert_allclose(op.compliance(nodes), whole, rtol=1e-10, atol=1e-12 * np.abs(whole).max())
+    assert len(windows) == 8 and all(0 < start and stop < model.n_free for start, stop in windows)
+    assert op._reverse is not None
+
+
 def test_response_is_one_banded_solve_of_the_top_load(small):
     model, _ = small
     op = model.static_operator
