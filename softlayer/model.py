@@ -155,11 +155,12 @@ class CondensedOperator:
 
     def _columns(self, dofs: np.ndarray, rows: np.ndarray, lowest: int) -> np.ndarray:
         """A^-1 e_j at ``rows`` for the free DOFs j of ``dofs``: (rows, dofs). On a window of the DOFs where the
-        rows span much less than the layer (``_window_columns``), else by banded solves over all of it."""
+        rows span at most a quarter of the layer (``_window_columns``: its set-up, a few hundred microseconds, then
+        pays), else by banded solves over all of it."""
         first, last = int(min(rows.min(), dofs.min())), int(max(rows.max(), dofs.max()))
         kd, n = self.bandwidth, self.n_free
         start, stop = max(0, first - kd), min(n, last + kd + 1)
-        if stop - start <= n // 2 and stop - start > 2 * kd + 1:
+        if 4 * (stop - start) <= n and stop - start > 2 * kd + 1:
             return self._window_columns(dofs, rows, start, stop)
         unit = np.zeros((n, dofs.size))
         unit[dofs, np.arange(dofs.size)] = 1.0

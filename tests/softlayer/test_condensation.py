@@ -79,7 +79,7 @@ def test_columns_on_a_window_of_the_layer_match_the_dense_condensation(numpy_onl
         np.testing.assert_allclose(op.compliance(nodes), dense[np.ix_(_dofs(nodes), _dofs(nodes))], rtol=1e-10,
                                    atol=1e-12 * np.abs(dense).max())
         (start, stop), = windows
-        assert stop - start <= model.n_free // 2 and (start == 0) == (nodes[0] == 0)
+        assert 4 * (stop - start) <= model.n_free and (start == 0) == (nodes[0] == 0)
         assert (stop == model.n_free) == (nodes[-1] == model.n_top - 1)
     model, a, op = operator(400)
     windows = _windows_of(op, monkeypatch)
