@@ -143,8 +143,9 @@ class LayerIntegrator:
     def advance(self, h: float, disc: DiscUnknowns, pose_prev) -> InterfaceSolution:
         """Advance by h [s] with the disc described by ``disc`` (given or unknown); commit the new state.
 
-        The compiled kernel takes the step where it is built and the step is on its common path (see
-        ``softlayer.kernel``); else, and always with ``SOFTLAYER_KERNEL=numpy``, ``_advance_numpy`` does."""
+        The compiled kernel takes the step where it is built (see ``softlayer.kernel``), unless the interface does
+        not converge there or a node outside the candidates ends inside the disc; else, and always with
+        ``SOFTLAYER_KERNEL=numpy``, ``_advance_numpy`` does."""
         co = self.coefficients(h)
         op = self.operator(co.gain)
         step = None if kernel.compiled is None else self._advance_compiled(h, co, op, disc, pose_prev)
@@ -177,7 +178,7 @@ class LayerIntegrator:
 
     def _advance_compiled(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns,
                           pose_prev):
-        """``_advance_numpy`` in one call of ``softlayer._kernel.advance``, on the step's common path: the
+        """``_advance_numpy`` in one call of ``softlayer._kernel.advance``, where the step allows it: the
         candidates pooled (the kernel says which to pool, and is called again), an interface that converges, and
         no node outside the candidates inside the disc. None otherwise (nothing is changed: the numpy path then
         takes the step)."""

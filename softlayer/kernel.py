@@ -1,13 +1,14 @@
 """Which implementation of the layer step runs: the compiled kernel or numpy.
 
-``softlayer/_kernel.c`` (built by ``pip install`` as ``softlayer._kernel``, optional) takes a layer step on its
-common path in one call (``LayerIntegrator._advance_compiled``), and the frozen-mode Newton solve and the contact
-law of the other steps; the numpy code (``_advance_numpy``, ``interface._newton_numpy``,
-``contact.evaluate_contact``) is the specification the kernel is tested against. Both give the same results to
-round-off.
+``softlayer/_kernel.c`` (built by ``pip install`` as ``softlayer._kernel``, optional) takes a layer step in one
+call (``LayerIntegrator._advance_compiled``), and the interface solve, the frozen-mode Newton solve, the contact
+law and the banded solves of the rest; the numpy code (``_advance_numpy``, ``interface._solve_interface_numpy``,
+``interface._newton_numpy``, ``contact.evaluate_contact``) is the specification the kernel is tested against.
+Both give the same results to round-off.
 
 The compiled kernel runs when it is built; ``SOFTLAYER_KERNEL=numpy`` in the environment (read at import)
-selects numpy anyway (``compiled`` or unset: the default; any other value is warned about). ``NAME`` says which runs, ``REASON`` why numpy runs where it does.
+selects numpy anyway (``compiled`` or unset: the default; any other value is warned about). ``NAME`` says which
+runs, ``REASON`` why numpy runs where it does.
 """
 from __future__ import annotations
 

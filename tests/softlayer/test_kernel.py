@@ -335,7 +335,8 @@ def test_the_kernel_refuses_arrays_of_the_wrong_size_or_type():
 def test_the_compiled_step_matches_the_numpy_step_from_the_same_state():
     """LayerIntegrator._advance_compiled against _advance_numpy from each state of 0.4 s of Case 2 on the
     monolithic reference (k = 3): the same step end, contact and dissipation rates wherever the kernel takes the
-    step, and the kernel takes most of them (the rest fall back, by design: admissions, releases)."""
+    step, and the kernel takes nearly all of them, releases included (a step falls back only where the interface
+    does not converge or a node outside the candidates ends inside the disc)."""
     import softlayer.dynamics as dynamics
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
@@ -377,7 +378,7 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state():
             ref.step(config.step)
     finally:
         dynamics.LayerIntegrator._advance_compiled = original
-    assert compared == config.n_steps and taken >= 0.8 * compared, (taken, compared)
+    assert compared == config.n_steps and taken >= 0.97 * compared, (taken, compared)
 
 
 @pytest.mark.parametrize("value, name, warned", [("numpy", "numpy", False), ("compiled", None, False),
