@@ -1229,7 +1229,7 @@ static PyObject *py_solve(PyObject *self, PyObject *args)
         PyErr_Format(PyExc_ValueError, "solve: %s", bad);
     } else {
         const int n = (int)fv.shape[0], kd = (int)fv.shape[1] - 1, r = xv.ndim == 2 ? (int)xv.shape[1] : 1;
-        double *column = r > 1 ? malloc(sizeof(double) * (size_t)n) : NULL;
+        double *column = r > 1 ? malloc(sizeof(double) * (size_t)(n > 0 ? n : 1)) : NULL;
         if (r > 1 && !column) {
             PyBuffer_Release(&fv);
             PyBuffer_Release(&xv);

@@ -329,6 +329,22 @@ def test_the_kernel_refuses_arrays_of_the_wrong_size_or_type():
         _newton_compiled(contact, R, compliance, step, disc, u0, disc.z0, float_modes, 1e-12, 40)
     with pytest.raises(ValueError, match="array argument 16 holds"):
         _newton_compiled(contact, R, compliance[:-1], step, disc, u0, disc.z0, modes, 1e-12, 40)
+    with pytest.raises(ValueError, match="interface: array argument 4 holds"):
+        _solve_interface_compiled(contact, R, compliance, bad_area, disc, u0, 1e-12, 40)
+
+
+@compiled
+def test_the_banded_solve_refuses_wrong_arrays():
+    """softlayer._kernel.solve names what is wrong: the factor's shape or type, x's rows or type, lo's range."""
+    factor, x = np.ones((8, 3)), np.zeros((8, 2))
+    for args, match in (((np.ones(8), x, 0), "factor must be"), ((factor.astype(np.float32), x, 0), "factor must be"),
+                        ((factor, np.zeros((7, 2)), 0), "x must be"), ((factor, x.astype(np.float32), 0), "x must be"),
+                        ((factor, x, 9), "lo must be"), ((factor, x, -1), "lo must be")):
+        with pytest.raises(ValueError, match=match):
+            kernel.compiled.solve(*args)
+    with pytest.raises((ValueError, BufferError, TypeError)):
+        kernel.compiled.solve(factor, np.zeros((8, 2))[:, :1], 0)          # not contiguous
+    kernel.compiled.solve(np.ones((0, 3)), np.zeros((0, 2)), 0)             # nothing to solve: no error
 
 
 @compiled
