@@ -197,6 +197,8 @@ class CondensedOperator:
             columns = unit
         else:
             columns, info = lapack.dpbtrs(factor, unit, lower=0)
+            if info != 0:
+                raise ValueError(f"banded solve failed (LAPACK dpbtrs info = {info})")
         return columns[rows - start]
 
     def _grow(self, size: int) -> None:
@@ -230,7 +232,11 @@ def _set_corner(band: np.ndarray, block: np.ndarray, at_end: bool = False) -> No
 
 @lru_cache(maxsize=8)
 def _upper_triangle(size: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(size)
+    """np.triu_indices(size), kept (read-only: the cache shares them)."""
+    indices = np.triu_indices(size)
+    for index in indices:
+        index.flags.writeable = False
+    return indices
 
 
 def _reversed_band(band: np.ndarray) -> np.ndarray:
