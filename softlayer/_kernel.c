@@ -27,8 +27,31 @@
 typedef void (*dgetrf_fn)(int *m, int *n, double *a, int *lda, int *ipiv, int *info);
 typedef void (*dgetrs_fn)(char *trans, int *n, int *nrhs, double *a, int *lda, int *ipiv, double *b, int *ldb,
                           int *info);
+typedef void (*dgbtrf_fn)(int *m, int *n, int *kl, int *ku, double *ab, int *ldab, int *ipiv, int *info);
+typedef void (*dgbtrs_fn)(char *trans, int *n, int *kl, int *ku, int *nrhs, double *ab, int *ldab, int *ipiv,
+                          double *b, int *ldb, int *info);
 static dgetrf_fn lapack_dgetrf;
 static dgetrs_fn lapack_dgetrs;
+static dgbtrf_fn lapack_dgbtrf;
+static dgbtrs_fn lapack_dgbtrs;
+
+/* The Newton matrix's node block J_tt = I - G_tt D solved on the banded system of a window of the layer's DOFs
+ * (advance, on long layers): with S the Schur complement of the step operator onto the window (banded, A's
+ * bandwidth kd) and E the window DOFs of the touching nodes, G_tt = E^T S^-1 E, so J_tt d = b is
+ * (S - E D E^T) y = E D b with d = b + E^T y. The k disc unknowns border it (x2 = J_tt^-1 J_tz and the k x k Schur
+ * complement sz). Filled by newton at each factorisation; buffers owned by the caller. */
+typedef struct {
+    int w, kd;                   /* window size, half-bandwidth */
+    const double *S;             /* S's upper band, (w, kd + 1) C-contiguous as factor_columns */
+    const int *local;            /* the window DOF of each candidate DOF (2m), -1 outside */
+    double *ab;                  /* S - E D E^T in LAPACK's general band storage (3 kd + 1, w), factorised */
+    int *ipiv;                   /* (w) */
+    int nt, k;
+    int *loc_t;                  /* the window DOF of each touching DOF (nt) */
+    double *d_t;                 /* D of each touching node (nt / 2, 4), row-major 2 x 2 */
+    double *x2, *sz, *jzt, *v;   /* (nt, k) column-major; (k, k) factorised; (k, nt) row-major; (w) work */
+    int *sz_piv;                 /* (k) */
+} Banded;
 
 /* The problem of one call: the step's data, read-only. */
 typedef struct {
@@ -39,6 +62,7 @@ typedef struct {
     const double *pose0, *twist0, *P, *T, *A, *b, *B, *G;
     const unsigned char *touching, *sticking;      /* the frozen modes */
     const double *slip_sign, *slip_mu;
+    Banded *banded;                                /* NULL: dense LU of the Newton matrix */
 } Problem;
 
 /* The interface at one iterate: what evaluate_contact returns (derivatives only when asked). */
@@ -175,6 +199,96 @@ static double dot(const double *a, const double *b, int n)
     for (; i < n; i++)
         s0 += a[i] * b[i];
     return (s0 + s1) + (s2 + s3);
+}
+
+/* J_tt^-1 b in place (b: the nt touching DOFs), through the factorised window system (see Banded) */
+static void banded_node_solve(Banded *bd, double *b)
+{
+    const int w = bd->w, nt = bd->nt;
+    double *v = bd->v;
+    memset(v, 0, sizeof(double) * (size_t)w);
+    for (int q = 0; q < nt; q += 2) {                  /* E D b */
+        const double *D = bd->d_t + 2 * q;
+        v[bd->loc_t[q]] += D[0] * b[q] + D[1] * b[q + 1];
+        v[bd->loc_t[q + 1]] += D[2] * b[q] + D[3] * b[q + 1];
+    }
+    int n = w, kl = bd->kd, ku = bd->kd, one = 1, ldab = 3 * bd->kd + 1, info = 0;
+    char trans = 'N';
+    lapack_dgbtrs(&trans, &n, &kl, &ku, &one, bd->ab, &ldab, bd->ipiv, v, &n, &info);
+    for (int q = 0; q < nt; q++)                       /* d = b + E^T y */
+        b[q] += v[bd->loc_t[q]];
+}
+
+/* The whole Newton system J x = rhs (nt + k) in place: the node block through the window, the disc unknowns by
+ * their k x k Schur complement */
+static void banded_solve_full(Banded *bd, double *x)
+{
+    const int nt = bd->nt, k = bd->k;
+    banded_node_solve(bd, x);                          /* x1 = J_tt^-1 b_t */
+    if (!k)
+        return;
+    double dz[8];                                      /* k <= 8 (checked where the window is set up) */
+    for (int e = 0; e < k; e++)
+        dz[e] = x[nt + e] - dot(bd->jzt + (size_t)e * nt, x, nt);
+    int kk = k, one = 1, info = 0;
+    char trans = 'N';
+    lapack_dgetrs(&trans, &kk, &one, bd->sz, &kk, bd->sz_piv, dz, &kk, &info);
+    for (int e = 0; e < k; e++)
+        x[nt + e] = dz[e];
+    for (int j = 0; j < k; j++)                        /* x_t = x1 - x2 dz */
+        for (int q = 0; q < nt; q++)
+            x[q] -= bd->x2[(size_t)j * nt + q] * dz[j];
+}
+
+/* Factorise the Newton matrix on the window: S - E D E^T from S and the touching nodes' D blocks (d_u, (m, 4)),
+ * then the disc border from the dense matrix jac (n, n) column-major (its columns and rows nt..). Returns 0, or 2
+ * where a factor is singular. */
+static int banded_factor(Banded *bd, const int *dofs_t, int nt, int k, const double *d_u, const double *jac, int n)
+{
+    const int w = bd->w, kd = bd->kd, ld = kd + 1, ldab = 3 * kd + 1;
+    bd->nt = nt;
+    bd->k = k;
+    for (int q = 0; q < nt; q++)
+        bd->loc_t[q] = bd->local[dofs_t[q]];
+    for (int q = 0; q < nt; q += 2)
+        memcpy(bd->d_t + 2 * q, d_u + 4 * (dofs_t[q] / 2), 4 * sizeof(double));
+    memset(bd->ab, 0, sizeof(double) * (size_t)ldab * w);
+    for (int j = 0; j < w; j++) {                      /* S, symmetric, into LAPACK's general band storage */
+        const int lo = j - kd > 0 ? j - kd : 0, hi = j + kd < w - 1 ? j + kd : w - 1;
+        double *col = bd->ab + (size_t)j * ldab + 2 * kd - j;         /* col[i] = B[i, j] */
+        for (int i = lo; i <= j; i++)
+            col[i] = bd->S[(size_t)j * ld + kd + i - j];
+        for (int i = j + 1; i <= hi; i++)
+            col[i] = bd->S[(size_t)i * ld + kd + j - i];
+    }
+    for (int q = 0; q < nt; q += 2) {                  /* minus E D E^T */
+        const double *D = bd->d_t + 2 * q;
+        for (int a = 0; a < 2; a++)
+            for (int b = 0; b < 2; b++) {
+                const int i = bd->loc_t[q + a], j = bd->loc_t[q + b];
+                bd->ab[(size_t)j * ldab + 2 * kd + i - j] -= D[2 * a + b];
+            }
+    }
+    int ww = w, kl = kd, ku = kd, lda = ldab, info = 0;
+    lapack_dgbtrf(&ww, &ww, &kl, &ku, bd->ab, &lda, bd->ipiv, &info);
+    if (info != 0)
+        return 2;
+    if (!k)
+        return 0;
+    for (int j = 0; j < k; j++) {                      /* x2 = J_tt^-1 J_tz */
+        memcpy(bd->x2 + (size_t)j * nt, jac + (size_t)(nt + j) * n, sizeof(double) * (size_t)nt);
+        banded_node_solve(bd, bd->x2 + (size_t)j * nt);
+    }
+    for (int e = 0; e < k; e++)
+        for (int q = 0; q < nt; q++)
+            bd->jzt[(size_t)e * nt + q] = jac[nt + e + (size_t)q * n];
+    for (int j = 0; j < k; j++)                        /* sz = J_zz - J_zt x2, column-major */
+        for (int e = 0; e < k; e++)
+            bd->sz[e + j * k] = jac[nt + e + (size_t)(nt + j) * n]
+                                - dot(bd->jzt + (size_t)e * nt, bd->x2 + (size_t)j * nt, nt);
+    int kk = k;
+    lapack_dgetrf(&kk, &kk, bd->sz, &kk, bd->sz_piv, &info);
+    return info != 0 ? 2 : 0;
 }
 
 /* d force / dz (2m, k), row-major, for the disc's pose0 + P z and twist0 + T z, the nodes held
@@ -329,8 +443,9 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
             w.rhs[r] = -(u[w.dofs_t[r]] - p->u_free[w.dofs_t[r]] - s);
         }
         /* the node block I - G_tt D of the Newton matrix, column by column (column-major): columns 2j, 2j + 1
-         * of node j take rows 2j, 2j + 1 of G_tt (its columns, G being symmetric) times D_j */
-        for (int q = 0; q < nt; q += 2) {
+         * of node j take rows 2j, 2j + 1 of G_tt (its columns, G being symmetric) times D_j; not needed where the
+         * Newton steps are solved on the window (Banded) */
+        for (int q = 0; q < nt && !p->banded; q += 2) {
             const int node = w.dofs_t[q] / 2;
             const double *D = w.d_u + 4 * node, *g0 = w.G_tt + (size_t)q * nt, *g1 = g0 + nt;
             double *col0 = w.jac + (size_t)q * n, *col1 = col0 + n;
@@ -367,14 +482,19 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
             for (int row = 0; row < n; row++)
                 for (int j = 0; j < k; j++)
                     z_cols[row * k + j] = w.jac[row + (size_t)(nt + j) * n];
-            memcpy(lu, w.jac, sizeof(double) * (size_t)n * n);
-            int info = 0, one = 1, nn_ = n;
-            char trans = 'N';
-            lapack_dgetrf(&nn_, &nn_, lu, &nn_, w.piv, &info);
-            if (info != 0) { status = 2; break; }
-            lapack_dgetrs(&trans, &nn_, &one, lu, &nn_, w.piv, delta, &nn_, &info);
-            for (int e = 0; e < n; e++)
-                piv_out[e] = w.piv[e] - 1;
+            if (p->banded && nt > 0) {                  /* on the window's banded system (see Banded) */
+                if (banded_factor(p->banded, w.dofs_t, nt, k, w.d_u, w.jac, n) != 0) { status = 2; break; }
+                banded_solve_full(p->banded, delta);
+            } else {
+                memcpy(lu, w.jac, sizeof(double) * (size_t)n * n);
+                int info = 0, one = 1, nn_ = n;
+                char trans = 'N';
+                lapack_dgetrf(&nn_, &nn_, lu, &nn_, w.piv, &info);
+                if (info != 0) { status = 2; break; }
+                lapack_dgetrs(&trans, &nn_, &one, lu, &nn_, w.piv, delta, &nn_, &info);
+                for (int e = 0; e < n; e++)
+                    piv_out[e] = w.piv[e] - 1;
+            }
             *have_linear = 1;
         }
         /* the linearised force change on the touching nodes, then the step of every node */
@@ -471,12 +591,18 @@ typedef struct {
     int *piv;
     int nt, n;
     const double *z_rows, *z_cols;
+    Banded *banded;      /* where the last factorisation was on the window's banded system: lu unused */
 } Linear;
 
 static void lu_solve(const Linear *lin, double *rhs, int columns)      /* rhs (n, columns) column-major */
 {
     int n = lin->n, info = 0;
     char trans = 'N';
+    if (lin->banded) {
+        for (int col = 0; col < columns; col++)
+            banded_solve_full(lin->banded, rhs + (size_t)col * n);
+        return;
+    }
     lapack_dgetrs(&trans, &n, &columns, (double *)lin->lu, &n, lin->piv, rhs, &n, &info);
 }
 
@@ -813,7 +939,7 @@ static int solve_interface(Problem *p, unsigned char *touching, unsigned char *s
             const int n = nt + k;
             for (int e = 0; e < n; e++)
                 piv1[e] = piv[e] + 1;
-            Linear lin = {lu, piv1, nt, n, z_rows, z_cols};
+            Linear lin = {lu, piv1, nt, n, z_rows, z_cols, p->banded && nt > 0 ? p->banded : NULL};
             if (predict_release(p, u, z, &lin, release, speculative) != 0) { status = -1; break; }
             for (int i = 0; i < m; i++)
                 if (speculative[i])
@@ -932,7 +1058,8 @@ static PyObject *py_newton(PyObject *self, PyObject *args)
     Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
                  BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
                  BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
-                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), BUF(A_TOUCHING), BUF(A_STICKING), BUF(A_SIGN), BUF(A_MU)};
+                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), BUF(A_TOUCHING), BUF(A_STICKING), BUF(A_SIGN), BUF(A_MU),
+                 NULL};
     Contact c = newton_contact(v);
     int iterations = 0, have_linear = 0;
     int status = newton(&p, BUF(A_U), BUF(A_Z), &c, &iterations, &have_linear, BUF(A_LU), BUF(A_PIV),
@@ -985,7 +1112,7 @@ static PyObject *py_interface(PyObject *self, PyObject *args)
     Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
                  BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
                  BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
-                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), NULL, NULL, NULL, NULL};
+                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), NULL, NULL, NULL, NULL, NULL};
     Contact c = newton_contact(v);
     int iterations = 0, rounds = 0;
     int status = solve_interface(&p, flags, flags + m, modes, modes + m, BUF(A_U), BUF(A_Z), &c, &iterations,
@@ -1058,6 +1185,8 @@ enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_INSIDE =
 typedef struct {
     int n, t, kd, k, max_iter, pool;                 /* free DOFs, top nodes, half-bandwidth, disc unknowns, slots */
     int have_free;                                   /* u_new holds the free response already (a call after ADMIT) */
+    int windowed;                                    /* solve the Newton steps on a window's banded system */
+    const double *band, *reverse;                    /* A's upper band and its factor in reverse DOF order */
     double gain, a, b, ratio, h, radius, near, tol, k_n, r_n, k_t, r_t, mu_s, mu_k;
     const int *indptr, *indices;                     /* the CSR pattern of the mass and damping matrices */
     const double *M_data, *C_data, *K_data, *factor, *u, *u_prev, *v, *v_prev;
@@ -1260,6 +1389,47 @@ static void disc_pose(const double *pose0, const double *P, const double *z, int
     }
 }
 
+/* The kd x kd (or smaller, at the end) leading block of U[s:, s:]^T U[s:, s:] for the upper band factor f
+ * (column layout of factor_columns): B^T B with B = U[s:s + kd, s:s + kd], into T (size x size), row-major. */
+static int trailing_corner(const double *f, int n, int kd, int s, double *T)
+{
+    const int ld = kd + 1, size = kd < n - s ? kd : n - s;
+    for (int a = 0; a < size; a++)
+        for (int b = a; b < size; b++) {
+            double sum = 0.0;
+            for (int i = 0; i <= a; i++)                   /* U[s + i, s + a] U[s + i, s + b] */
+                sum += f[(size_t)(s + a) * ld + kd + i - a] * f[(size_t)(s + b) * ld + kd + i - b];
+            T[a * size + b] = T[b * size + a] = sum;
+        }
+    return size;
+}
+
+/* S, the Schur complement of the step operator A onto the window [start, stop) of the free DOFs, as its upper
+ * band in the column layout of factor_columns (w, kd + 1): A's band within the window, its leading corner from the
+ * factor (softlayer.model.CondensedOperator._window_columns), its trailing one from the reverse factor. */
+static void window_schur(const Advance *g, int start, int stop, double *S)
+{
+    const int kd = g->kd, ld = kd + 1, w = stop - start, n = g->n;
+    double T[64 * 64];
+    for (int c = 0; c < w; c++)
+        for (int r = 0; r <= kd; r++)                      /* entry r of column c: row c - (kd - r) */
+            S[(size_t)c * ld + r] = c - (kd - r) >= 0 ? g->band[(size_t)(start + c) * ld + r] : 0.0;
+    if (start > 0) {
+        const int size = trailing_corner(g->factor, n, kd, start, T);
+        for (int a = 0; a < size; a++)
+            for (int b = a; b < size; b++)
+                S[(size_t)b * ld + kd + a - b] = T[a * size + b];
+    }
+    if (stop < n) {                                        /* reversed index a' is window DOF w - 1 - a' */
+        const int size = trailing_corner(g->reverse, n, kd, n - stop, T);
+        for (int a = 0; a < size; a++)
+            for (int b = a; b < size; b++) {
+                const int i = w - 1 - a, j = w - 1 - b;    /* i >= j: column i, row j */
+                S[(size_t)i * ld + kd + j - i] = T[a * size + b];
+            }
+    }
+}
+
 /* Returns ADVANCE_*, or -1 out of memory; *m_out candidates, *iterations Newton iterations in *rounds rounds. */
 static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
 {
@@ -1347,17 +1517,58 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         }
     Problem prob = {m, k, g->max_iter, g->k_n, g->r_n, g->k_t, g->r_t, g->mu_s, g->mu_k, g->radius, g->gain,
                     g->tol, X0c, ufc, Xpc, voc, areac, el0c, g->pose_prev, act0c, sl0c, g->pose0, g->twist0, g->P,
-                    g->T, g->A, g->b_law, g->B, G, touching, sticking, sign, mu};
+                    g->T, g->A, g->b_law, g->B, G, touching, sticking, sign, mu, NULL};
     Contact out = g->out;
     out.dfdX = deriv;
     out.dfdV = deriv + 4 * m;
     out.d_theta = deriv + 8 * m;
     out.d_omega = deriv + 10 * m;
     out.arm = deriv + 12 * m;
+    /* on a long layer, the Newton steps on the banded system of the window of DOFs the candidates span */
+    Banded banded;
+    double *band_work = NULL;
+    int *band_ints = NULL;
+    if (g->windowed && k <= 8 && g->kd <= 64) {
+        const int kd = g->kd;
+        int lo = n, hi = -1;
+        for (int p = 0; p < m; p++)
+            for (int a = 0; a < 2; a++) {
+                const int dof = (int)g->top_dofs[2 * g->cand[p] + a];
+                lo = dof < lo ? dof : lo;
+                hi = dof > hi ? dof : hi;
+            }
+        int start = lo - kd > 0 ? lo - kd : 0, stop = hi + kd + 1 < n ? hi + kd + 1 : n;
+        while (stop - start < 2 * kd + 2 && (start > 0 || stop < n)) {   /* room for both corners */
+            if (stop < n) stop++;
+            if (start > 0 && stop - start < 2 * kd + 2) start--;
+        }
+        const int w = stop - start;
+        if (m > 0 && w >= 2 * kd + 2) {
+            const size_t m2_ = 2 * (size_t)m;
+            band_work = malloc(sizeof(double) * ((size_t)w * (kd + 1) + (size_t)w * (3 * kd + 1) + (size_t)w
+                                                 + 2 * m2_ + m2_ * k + (size_t)k * k + k * m2_ + 8));
+            band_ints = malloc(sizeof(int) * ((size_t)w + 2 * m2_ + (size_t)k + 8));
+            if (!band_work || !band_ints) {
+                free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
+                return -1;
+            }
+            double *S = band_work, *ab = S + (size_t)w * (kd + 1), *v = ab + (size_t)w * (3 * kd + 1),
+                   *d_t = v + w, *x2 = d_t + 2 * m2_, *sz = x2 + m2_ * k, *jzt = sz + (size_t)k * k;
+            int *ipiv = band_ints, *local = ipiv + w, *loc_t = local + m2_, *sz_piv = loc_t + m2_;
+            window_schur(g, start, stop, S);
+            for (int p = 0; p < m; p++)
+                for (int a = 0; a < 2; a++)
+                    local[2 * p + a] = (int)g->top_dofs[2 * g->cand[p] + a] - start;
+            banded = (Banded){w, kd, S, local, ab, ipiv, 0, k, loc_t, d_t, x2, sz, jzt, v, sz_piv};
+            prob.banded = &banded;
+        }
+    }
     /* the active-set rounds of softlayer.interface.solve_interface */
     *iterations = 0;
     const int interface_status = solve_interface(&prob, touching, sticking, sign, mu, g->u_c, g->z, &out, iterations,
                                                  rounds);
+    free(band_work);
+    free(band_ints);
     free(slot_dof);
     if (interface_status != INTERFACE_DONE)
         status = interface_status < 0 ? -1 : ADVANCE_NEWTON;
@@ -1423,12 +1634,14 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
     int nnz;
     PyObject *arrays;
     (void)self;
-    if (!PyArg_ParseTuple(args, "iiiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
-                          &nnz, &g.have_free, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
+    if (!PyArg_ParseTuple(args, "iiiiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
+                          &nnz, &g.have_free, &g.windowed, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
                           &g.r_n, &g.k_t, &g.r_t, &g.mu_s, &g.mu_k, &PyTuple_Type, &arrays))
         return NULL;
-    enum { COUNT = 49, FIRST_OUTPUT = 27 };
+    enum { COUNT = 51, FIRST_OUTPUT = 29 };
     const Py_ssize_t n = g.n, t = g.t, k = g.k, d = 8, i4 = sizeof(int), i8 = sizeof(long long);
+    /* the operator's band and its factor in reverse DOF order, for the banded Newton (empty where not windowed) */
+    const Py_ssize_t window_band = g.windowed ? (g.kd + 1) * n * d : 0;
     /* (bytes, item size) of each array, inputs then outputs */
     const Py_ssize_t spec[COUNT][2] = {
         {(n + 1) * i4, i4}, {nnz * i4, i4}, {nnz * d, d}, {nnz * d, d}, {nnz * d, d}, {(g.kd + 1) * n * d, d},
@@ -1436,7 +1649,7 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
         {2 * t * i8, i8}, {2 * t * d, d}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d},
         {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d}, {3 * k * d, d},
         {k * d, d},
-        {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d},
+        {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d}, {window_band, d}, {window_band, d},
         {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
         {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
         {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {6 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
@@ -1464,12 +1677,13 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
     g.factor = BUF(5); g.u = BUF(6); g.u_prev = BUF(7); g.v = BUF(8); g.v_prev = BUF(9); g.top_dofs = BUF(10);
     g.X0 = BUF(11); g.area = BUF(12); g.active0 = BUF(13); g.sliding0 = BUF(14); g.elongation0 = BUF(15);
     g.pose0 = BUF(16); g.twist0 = BUF(17); g.P = BUF(18); g.T = BUF(19); g.A = BUF(20); g.b_law = BUF(21);
-    g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26); g.u_new = BUF(27);
-    g.v_new = BUF(28); g.response = BUF(29); g.u_top = BUF(30); g.cand = BUF(31); g.u_c = BUF(32); g.z = BUF(33);
+    g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26);
+    g.band = BUF(27); g.reverse = BUF(28); g.u_new = BUF(29); g.v_new = BUF(30); g.response = BUF(31);
+    g.u_top = BUF(32); g.cand = BUF(33); g.u_c = BUF(34); g.z = BUF(35);
     /* the interface, in the order of newton's and evaluate's (the spring energy first among the scalars) */
-    g.out = (Contact){BUF(34), BUF(35), BUF(36), BUF(37), BUF(38), BUF(39), BUF(42), BUF(43), BUF(44), BUF(47),
-                      BUF(40), BUF(41), BUF(45), BUF(46), BUF(48), NULL, NULL, NULL, NULL, NULL};
-    g.scalars = (double *)BUF(44) + 1;
+    g.out = (Contact){BUF(36), BUF(37), BUF(38), BUF(39), BUF(40), BUF(41), BUF(44), BUF(45), BUF(46), BUF(49),
+                      BUF(42), BUF(43), BUF(47), BUF(48), BUF(50), NULL, NULL, NULL, NULL, NULL};
+    g.scalars = (double *)BUF(46) + 1;
 #undef BUF
     int m = 0, iterations = 0, rounds = 0;
     int status = advance(&g, &m, &iterations, &rounds);
@@ -1512,8 +1726,10 @@ PyMODINIT_FUNC PyInit__kernel(void)
         return NULL;
     lapack_dgetrf = (dgetrf_fn)lapack_function(capi, "dgetrf");
     lapack_dgetrs = lapack_dgetrf ? (dgetrs_fn)lapack_function(capi, "dgetrs") : NULL;
+    lapack_dgbtrf = lapack_dgetrs ? (dgbtrf_fn)lapack_function(capi, "dgbtrf") : NULL;
+    lapack_dgbtrs = lapack_dgbtrf ? (dgbtrs_fn)lapack_function(capi, "dgbtrs") : NULL;
     Py_DECREF(capi);
-    if (!lapack_dgetrf || !lapack_dgetrs)
+    if (!lapack_dgetrf || !lapack_dgetrs || !lapack_dgbtrf || !lapack_dgbtrs)
         return NULL;
     return PyModule_Create(&module);
 }

@@ -65,6 +65,10 @@ class LayerIntegrator:
 
     margin = 2e-4          # candidate nodes: within R + margin [m] of the disc centre
     tolerance = 1e-10      # Newton tolerance on the node displacements [m] (1e-6 of the deformation)
+    #: layers of at least this many free DOFs (nx >= about 700 at ny = 3) solve the compiled step's Newton systems
+    #: on the banded system of the window of DOFs the candidates span (``Banded`` in ``_kernel.c``), O(w b^2) per
+    #: factorisation; smaller ones on the dense matrix of the candidates, cheaper there
+    banded_newton_dofs = 4000
 
     def __init__(self, model: LayerModel, contact: ContactParameters, radius: float):
         check_range("disc_radius", radius, "m", gt=0)
@@ -193,16 +197,19 @@ class LayerIntegrator:
         u_top, u_c = np.empty((t, 2)), np.empty((t, 2))
         cand, z = np.empty(t, np.int64), np.empty(k)
         out = KernelContact(t, scalars=6)       # spring energy, the four rates of ``_rates``, u^T K u / 2
+        windowed = n >= self.banded_newton_dofs
+        band, reverse = (op.band_columns, op.reverse_columns) if windowed else (_NONE, _NONE)
         for attempt in range(2):
             pool_slots, pool_block = op.pool
             status, nc, iterations, rounds = kernel.compiled.advance(
                 n, t, op.bandwidth, k, 40, pool_block.shape[0], csr[1].size, attempt,     # attempt 1: u_new is u_free
+                int(windowed),
                 co.gain, co.a, co.b, h / (self.h_prev or h), h, self.radius, self.radius + self.margin,
                 self.tolerance, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
                 contact.mu_static, contact.mu_kinetic,
                 (*csr, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs, m.top_positions,
                  m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0, disc.P, disc.T,
-                 law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block,
+                 law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block, band, reverse,
                  u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
             if status != _ADMIT or attempt:
                 break
@@ -305,6 +312,7 @@ def _count(ratio: float) -> str:
 
 
 _ADMIT = 1          # softlayer._kernel.advance's status: a candidate is not in the compliance pool
+_NONE = np.zeros(0)  # an array argument of softlayer._kernel.advance that is not used
 
 _STATE_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "tangential", "spring_energy",
                "dissipated", "_power")

@@ -48,6 +48,7 @@ class CondensedOperator:
         self._band = banded                              # A itself, for the windows of ``_window_columns``
         self._factor = (la.cholesky_banded(banded, lower=False), False)
         self._reverse = None                             # the factor of A with its DOFs in reverse order, on demand
+        self._reverse_columns = None
         self.bandwidth = bandwidth
         #: the factor in LAPACK's column-major band storage (kd + 1, n), as the C-contiguous (n, kd + 1) array
         #: the compiled kernel reads
@@ -62,10 +63,29 @@ class CondensedOperator:
         self._last = (np.zeros(0, int), np.zeros((0, 0)))   # the last request and its block
         self.column_solves = 0
 
+    @cached_property
+    def band_columns(self) -> np.ndarray:
+        """A's upper band in the compiled kernel's layout: the C-contiguous (n, kd + 1) transpose of LAPACK's."""
+        return np.ascontiguousarray(self._band.T)
+
+    @property
+    def reverse_columns(self) -> np.ndarray:
+        """The banded Cholesky factor of A with its DOFs in reverse order, in the layout of ``factor_columns``
+        (computed on first use)."""
+        if self._reverse_columns is None:
+            self._reverse_columns = np.ascontiguousarray(self._reverse_factor().T)
+        return self._reverse_columns
+
+    def _reverse_factor(self) -> np.ndarray:
+        if self._reverse is None:
+            self._reverse = la.cholesky_banded(_reversed_band(self._band), lower=False)
+        return self._reverse
+
     @property
     def nbytes(self) -> int:
         """Bytes held: the operator's band, its banded factors and the compliance pool."""
-        reverse = 0 if self._reverse is None else self._reverse.nbytes
+        reverse = sum(a.nbytes for a in (self._reverse, self._reverse_columns, self.__dict__.get("band_columns"))
+                      if a is not None)
         return int(self._band.nbytes + self._factor[0].nbytes + reverse + self._block.nbytes + self._slot.nbytes
                    + self._node.nbytes + self._used.nbytes)
 
@@ -182,9 +202,7 @@ class CondensedOperator:
         if start > 0:
             _set_corner(band, _trailing_schur(self._factor[0], start, kd))
         if stop < n:
-            if self._reverse is None:
-                self._reverse = la.cholesky_banded(_reversed_band(self._band), lower=False)
-            corner = _trailing_schur(self._reverse, n - stop, kd)[::-1, ::-1]
+            corner = _trailing_schur(self._reverse_factor(), n - stop, kd)[::-1, ::-1]
             _set_corner(band, corner, at_end=True)
         factor, info = lapack.dpbtrf(band, lower=0)
         if info != 0:

@@ -348,15 +348,21 @@ def test_the_banded_solve_refuses_wrong_arrays():
 
 
 @compiled
-def test_the_compiled_step_matches_the_numpy_step_from_the_same_state():
-    """LayerIntegrator._advance_compiled against _advance_numpy from each state of 0.4 s of Case 2 on the
-    monolithic reference (k = 3): the same step end, contact and dissipation rates wherever the kernel takes the
-    step, and the kernel takes nearly all of them, releases included (a step falls back only where the interface
-    does not converge or a node outside the candidates ends inside the disc)."""
+@pytest.mark.parametrize("nx, stop_time, banded", [(200, 0.4, False), (200, 0.4, True), (1600, 0.1, True)])
+def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(nx, stop_time, banded, monkeypatch):
+    """LayerIntegrator._advance_compiled against _advance_numpy from each state of Case 2 on the monolithic
+    reference (k = 3): the same step end, contact and dissipation rates wherever the kernel takes the step, and the
+    kernel takes nearly all of them, releases included (a step falls back only where the interface does not
+    converge or a node outside the candidates ends inside the disc). With the Newton steps on the dense matrix of
+    the candidates, and on the banded system of their window (``banded``: forced on the default mesh, as on long
+    layers by default)."""
+    from dataclasses import replace
     import softlayer.dynamics as dynamics
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
-    config = RollConfig(stop_time=0.4)
+    monkeypatch.setattr(dynamics.LayerIntegrator, "banded_newton_dofs", 0 if banded else 10**9)
+    config = RollConfig(stop_time=stop_time)
+    config = replace(config, layer=replace(config.layer, nx=nx))
     ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
     ref.start_at_equilibrium(config.x0)
     layer = ref.layer
