@@ -32,14 +32,17 @@ typedef void (*dgbtrs_fn)(char *trans, int *n, int *kl, int *ku, int *nrhs, doub
                           double *b, int *ldb, int *info);
 static dgetrf_fn lapack_dgetrf;
 static dgetrs_fn lapack_dgetrs;
+typedef void (*dpbtrf_fn)(char *uplo, int *n, int *kd, double *ab, int *ldab, int *info);
 static dgbtrf_fn lapack_dgbtrf;
 static dgbtrs_fn lapack_dgbtrs;
+static dpbtrf_fn lapack_dpbtrf;
 
 /* The Newton matrix's node block J_tt = I - G_tt D solved on the banded system of a window of the layer's DOFs
  * (advance, on long layers): with S the Schur complement of the step operator onto the window (banded, A's
  * bandwidth kd) and E the window DOFs of the touching nodes, G_tt = E^T S^-1 E, so J_tt d = b is
  * (S - E D E^T) y = E D b with d = b + E^T y. The k disc unknowns border it (x2 = J_tt^-1 J_tz and the k x k Schur
- * complement sz). Filled by newton at each factorisation; buffers owned by the caller. */
+ * complement sz). The products with G itself go through S's Cholesky factor (g_apply), so no compliance pool is
+ * needed. Set up by advance (window_schur); filled by newton at each factorisation; buffers owned by advance. */
 typedef struct {
     int w, kd;                   /* window size, half-bandwidth */
     const double *S;             /* S's upper band, (w, kd + 1) C-contiguous as factor_columns */
@@ -51,6 +54,8 @@ typedef struct {
     double *d_t;                 /* D of each touching node (nt / 2, 4), row-major 2 x 2 */
     double *x2, *sz, *jzt, *v;   /* (nt, k) column-major; (k, k) factorised; (k, nt) row-major; (w) work */
     int *sz_piv;                 /* (k) */
+    const double *chol;          /* S's Cholesky factor, in S's layout: G between candidates is E^T S^-1 E */
+    double *gv;                  /* (w) work of g_apply */
 } Banded;
 
 /* The problem of one call: the step's data, read-only. */
@@ -201,6 +206,8 @@ static double dot(const double *a, const double *b, int n)
     return (s0 + s1) + (s2 + s3);
 }
 
+static void banded_substitute(int n, int kd, const double *f, double *x, int start, int lo);
+
 /* J_tt^-1 b in place (b: the nt touching DOFs), through the factorised window system (see Banded) */
 static void banded_node_solve(Banded *bd, double *b)
 {
@@ -217,6 +224,21 @@ static void banded_node_solve(Banded *bd, double *b)
     lapack_dgbtrs(&trans, &n, &kl, &ku, &one, bd->ab, &ldab, bd->ipiv, v, &n, &info);
     for (int q = 0; q < nt; q++)                       /* d = b + E^T y */
         b[q] += v[bd->loc_t[q]];
+}
+
+/* G x for x on the candidate DOFs ``from`` (count of them): bd->gv = S^-1 E x on the window, so that (G x) at a
+ * candidate DOF d is bd->gv[bd->local[d]] (the compliance between candidates, without the pool) */
+static void g_apply(const Banded *bd, const int *from, int count, const double *x)
+{
+    double *v = bd->gv;
+    memset(v, 0, sizeof(double) * (size_t)bd->w);
+    int start = bd->w;
+    for (int i = 0; i < count; i++) {
+        const int l = bd->local[from[i]];
+        v[l] += x[i];
+        start = l < start ? l : start;
+    }
+    banded_substitute(bd->w, bd->kd, bd->chol, v, start < bd->w ? start : 0, 0);
 }
 
 /* The whole Newton system J x = rhs (nt + k) in place: the node block through the window, the disc unknowns by
@@ -363,18 +385,19 @@ typedef struct {
     void *block;
 } Work;
 
-static int work_alloc(Work *w, int m, int k, int nt, int nn)
+static int work_alloc(Work *w, int m, int k, int nt, int nn, int dense_g)
 {
     const size_t n = (size_t)nt + k;
     const size_t ints = 4 * (size_t)m + n + 4;
-    const size_t dbls = (size_t)nt * nt + (size_t)nn * nt + nt + 4 * (size_t)m + 2 * (size_t)m * k
+    const size_t g_size = dense_g ? (size_t)nt * nt + (size_t)nn * nt : 2 * (size_t)m;   /* G_tt, G_nt or G f */
+    const size_t dbls = g_size + nt + 4 * (size_t)m + 2 * (size_t)m * k
                         + (size_t)nt * k + 3 * n + 3 * (size_t)k + n * n + n + 4 * (size_t)m + 16;
     w->block = malloc(ints * sizeof(int) + dbls * sizeof(double));
     if (!w->block)
         return -1;
     double *d = (double *)w->block;
-    w->G_tt = d;            d += (size_t)nt * nt;
-    w->G_nt = d;            d += (size_t)nn * nt;
+    w->G_tt = d;            d += dense_g ? (size_t)nt * nt : 2 * (size_t)m;   /* banded: G f_t at every DOF */
+    w->G_nt = d;            d += dense_g ? (size_t)nn * nt : 0;
     w->f_t = d;             d += nt + 1;
     w->d_u = d;             d += 4 * (size_t)m;
     w->d_z = d;             d += 2 * (size_t)m * k + 1;
@@ -406,7 +429,8 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
     for (int i = 0; i < m; i++)
         nt += p->touching[i] ? 2 : 0;
     const int nn = m2 - nt, n = nt + k;
-    if (work_alloc(&w, m, k, nt, nn) != 0)
+    const Banded *bd = p->banded;                    /* where given, G through the window, not the pool */
+    if (work_alloc(&w, m, k, nt, nn, !bd) != 0)
         return -1;
     for (int i = 0, a = 0, b = 0; i < m; i++) {
         int *dofs = p->touching[i] ? w.dofs_t + a : w.dofs_n + b;
@@ -414,12 +438,12 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
         dofs[1] = 2 * i + 1;
         if (p->touching[i]) a += 2; else b += 2;
     }
-    for (int r = 0; r < nt; r++) {
+    for (int r = 0; r < nt && !bd; r++) {
         const double *g = p->G + (size_t)w.dofs_t[r] * m2;
         for (int q = 0; q < nt; q++)
             w.G_tt[(size_t)r * nt + q] = g[w.dofs_t[q]];
     }
-    for (int r = 0; r < nn; r++) {
+    for (int r = 0; r < nn && !bd; r++) {
         const double *g = p->G + (size_t)w.dofs_n[r] * m2;
         for (int q = 0; q < nt; q++)
             w.G_nt[(size_t)r * nt + q] = g[w.dofs_t[q]];
@@ -437,9 +461,14 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
                 w.d_u[4 * i + e] = c->dfdX[4 * i + e] + p->gain * c->dfdV[4 * i + e];
         for (int q = 0; q < nt; q++)
             w.f_t[q] = f[w.dofs_t[q]];
-        /* r_t = u_t - u_free_t - G_tt f_t */
+        /* r_t = u_t - u_free_t - G_tt f_t (banded: G f_t at every candidate DOF kept in G_tt, for r_n too) */
+        if (bd) {
+            g_apply(bd, w.dofs_t, nt, w.f_t);
+            for (int e = 0; e < m2; e++)
+                w.G_tt[e] = bd->gv[bd->local[e]];
+        }
         for (int r = 0; r < nt; r++) {
-            const double s = dot(w.G_tt + (size_t)r * nt, w.f_t, nt);
+            const double s = bd ? w.G_tt[w.dofs_t[r]] : dot(w.G_tt + (size_t)r * nt, w.f_t, nt);
             w.rhs[r] = -(u[w.dofs_t[r]] - p->u_free[w.dofs_t[r]] - s);
         }
         /* the node block I - G_tt D of the Newton matrix, column by column (column-major): columns 2j, 2j + 1
@@ -473,8 +502,10 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
                 for (int q = 0; q < nt; q++)
                     w.d_f[q] = w.d_zt[q * k + j];
                 double *col = w.jac + (size_t)(nt + j) * n;
+                if (bd)
+                    g_apply(bd, w.dofs_t, nt, w.d_f);
                 for (int r = 0; r < nt; r++)
-                    col[r] = -dot(w.G_tt + (size_t)r * nt, w.d_f, nt);
+                    col[r] = bd ? -bd->gv[bd->local[w.dofs_t[r]]] : -dot(w.G_tt + (size_t)r * nt, w.d_f, nt);
             }
         }
         double *delta = w.rhs;
@@ -510,9 +541,12 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
         }
         for (int q = 0; q < nt; q++)
             w.step_u[w.dofs_t[q]] = delta[q];
+        if (bd && nn)
+            g_apply(bd, w.dofs_t, nt, w.d_f);
         for (int r = 0; r < nn; r++) {
             const double *g = w.G_nt + (size_t)r * nt;
-            const double s = dot(g, w.d_f, nt), fs = dot(g, w.f_t, nt);
+            const double s = bd ? bd->gv[bd->local[w.dofs_n[r]]] : dot(g, w.d_f, nt);
+            const double fs = bd ? w.G_tt[w.dofs_n[r]] : dot(g, w.f_t, nt);
             const double r_n = u[w.dofs_n[r]] - p->u_free[w.dofs_n[r]] - fs;
             w.step_u[w.dofs_n[r]] = s - r_n;
         }
@@ -727,11 +761,21 @@ static int predict_release(const Problem *p, const double *u, const double *z, c
             break;
         evaluate(&trial, u, z, 1, &c);
         const double *f = c.force;
-        for (int a = 0; a < n_keep; a++) {               /* r_u = u - u_free - G f over the kept DOFs */
-            const double *g = p->G + (size_t)dofs_keep[a] * m2;
-            double s = 0.0;
+        const Banded *bd = p->banded;                   /* where given, G through the window */
+        if (bd) {
             for (int b = 0; b < n_keep; b++)
-                s += g[dofs_keep[b]] * f[dofs_keep[b]];
+                f_normal[b] = f[dofs_keep[b]];           /* (f_normal: work space until the end of the pass) */
+            g_apply(bd, dofs_keep, n_keep, f_normal);
+        }
+        for (int a = 0; a < n_keep; a++) {               /* r_u = u - u_free - G f over the kept DOFs */
+            double s = 0.0;
+            if (bd) {
+                s = bd->gv[bd->local[dofs_keep[a]]];
+            } else {
+                const double *g = p->G + (size_t)dofs_keep[a] * m2;
+                for (int b = 0; b < n_keep; b++)
+                    s += g[dofs_keep[b]] * f[dofs_keep[b]];
+            }
             rhs[a] = -(u[dofs_keep[a]] - p->u_free[dofs_keep[a]] - s);
         }
         for (int i = 0; i < m; i++)
@@ -752,7 +796,14 @@ static int predict_release(const Problem *p, const double *u, const double *z, c
                 for (int a = 0; a < n_s; a++)            /* the new disc rows minus J's */
                     delta_rows[e * n_s + a] = rows[e * (n_keep + k) + a] - lin->z_rows[e * n + s_idx[a]];
             }
-            for (int a = 0; a < n_keep; a++) {           /* the node rows' new disc columns -G d_z, minus J's */
+            for (int j = 0; j < k && bd; j++) {          /* the node rows' new disc columns -G d_z, minus J's */
+                for (int b = 0; b < n_keep; b++)
+                    f_normal[b] = d_z[dofs_keep[b] * k + j];
+                g_apply(bd, dofs_keep, n_keep, f_normal);
+                for (int a = 0; a < n_keep; a++)
+                    z_cols[a * k + j] = -bd->gv[bd->local[dofs_keep[a]]] - lin->z_cols[s_idx[a] * k + j];
+            }
+            for (int a = 0; a < n_keep && !bd; a++) {
                 const double *g = p->G + (size_t)dofs_keep[a] * m2;
                 for (int j = 0; j < k; j++) {
                     double s = 0.0;
@@ -1430,6 +1481,28 @@ static void window_schur(const Advance *g, int start, int stop, double *S)
     }
 }
 
+/* The window [start, stop) of the free DOFs for the banded Newton of the m candidates: their DOFs, widened by kd
+ * each side and to at least 2 kd + 2 (room for both of S's corners). Returns 0 where the layer is too short. */
+static int window_of(const Advance *g, int m, int *start, int *stop)
+{
+    const int kd = g->kd, n = g->n;
+    int lo = n, hi = -1;
+    for (int p = 0; p < m; p++)
+        for (int a = 0; a < 2; a++) {
+            const int dof = (int)g->top_dofs[2 * g->cand[p] + a];
+            lo = dof < lo ? dof : lo;
+            hi = dof > hi ? dof : hi;
+        }
+    int s0 = lo - kd > 0 ? lo - kd : 0, s1 = hi + kd + 1 < n ? hi + kd + 1 : n;
+    while (s1 - s0 < 2 * kd + 2 && (s0 > 0 || s1 < n)) {
+        if (s1 < n) s1++;
+        if (s0 > 0 && s1 - s0 < 2 * kd + 2) s0--;
+    }
+    *start = s0;
+    *stop = s1;
+    return s1 - s0 >= 2 * kd + 2;
+}
+
 /* Returns ADVANCE_*, or -1 out of memory; *m_out candidates, *iterations Newton iterations in *rounds rounds. */
 static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
 {
@@ -1469,15 +1542,19 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         }
     }
     *m_out = m;
-    if (missing) { status = ADVANCE_ADMIT; goto done; }      /* the caller pools the candidates and calls again */
+    /* on a long layer, the Newton steps on the banded system of the window of DOFs the candidates span, and the
+     * compliance between the candidates through that window (no pool) */
+    int win_start = 0, win_stop = 0;
+    const int windowed = g->windowed && m > 0 && k <= 8 && g->kd <= 64 && window_of(g, m, &win_start, &win_stop);
+    if (missing && !windowed) { status = ADVANCE_ADMIT; goto done; }   /* the caller pools them, calls again */
     /* the step restricted to the candidates, and their compliance from the pool */
-    const size_t m2 = 2 * (size_t)m;
-    double *c = malloc(sizeof(double) * (10 * (size_t)m + m2 * m2 + 8 * (size_t)m + 8 * (size_t)m + 1));
+    const size_t m2 = 2 * (size_t)m, g_size = windowed ? 0 : m2 * m2;
+    double *c = malloc(sizeof(double) * (10 * (size_t)m + g_size + 8 * (size_t)m + 8 * (size_t)m + 1));
     unsigned char *flags = malloc(4 * (size_t)m + 1);
     long long *slot_dof = malloc(sizeof(long long) * ((size_t)m + 1));
     if (!c || !flags || !slot_dof) { free(c); free(flags); free(slot_dof); free(work); return -1; }
     double *X0c = c, *ufc = c + m2, *Xpc = c + 2 * m2, *voc = c + 3 * m2, *areac = c + 4 * m2,
-           *el0c = areac + m, *sign = el0c + m, *mu = sign + m, *G = mu + m, *deriv = G + m2 * m2;
+           *el0c = areac + m, *sign = el0c + m, *mu = sign + m, *G = mu + m, *deriv = G + g_size;
     unsigned char *act0c = flags, *sl0c = flags + m, *touching = flags + 2 * m, *sticking = flags + 3 * m;
     double zpose[3];
     for (int j = 0; j < k; j++)
@@ -1506,7 +1583,7 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         mu[p] = g->mu_k;
         slot_dof[p] = 2 * g->slot[i];
     }
-    for (int p = 0; p < m; p++)              /* G between the candidates, from the pool's block */
+    for (int p = 0; p < m && !windowed; p++)  /* G between the candidates, from the pool's block */
         for (int a = 0; a < 2; a++) {
             const double *row = g->block + (size_t)(slot_dof[p] + a) * g->pool;
             double *out_row = G + (2 * (size_t)p + a) * m2;
@@ -1517,51 +1594,43 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         }
     Problem prob = {m, k, g->max_iter, g->k_n, g->r_n, g->k_t, g->r_t, g->mu_s, g->mu_k, g->radius, g->gain,
                     g->tol, X0c, ufc, Xpc, voc, areac, el0c, g->pose_prev, act0c, sl0c, g->pose0, g->twist0, g->P,
-                    g->T, g->A, g->b_law, g->B, G, touching, sticking, sign, mu, NULL};
+                    g->T, g->A, g->b_law, g->B, windowed ? NULL : G, touching, sticking, sign, mu, NULL};
     Contact out = g->out;
     out.dfdX = deriv;
     out.dfdV = deriv + 4 * m;
     out.d_theta = deriv + 8 * m;
     out.d_omega = deriv + 10 * m;
     out.arm = deriv + 12 * m;
-    /* on a long layer, the Newton steps on the banded system of the window of DOFs the candidates span */
     Banded banded;
     double *band_work = NULL;
     int *band_ints = NULL;
-    if (g->windowed && k <= 8 && g->kd <= 64) {
-        const int kd = g->kd;
-        int lo = n, hi = -1;
+    if (windowed) {
+        const int kd = g->kd, w = win_stop - win_start;
+        band_work = malloc(sizeof(double) * (2 * (size_t)w * (kd + 1) + (size_t)w * (3 * kd + 1) + 2 * (size_t)w
+                                             + 2 * m2 + m2 * k + (size_t)k * k + k * m2 + 8));
+        band_ints = malloc(sizeof(int) * ((size_t)w + 2 * m2 + (size_t)k + 8));
+        if (!band_work || !band_ints) {
+            free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
+            return -1;
+        }
+        double *S = band_work, *chol = S + (size_t)w * (kd + 1), *ab = chol + (size_t)w * (kd + 1),
+               *v = ab + (size_t)w * (3 * kd + 1), *gv = v + w, *d_t = gv + w, *x2 = d_t + 2 * m2,
+               *sz = x2 + m2 * k, *jzt = sz + (size_t)k * k;
+        int *ipiv = band_ints, *local = ipiv + w, *loc_t = local + m2, *sz_piv = loc_t + m2;
+        window_schur(g, win_start, win_stop, S);
+        memcpy(chol, S, sizeof(double) * (size_t)w * (kd + 1));
+        int ww = w, kdd = kd, ld = kd + 1, info = 0;
+        char upper = 'U';
+        lapack_dpbtrf(&upper, &ww, &kdd, chol, &ld, &info);
+        if (info != 0) {                     /* S is positive definite: not expected; the numpy path then */
+            free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
+            return ADVANCE_NEWTON;
+        }
         for (int p = 0; p < m; p++)
-            for (int a = 0; a < 2; a++) {
-                const int dof = (int)g->top_dofs[2 * g->cand[p] + a];
-                lo = dof < lo ? dof : lo;
-                hi = dof > hi ? dof : hi;
-            }
-        int start = lo - kd > 0 ? lo - kd : 0, stop = hi + kd + 1 < n ? hi + kd + 1 : n;
-        while (stop - start < 2 * kd + 2 && (start > 0 || stop < n)) {   /* room for both corners */
-            if (stop < n) stop++;
-            if (start > 0 && stop - start < 2 * kd + 2) start--;
-        }
-        const int w = stop - start;
-        if (m > 0 && w >= 2 * kd + 2) {
-            const size_t m2_ = 2 * (size_t)m;
-            band_work = malloc(sizeof(double) * ((size_t)w * (kd + 1) + (size_t)w * (3 * kd + 1) + (size_t)w
-                                                 + 2 * m2_ + m2_ * k + (size_t)k * k + k * m2_ + 8));
-            band_ints = malloc(sizeof(int) * ((size_t)w + 2 * m2_ + (size_t)k + 8));
-            if (!band_work || !band_ints) {
-                free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
-                return -1;
-            }
-            double *S = band_work, *ab = S + (size_t)w * (kd + 1), *v = ab + (size_t)w * (3 * kd + 1),
-                   *d_t = v + w, *x2 = d_t + 2 * m2_, *sz = x2 + m2_ * k, *jzt = sz + (size_t)k * k;
-            int *ipiv = band_ints, *local = ipiv + w, *loc_t = local + m2_, *sz_piv = loc_t + m2_;
-            window_schur(g, start, stop, S);
-            for (int p = 0; p < m; p++)
-                for (int a = 0; a < 2; a++)
-                    local[2 * p + a] = (int)g->top_dofs[2 * g->cand[p] + a] - start;
-            banded = (Banded){w, kd, S, local, ab, ipiv, 0, k, loc_t, d_t, x2, sz, jzt, v, sz_piv};
-            prob.banded = &banded;
-        }
+            for (int a = 0; a < 2; a++)
+                local[2 * p + a] = (int)g->top_dofs[2 * g->cand[p] + a] - win_start;
+        banded = (Banded){w, kd, S, local, ab, ipiv, 0, k, loc_t, d_t, x2, sz, jzt, v, sz_piv, chol, gv};
+        prob.banded = &banded;
     }
     /* the active-set rounds of softlayer.interface.solve_interface */
     *iterations = 0;
@@ -1728,8 +1797,9 @@ PyMODINIT_FUNC PyInit__kernel(void)
     lapack_dgetrs = lapack_dgetrf ? (dgetrs_fn)lapack_function(capi, "dgetrs") : NULL;
     lapack_dgbtrf = lapack_dgetrs ? (dgbtrf_fn)lapack_function(capi, "dgbtrf") : NULL;
     lapack_dgbtrs = lapack_dgbtrf ? (dgbtrs_fn)lapack_function(capi, "dgbtrs") : NULL;
+    lapack_dpbtrf = lapack_dgbtrs ? (dpbtrf_fn)lapack_function(capi, "dpbtrf") : NULL;
     Py_DECREF(capi);
-    if (!lapack_dgetrf || !lapack_dgetrs || !lapack_dgbtrf || !lapack_dgbtrs)
+    if (!lapack_dgetrf || !lapack_dgetrs || !lapack_dgbtrf || !lapack_dgbtrs || !lapack_dpbtrf)
         return NULL;
     return PyModule_Create(&module);
 }

@@ -66,8 +66,10 @@ class LayerIntegrator:
     margin = 2e-4          # candidate nodes: within R + margin [m] of the disc centre
     tolerance = 1e-10      # Newton tolerance on the node displacements [m] (1e-6 of the deformation)
     #: layers of at least this many free DOFs (nx >= about 700 at ny = 3) solve the compiled step's Newton systems
-    #: on the banded system of the window of DOFs the candidates span (``Banded`` in ``_kernel.c``), O(w b^2) per
-    #: factorisation; smaller ones on the dense matrix of the candidates, cheaper there
+    #: on the banded system of the window of DOFs the candidates span, and take the compliance between the
+    #: candidates through that window's Schur complement instead of the pool (``Banded`` in ``_kernel.c``):
+    #: O(w b^2) per factorisation, nothing per new candidate; smaller ones on the dense matrix of the candidates
+    #: from the pool, cheaper there
     banded_newton_dofs = 4000
 
     def __init__(self, model: LayerModel, contact: ContactParameters, radius: float):
@@ -217,7 +219,8 @@ class LayerIntegrator:
         if status != 0:
             return None
         cand = cand[:nc]
-        op.mark_used(cand)
+        if not windowed:                         # windowed, the kernel needs no compliance pool
+            op.mark_used(cand)
         solution = InterfaceSolution(u_c[:nc], z, out.result(contact.mu_kinetic, count=nc), iterations, rounds)
         rates = tuple(out.scalars[1:5].tolist())
         return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, rates, float(out.scalars[5])

@@ -348,24 +348,38 @@ def test_the_banded_solve_refuses_wrong_arrays():
 
 
 @compiled
-@pytest.mark.parametrize("nx, stop_time, banded", [(200, 0.4, False), (200, 0.4, True), (1600, 0.1, True)])
-def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(nx, stop_time, banded, monkeypatch):
+@pytest.mark.parametrize("engine, nx, stop_time, banded", [
+    ("reference", 200, 0.4, False), ("reference", 200, 0.4, True), ("reference", 1600, 0.1, True),
+    ("stepper", 200, 0.15, True)])
+def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(engine, nx, stop_time, banded, monkeypatch):
     """LayerIntegrator._advance_compiled against _advance_numpy from each state of Case 2 on the monolithic
-    reference (k = 3): the same step end, contact and dissipation rates wherever the kernel takes the step, and the
-    kernel takes nearly all of them, releases included (a step falls back only where the interface does not
-    converge or a node outside the candidates ends inside the disc). With the Newton steps on the dense matrix of
-    the candidates, and on the banded system of their window (``banded``: forced on the default mesh, as on long
-    layers by default)."""
+    reference (k = 3), or of a prescribed rolling motion of the layer stepper (k = 0): the same step end, contact and
+    dissipation rates wherever the kernel takes the step, and the kernel takes nearly all of them, releases
+    included (a step falls back only where the interface does not converge or a node outside the candidates ends
+    inside the disc). With the Newton steps on the dense matrix of the candidates from the compliance pool, and on
+    the banded system of their window (``banded``: forced on the default mesh, as on long layers by default)."""
     from dataclasses import replace
     import softlayer.dynamics as dynamics
+    from softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
     monkeypatch.setattr(dynamics.LayerIntegrator, "banded_newton_dofs", 0 if banded else 10**9)
     config = RollConfig(stop_time=stop_time)
     config = replace(config, layer=replace(config.layer, nx=nx))
-    ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
-    ref.start_at_equilibrium(config.x0)
-    layer = ref.layer
+    if engine == "reference":
+        ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
+        ref.start_at_equilibrium(config.x0)
+        layer = ref.layer
+
+        def one_step(_):
+            ref.step(config.step)
+    else:
+        stepper = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
+        pose = stepper.set_equilibrium(config.x0, config.disc.weight)
+        layer = stepper.integrator
+
+        def one_step(i):
+            stepper.step(config.step, pose + [2e-5 * i, 0.0, -4e-4 * i], [0.016, 0.0, -0.32])
     compared, taken = 0, 0
 
     def compare(h, co, op, disc, pose_prev):
@@ -383,7 +397,8 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(nx, stop_t
             np.testing.assert_allclose(uf, us, rtol=0, atol=1e-9 * np.abs(us).max())
             # v = gain u + offset: its round-off is that of gain u
             np.testing.assert_allclose(vf, vs, rtol=0, atol=1e-9 * co.gain * np.abs(us).max())
-            np.testing.assert_allclose(sf.solution.z, ss.solution.z, rtol=0, atol=1e-9 * np.abs(ss.solution.z).max())
+            np.testing.assert_allclose(sf.solution.z, ss.solution.z, rtol=0,
+                                       atol=1e-9 * np.abs(ss.solution.z).max(initial=0.0))
             for name in ("force", "normal", "tangential"):
                 a, b = getattr(sf.solution.contact, name), getattr(ss.solution.contact, name)
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-8 * np.abs(b).max(), err_msg=name)
@@ -396,8 +411,8 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(nx, stop_t
     original = dynamics.LayerIntegrator._advance_compiled
     dynamics.LayerIntegrator._advance_compiled = lambda self, *args: compare(*args)
     try:
-        for _ in range(config.n_steps):
-            ref.step(config.step)
+        for i in range(config.n_steps):
+            one_step(i)
     finally:
         dynamics.LayerIntegrator._advance_compiled = original
     assert compared == config.n_steps and taken >= 0.97 * compared, (taken, compared)
