@@ -702,7 +702,7 @@ static int predict_release(const Problem *p, const double *u, const double *z, c
     if (contact_alloc(&c, m) != 0)
         return -1;
     const size_t nn = (size_t)n * n;
-    const size_t dbls = 2 * nn + (size_t)n * (2 * k + 2) + 2 * (size_t)m2 * (k + 4) + 8 * (size_t)(n + k + 2) * (k + 1)
+    const size_t dbls = 2 * nn + (size_t)n * (4 * k + 4) + 2 * (size_t)m2 * (k + 4) + 8 * (size_t)(n + k + 2) * (k + 1)
                         + 3 * (size_t)m + 16 + 12 * (size_t)k * k + 2 * (size_t)m2;
     double *d = malloc(sizeof(double) * dbls);
     int *ints = malloc(sizeof(int) * (6 * (size_t)n + 4 * (size_t)m + 16));
