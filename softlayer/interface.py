@@ -187,22 +187,16 @@ def _start_modes(contact: ContactParameters, radius: float, step: SurfaceStep, d
 
 def _solve_interface_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, u_guess, tol,
                               max_iter) -> Optional[InterfaceSolution]:
-    """``_solve_interface_numpy`` in one call of ``softlayer._kernel.interface`` (the arrays of ``_newton_compiled``
-    less the Newton matrix); None where the kernel stops at its limit of 3 m + 8 rounds (the numpy solver then
+    """``_solve_interface_numpy`` in one call of ``softlayer._kernel.interface`` (the arguments of ``_kernel_problem``,
+    as ``_newton_compiled``'s); None where the kernel stops at its limit of 3 m + 8 rounds (the numpy solver then
     takes over)."""
-    m, k = len(step.X0), len(disc.z0)
+    m = len(step.X0)
     u = np.array(step.u_free if u_guess is None else u_guess, float)          # the kernel updates u, z in place
     z = np.array(disc.z0, float)
     modes = _start_modes(contact, radius, step, disc, u, z)
-    law = disc.law if k else NO_DISC_LAW
-    state, out = step.state, KernelContact(m)
-    status, iterations, rounds = kernel.compiled.interface(
-        m, k, max_iter, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
-        contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol,
-        (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
-         state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
-         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu, u, z, *out.outputs(), out.changed,
-         *out.derivative_outputs()))
+    out = KernelContact(m)
+    numbers, arrays = _kernel_problem(contact, radius, compliance, step, disc, modes, u, z, out, tol, max_iter)
+    status, iterations, rounds = kernel.compiled.interface(*numbers, arrays)
     if status == _TOO_MANY_ROUNDS:
         return None
     result = out.result(contact.mu_kinetic)
@@ -348,24 +342,36 @@ def _newton_compiled(contact, radius, compliance, step: SurfaceStep, disc: DiscU
     or bool, as the solver builds them; the kernel checks each one's size), then those it fills."""
     m, k = len(step.X0), len(disc.z0)
     n = 2 * int(np.count_nonzero(modes.touching)) + k
-    law = disc.law if k else NO_DISC_LAW
     u, z = np.array(u, float), np.array(z, float)            # the kernel updates them in place
-    state, out = step.state, KernelContact(m)
+    out = KernelContact(m)
     lu, piv = np.empty((n, n), order="F"), np.empty(n, np.intc)
     z_rows, z_cols = np.empty((k, n)), np.empty((n, k))
+    numbers, arrays = _kernel_problem(contact, radius, compliance, step, disc, modes, u, z, out, tol, max_iter)
     status, iterations, have_linear = kernel.compiled.newton(
-        m, k, max_iter, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
-        contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol,
-        (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
-         state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
-         modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu, u, z, *out.outputs(), out.changed,
-         *out.derivative_outputs(), lu.reshape(-1, order="F"), piv, z_rows, z_cols))
+        *numbers, arrays + (lu.reshape(-1, order="F"), piv, z_rows, z_cols))
     result = out.result(contact.mu_kinetic, derivatives=status != 0, disc=True)
     if status == 2:
         raise ConvergenceError(f"singular interface Jacobian at Newton iteration {iterations} "
                                f"({int(result.state.active.sum())} of {m} candidate nodes in contact)")
     linear = _Linear(lu, piv, n - k, z_rows, z_cols) if have_linear else None
     return _Newton(u, z, result, status == 0, iterations, linear, out.changed)
+
+
+def _kernel_problem(contact, radius, compliance, step: SurfaceStep, disc: DiscUnknowns, modes: ContactModes, u, z,
+                    out: "KernelContact", tol, max_iter) -> tuple[tuple, tuple]:
+    """The numbers and the arrays (in its argument order) that ``softlayer._kernel.newton`` and ``.interface`` both
+    take: the step, the disc, the compliance, the modes (frozen, or the first round's), the iterate u, z (updated
+    in place) and ``out``, where the interface comes back. ``newton`` takes its Newton matrix after them."""
+    k = len(disc.z0)
+    law = disc.law if k else NO_DISC_LAW
+    state = step.state
+    numbers = (len(step.X0), k, max_iter, contact.k_normal, contact.r_normal, contact.k_tangential,
+               contact.r_tangential, contact.mu_static, contact.mu_kinetic, radius, step.velocity_gain, tol)
+    arrays = (step.X0, step.u_free, step.X_prev, step.velocity_offset, step.area, state.elongation, step.pose_prev,
+              state.active, state.sliding, disc.pose0, disc.twist0, disc.P, disc.T, law.A, law.b, law.B, compliance,
+              modes.touching, modes.sticking, modes.slip_sign, modes.slip_mu, u, z, *out.outputs(), out.changed,
+              *out.derivative_outputs())
+    return numbers, arrays
 
 
 #: the law of a disc with no unknowns (k = 0), as the compiled kernel takes it

@@ -259,7 +259,7 @@ def _upper_triangle(size: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _reversed_band(band: np.ndarray) -> np.ndarray:
     """The upper-form band of P A P, A's DOFs in reverse order, from A's upper-form band."""
-    kd, n = band.shape[0] - 1, band.shape[1]
+    kd = band.shape[0] - 1
     out = np.zeros_like(band)
     for d in range(kd + 1):              # A[j - d, j] (upper) becomes (P A P)[n-1-j, n-1-j+d], column n-1-j+d
         out[kd - d, d:] = band[kd - d, d:][::-1]

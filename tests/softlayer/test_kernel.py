@@ -58,14 +58,12 @@ def _random_problem(rng, m, k):
     return step, disc, compliance, modes, u0
 
 
-def _assert_same(a, b, label, velocity_scale=0.0):
-    """Two frozen-mode solves agree: iterates, interface, modes, and the last Newton matrix. velocity_scale
-    [m/s]: the size of the node and disc velocities whose differences make the rates."""
-    assert (a.converged, a.iterations) == (b.converged, b.iterations), label
-    scale_u = max(np.abs(b.u).max(), 1e-12)
-    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * scale_u, err_msg=label)
-    np.testing.assert_allclose(a.z, b.z, rtol=1e-9, atol=1e-15, err_msg=label)
-    ra, rb = a.result, b.result
+def _assert_same_iterate(ua, za, ra, ub, zb, rb, label, velocity_scale=0.0):
+    """Two solves end at the same iterate (u, z) and interface there (ContactResult ra, rb), to round-off.
+    velocity_scale [m/s]: the size of the node and disc velocities whose differences make the rates."""
+    scale_u = max(np.abs(ub).max(), 1e-12)
+    np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-9 * scale_u, err_msg=label)
+    np.testing.assert_allclose(za, zb, rtol=1e-9, atol=1e-15, err_msg=label)
     scale_f = max(np.abs(rb.force).max(), 1e-12)
     for name in ("force", "normal", "tangential"):
         np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=0, atol=1e-8 * scale_f,
@@ -79,8 +77,15 @@ def _assert_same(a, b, label, velocity_scale=0.0):
     np.testing.assert_allclose(ra.state.elongation, rb.state.elongation, rtol=1e-8, atol=1e-15, err_msg=label)
     assert ra.spring_energy == pytest.approx(rb.spring_energy, rel=1e-8, abs=1e-18), label
     for x, y in ((ra.state.active, rb.state.active), (ra.state.sliding, rb.state.sliding),
-                 (ra.within_bound, rb.within_bound), (a.changed, b.changed), *zip(ra.natural, rb.natural)):
+                 (ra.within_bound, rb.within_bound), *zip(ra.natural, rb.natural)):
         np.testing.assert_array_equal(x, y, err_msg=label)
+
+
+def _assert_same(a, b, label, velocity_scale=0.0):
+    """Two frozen-mode solves agree: iterates, interface, modes, and the last Newton matrix."""
+    assert (a.converged, a.iterations) == (b.converged, b.iterations), label
+    _assert_same_iterate(a.u, a.z, a.result, b.u, b.z, b.result, label, velocity_scale)
+    np.testing.assert_array_equal(a.changed, b.changed, err_msg=label)
     assert (a.linear is None) == (b.linear is None), label
     if a.linear is not None:
         assert a.linear.nt == b.linear.nt, label
@@ -183,22 +188,7 @@ def _assert_same_solution(a, b, label, velocity_scale=0.0):
         return
     assert not isinstance(a, ConvergenceError), (label, a)
     assert (a.rounds, a.iterations) == (b.rounds, b.iterations), label
-    scale_u = max(np.abs(b.u).max(), 1e-12)
-    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9 * scale_u, err_msg=label)
-    np.testing.assert_allclose(a.z, b.z, rtol=1e-9, atol=1e-15, err_msg=label)
-    ra, rb = a.contact, b.contact
-    scale_f = max(np.abs(rb.force).max(), 1e-12)
-    for name in ("force", "normal", "tangential"):
-        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=0, atol=1e-8 * scale_f,
-                                   err_msg=f"{label}: {name}")
-    np.testing.assert_allclose(ra.wrench, rb.wrench, rtol=0, atol=1e-9 * np.abs(rb.wrench).max(), err_msg=label)
-    speed = velocity_scale + np.abs(rb.normal_rate).max(initial=0.0)
-    for name in ("normal_rate", "slip_velocity"):
-        np.testing.assert_allclose(getattr(ra, name), getattr(rb, name), rtol=1e-8, atol=1e-12 * speed,
-                                   err_msg=f"{label}: {name}")
-    np.testing.assert_allclose(ra.state.elongation, rb.state.elongation, rtol=1e-8, atol=1e-15, err_msg=label)
-    for x, y in ((ra.state.active, rb.state.active), (ra.state.sliding, rb.state.sliding), *zip(ra.natural, rb.natural)):
-        np.testing.assert_array_equal(x, y, err_msg=label)
+    _assert_same_iterate(a.u, a.z, a.contact, b.u, b.z, b.contact, label, velocity_scale)
 
 
 class _Releases:
