@@ -1250,7 +1250,8 @@ typedef struct {
     double *u_c, *z;
     Contact out;
     double *scalars;     /* power of the material and contact dampers [W], v_mid^T C v_mid [W], friction sum [J],
-                          * strain energy u^T K u / 2 [J] */
+                          * strain energy u^T K u / 2 [J]; nodes with a normal force, their span [m], the surface's
+                          * largest downward displacement [m] */
 } Advance;
 
 /* ya = A xa and yb = B xb for two matrices on one CSR pattern, in one pass; each row's sum in two halves (the
@@ -1689,6 +1690,22 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     g->scalars[2] = mid;
     g->scalars[3] = friction;
     g->scalars[4] = 0.5 * strain;
+    /* what the layer reports (LayerIntegrator._commit): the nodes with a normal contact force, the span between
+     * the outermost of them (0 with fewer than two), and the surface's largest downward displacement (>= 0) */
+    double lowest_x = INFINITY, highest_x = -INFINITY, deepest = 0.0;
+    int pressed = 0;
+    for (int p = 0; p < m; p++)
+        if (out.normal[p] > 0.0) {
+            const double x = g->X0[2 * g->cand[p]] + g->u_top[2 * g->cand[p]];
+            lowest_x = x < lowest_x ? x : lowest_x;
+            highest_x = x > highest_x ? x : highest_x;
+            pressed++;
+        }
+    for (int i = 0; i < t; i++)
+        deepest = -g->u_top[2 * i + 1] > deepest ? -g->u_top[2 * i + 1] : deepest;
+    g->scalars[5] = pressed;
+    g->scalars[6] = pressed > 1 ? highest_x - lowest_x : 0.0;
+    g->scalars[7] = deepest;
 candidates_done:
     free(c);
     free(flags);
@@ -1721,7 +1738,7 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
         {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d}, {window_band, d}, {window_band, d},
         {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
         {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
-        {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {6 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
+        {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {9 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
     Py_buffer v[COUNT];
     if (acquire("advance", arrays, v, COUNT, FIRST_OUTPUT, spec) != 0)
         return NULL;

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -56,6 +57,17 @@ class Bdf2Coefficients:
         return self.b * y_prev - self.a * y
 
 
+class _Observed(NamedTuple):
+    """What the integrator reports of a state: the strain energy u^T K u / 2 [J] (None until computed), the top
+    nodes with a normal contact force, the span between the outermost of them [m] (0 with fewer than two), and
+    the top surface's largest downward displacement [m]."""
+
+    elastic_energy: float | None
+    contact_nodes: int
+    contact_width: float
+    max_deformation: float
+
+
 class LayerIntegrator:
     """BDF2 state of the layer and its contact interface.
 
@@ -92,8 +104,7 @@ class LayerIntegrator:
         self.spring_energy = 0.0
         self.dissipated = {"material": 0.0, "contact_dampers": 0.0, "friction": 0.0}
         self.last_surface = None        # the SurfaceSolution of the last step (candidates, rounds, passes)
-        self._elastic_energy = None     # u^T K u / 2 [J] of this u, where known
-        self._contact = None            # (contact_node_count, contact_width [m]) of this state, where known
+        self._observed: _Observed | None = None      # what is reported of this state, where known
         self._power = {"material": 0.0, "contact_dampers": 0.0}      # dissipation rates at the step start [W]
 
     def start_at_equilibrium(self, x: float, weight: float):
@@ -111,18 +122,17 @@ class LayerIntegrator:
     def set_state(self, state: dict) -> None:
         for key, value in _copy_state(state).items():
             setattr(self, key, value)
-        self._elastic_energy = self._contact = None
+        self._observed = None
 
     def snapshot(self) -> tuple:
         """A snapshot to undo a step with (``restore``), cheaper than ``get_state``: a step replaces the state's
         arrays and never changes them in place, so it holds them as they are, and copies the dissipation account
         (which a step adds to)."""
-        return (tuple(getattr(self, key) for key in _STATE_KEYS), dict(self.dissipated), self._elastic_energy,
-                self._contact)
+        return tuple(getattr(self, key) for key in _STATE_KEYS), dict(self.dissipated), self._observed
 
     def restore(self, snapshot: tuple) -> None:
         """Back to the ``snapshot`` (of this integrator)."""
-        values, dissipated, self._elastic_energy, self._contact = snapshot
+        values, dissipated, self._observed = snapshot
         for key, value in zip(_STATE_KEYS, values):
             setattr(self, key, value)
         self.dissipated = dict(dissipated)
@@ -142,7 +152,7 @@ class LayerIntegrator:
             if len(self._operators) >= 8:
                 self._operators.pop(next(iter(self._operators)))      # least recently used
             m = self.model
-            op = CondensedOperator(gain**2 * m.mass + gain * m.damping + m.stiffness, m.top_dofs)
+            op = CondensedOperator.from_band(m.step_band(gain), m.top_dofs)
         self._operators[key] = op
         return op
 
@@ -155,14 +165,13 @@ class LayerIntegrator:
         co = self.coefficients(h)
         op = self.operator(co.gain)
         step = None if kernel.compiled is None else self._advance_compiled(h, co, op, disc, pose_prev)
-        surface, u_new, v_new, rates, strain = step or self._advance_numpy(h, co, op, disc, pose_prev)
-        self._commit(h, surface, u_new, v_new, rates)
-        self._elastic_energy = strain
+        surface, u_new, v_new, rates, observed = step or self._advance_numpy(h, co, op, disc, pose_prev)
+        self._commit(h, surface, u_new, v_new, rates, observed)
         return surface.solution
 
     def _advance_numpy(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns, pose_prev):
         """The step without committing it: (SurfaceSolution, u [m], v [m/s] at the step end, ``_rates``, the
-        strain energy at the step end [J] or None where it is left to ``elastic_energy``)."""
+        observables at the step end where the step has them: None, left to ``_commit`` and ``elastic_energy``)."""
         m = self.model
         bv = co.offset(self.u, self.u_prev)                  # v = gain u + bv
         ba = co.offset(self.v, self.v_prev)                  # a = gain v + ba
@@ -198,7 +207,7 @@ class LayerIntegrator:
         u_new, v_new, response = np.empty(n), np.empty(n), np.empty(n)
         u_top, u_c = np.empty((t, 2)), np.empty((t, 2))
         cand, z = np.empty(t, np.int64), np.empty(k)
-        out = KernelContact(t, scalars=6)       # spring energy, the four rates of ``_rates``, u^T K u / 2
+        out = KernelContact(t, scalars=9, derivatives=False)   # the spring energy, ``_rates``, ``_Observed``
         windowed = n >= self.banded_newton_dofs
         band, reverse = (op.band_columns, op.reverse_columns) if windowed else (_NONE, _NONE)
         for attempt in range(2):
@@ -222,11 +231,13 @@ class LayerIntegrator:
         if not windowed:                         # windowed, the kernel needs no compliance pool
             op.mark_used(cand)
         solution = InterfaceSolution(u_c[:nc], z, out.result(contact.mu_kinetic, count=nc), iterations, rounds)
-        rates = tuple(out.scalars[1:5].tolist())
-        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, rates, float(out.scalars[5])
+        scalars = out.scalars.tolist()
+        observed = _Observed(scalars[5], int(scalars[6]), scalars[7], scalars[8])
+        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, tuple(scalars[1:5]), observed
 
-    def _commit(self, h: float, surface: SurfaceSolution, u_new, v_new, rates) -> None:
-        """Make the step's end the state: u, v [m, m/s], the contact state and forces, the dissipation."""
+    def _commit(self, h: float, surface: SurfaceSolution, u_new, v_new, rates, observed: _Observed | None) -> None:
+        """Make the step's end the state: u, v [m, m/s], the contact state and forces, the dissipation, and the
+        ``observed`` values (computed here where None)."""
         m, sol, cand = self.model, surface.solution, surface.candidates
         self.last_surface = surface
         self._accumulate(h, *rates)
@@ -238,9 +249,7 @@ class LayerIntegrator:
         self.tangential = np.zeros(m.n_top)
         self.normal[cand], self.tangential[cand] = sol.contact.normal, sol.contact.tangential
         self.spring_energy = sol.contact.spring_energy
-        in_contact = cand[sol.contact.normal > 0]            # every node with a contact force is a candidate
-        x = m.top_positions[in_contact, 0] + u_new[m.top_dofs[in_contact, 0]]
-        self._contact = (in_contact.size, contact_width(x))
+        self._observed = observed
 
     def _rates(self, h, sol, cand, u_new, v_new) -> tuple[float, float, float, float]:
         """What the step dissipates, from the state at its start and its solution: the power of the material
@@ -271,12 +280,23 @@ class LayerIntegrator:
         self._power = {"material": material, "contact_dampers": dampers}
 
     # -- observables ---------------------------------------------------------------------------------
+    def _observe(self) -> _Observed:
+        """What is reported of the state: the compiled step's, or computed here (the strain energy on demand)."""
+        if self._observed is None:
+            m = self.model
+            x = m.top_positions[:, 0] + self.u[m.top_dofs[:, 0]]
+            pressed = self.normal > 0
+            self._observed = _Observed(None, int(np.count_nonzero(pressed)), contact_width(x, pressed),
+                                       max(-float(self.u[m.top_dofs[:, 1]].min()), 0.0))
+        return self._observed
+
     @property
     def elastic_energy(self) -> float:
-        """Strain energy u^T K u / 2 [J]: the compiled step's, or computed here."""
-        if self._elastic_energy is None:
-            self._elastic_energy = self.model.elastic_energy(self.u)
-        return self._elastic_energy
+        """Strain energy u^T K u / 2 [J]."""
+        observed = self._observe()
+        if observed.elastic_energy is None:
+            self._observed = observed = observed._replace(elastic_energy=self.model.elastic_energy(self.u))
+        return observed.elastic_energy
 
     @property
     def kinetic_energy(self) -> float:
@@ -293,21 +313,17 @@ class LayerIntegrator:
     @property
     def contact_node_count(self) -> int:
         """Top nodes with a normal contact force."""
-        if self._contact is None:
-            return int(np.count_nonzero(self.normal > 0))
-        return self._contact[0]
+        return self._observe().contact_nodes
 
     @property
     def contact_width(self) -> float:
         """Span [m] between the outermost nodes with a normal contact force (0 with fewer than two)."""
-        if self._contact is None:
-            x = self.model.top_positions[:, 0] + self.u[self.model.top_dofs[:, 0]]
-            return contact_width(x, self.normal > 0)
-        return self._contact[1]
+        return self._observe().contact_width
 
     @property
     def max_deformation(self) -> float:
-        return float(max(-self.u[self.model.top_dofs[:, 1]].min(), 0.0))
+        """The top surface's largest downward displacement [m] (0 where none is downward)."""
+        return self._observe().max_deformation
 
 
 def _count(ratio: float) -> str:

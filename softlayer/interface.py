@@ -380,17 +380,20 @@ NO_DISC_LAW = DiscLaw(np.zeros((0, 0)), np.zeros(0), np.zeros((0, 3)))
 
 class KernelContact:
     """The arrays in which ``softlayer._kernel`` returns the interface of m nodes (``outputs`` in its argument
-    order, the derivatives apart), and the ContactResult over their first ``count`` nodes (``result``)."""
+    order, the derivatives apart), and the ContactResult over their first ``count`` nodes (``result``). Without
+    ``derivatives`` (``advance``, which returns none) the derivatives and the changed-mode flags are None."""
 
-    def __init__(self, m: int, scalars: int = 1):
-        self.force, self.dfdX, self.dfdV, self.d_theta, self.d_omega, self.arm = (
-            np.empty(size * m) for size in (2, 4, 4, 2, 2, 2))
+    def __init__(self, m: int, scalars: int = 1, derivatives: bool = True):
+        self.force = np.empty(2 * m)
         (self.normal, self.tangential, self.penetration, self.rate, self.slip_velocity, self.elongation,
          self.nat_sign) = np.empty((7, m))
         self.wrench, self.scalars = np.empty(3), np.empty(scalars)      # the spring energy [J] first
-        # active, sliding, the laws' touching and sticking, within the friction bound, modes changed
-        self.active, self.sliding, self.nat_touching, self.nat_sticking, self.within, self.changed = (
-            np.empty((6, m), bool))
+        # active, sliding, the laws' touching and sticking, within the friction bound (, modes changed)
+        flags = np.empty((6 if derivatives else 5, m), bool)
+        self.active, self.sliding, self.nat_touching, self.nat_sticking, self.within = flags[:5]
+        self.changed = flags[5] if derivatives else None
+        self.dfdX, self.dfdV, self.d_theta, self.d_omega, self.arm = (
+            (np.empty(size * m) for size in (4, 4, 2, 2, 2)) if derivatives else (None,) * 5)
 
     def outputs(self) -> tuple:
         return (self.force, self.normal, self.tangential, self.penetration, self.rate, self.slip_velocity,

@@ -14,7 +14,7 @@ from . import kernel
 from .mesh import QuadMesh
 from .parameters import LayerParameters
 
-__all__ = ["LayerModel", "CondensedOperator"]
+__all__ = ["LayerModel", "CondensedOperator", "upper_band"]
 
 
 class CondensedOperator:
@@ -38,13 +38,24 @@ class CondensedOperator:
 
     #: nodes whose columns are solved in one batch (bounds the temporary n_free x 2 batch array)
     batch = 32
+    #: the cost of a window's columns (``_window_columns``) against banded solves over all n DOFs, in units of one
+    #: DOF's substitutions for one column (measured with the compiled kernel: about 12 ns): its set-up, then per
+    #: DOF of the window its factorisation; a window of w DOFs pays for c columns where
+    #: ``window_setup + w (window_per_dof + c) < n c``
+    window_setup, window_per_dof = 3750, 11
 
     def __init__(self, matrix: sp.spmatrix, top_dofs: np.ndarray):
-        coo = sp.coo_matrix(matrix)
-        upper = coo.col >= coo.row
-        bandwidth = int(np.max(coo.col[upper] - coo.row[upper]))
-        banded = np.zeros((bandwidth + 1, matrix.shape[0]))
-        banded[bandwidth + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]   # upper form
+        self._start(upper_band(matrix), top_dofs)
+
+    @classmethod
+    def from_band(cls, band: np.ndarray, top_dofs: np.ndarray) -> "CondensedOperator":
+        """The operator whose upper band, in LAPACK's storage (kd + 1, n), is ``band`` (kept, not copied)."""
+        op = cls.__new__(cls)
+        op._start(band, top_dofs)
+        return op
+
+    def _start(self, banded: np.ndarray, top_dofs: np.ndarray) -> None:
+        bandwidth = banded.shape[0] - 1
         self._band = banded                              # A itself, for the windows of ``_window_columns``
         self._factor = (la.cholesky_banded(banded, lower=False), False)
         self._reverse = None                             # the factor of A with its DOFs in reverse order, on demand
@@ -53,7 +64,7 @@ class CondensedOperator:
         #: the factor in LAPACK's column-major band storage (kd + 1, n), as the C-contiguous (n, kd + 1) array
         #: the compiled kernel reads
         self.factor_columns = np.ascontiguousarray(self._factor[0].T)
-        self.n_free = matrix.shape[0]
+        self.n_free = banded.shape[1]
         self.top_dofs = top_dofs                         # (n_top, 2) indices into the free vector
         self._slot = np.full(len(top_dofs), -1)           # pool slot of each top node, -1 if not pooled
         self._node = np.zeros(0, int)                     # top node in each slot, -1 if free
@@ -174,13 +185,14 @@ class CondensedOperator:
         self.column_solves += int(new.size)
 
     def _columns(self, dofs: np.ndarray, rows: np.ndarray, lowest: int) -> np.ndarray:
-        """A^-1 e_j at ``rows`` for the free DOFs j of ``dofs``: (rows, dofs). On a window of the DOFs where the
-        rows span at most a quarter of the layer (``_window_columns``: its set-up, a few hundred microseconds, then
-        pays), else by banded solves over all of it."""
+        """A^-1 e_j at ``rows`` for the free DOFs j of ``dofs``: (rows, dofs). On the window of the DOFs that the
+        rows span (``_window_columns``) where that costs less (``window_setup``), else by banded solves over all
+        of them."""
         first, last = int(min(rows.min(), dofs.min())), int(max(rows.max(), dofs.max()))
-        kd, n = self.bandwidth, self.n_free
+        kd, n, c = self.bandwidth, self.n_free, dofs.size
         start, stop = max(0, first - kd), min(n, last + kd + 1)
-        if 4 * (stop - start) <= n and stop - start > 2 * kd + 1:
+        w = stop - start
+        if w > 2 * kd + 1 and self.window_setup + w * (self.window_per_dof + c) < n * c:
             return self._window_columns(dofs, rows, start, stop)
         unit = np.zeros((n, dofs.size))
         unit[dofs, np.arange(dofs.size)] = 1.0
@@ -227,6 +239,17 @@ class CondensedOperator:
         self._block = block
         self._node = np.concatenate([self._node, np.full(size - old, -1)])
         self._used = np.concatenate([self._used, np.zeros(size - old, int)])
+
+
+def upper_band(matrix: sp.spmatrix) -> np.ndarray:
+    """The upper triangle of the symmetric ``matrix`` in LAPACK's band storage: (kd + 1, n) with A[i, j] at
+    [kd + i - j, j], kd the half-bandwidth of its stored entries."""
+    coo = sp.coo_matrix(matrix)
+    upper = coo.col >= coo.row
+    kd = int(np.max(coo.col[upper] - coo.row[upper], initial=0))
+    band = np.zeros((kd + 1, matrix.shape[0]))
+    band[kd + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]
+    return band
 
 
 def _trailing_schur(factor: np.ndarray, s: int, kd: int) -> np.ndarray:
@@ -319,6 +342,22 @@ class LayerModel:
         for array in out:
             array.flags.writeable = False
         return tuple(out)
+
+    @cached_property
+    def bands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """M, C and K [kg, N s/m, N/m] in LAPACK's upper band storage (``upper_band``) on one bandwidth, read-only."""
+        own = [upper_band(matrix) for matrix in (self.mass, self.damping, self.stiffness)]
+        rows = max(band.shape[0] for band in own)            # the diagonal is the last row: pad above it
+        out = tuple(np.vstack([np.zeros((rows - band.shape[0], self.n_free)), band]) for band in own)
+        for band in out:
+            band.flags.writeable = False
+        return out
+
+    def step_band(self, gain: float) -> np.ndarray:
+        """The upper band of the step operator gain^2 M + gain C + K [N/m] (gain [1/s]), in ``bands``' storage:
+        entry by entry the same sums as with the sparse matrices."""
+        mass, damping, stiffness = self.bands
+        return gain**2 * mass + gain * damping + stiffness
 
     @property
     def n_top(self) -> int:

@@ -381,8 +381,15 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(engine, nx
         compared += 1
         if fast is not None:
             taken += 1
-            (sf, uf, vf, rf, strain), (ss, us, vs, rs, none) = fast, slow
-            assert none is None and strain == pytest.approx(layer.model.elastic_energy(us), rel=1e-9)
+            (sf, uf, vf, rf, observed), (ss, us, vs, rs, none) = fast, slow
+            # what the integrator reports of the step's end: the compiled step's, against numpy's from its state
+            model, pressed = layer.model, ss.candidates[ss.solution.contact.normal > 0]
+            x = model.top_positions[pressed, 0] + us[model.top_dofs[pressed, 0]]
+            assert none is None and observed.elastic_energy == pytest.approx(model.elastic_energy(us), rel=1e-9)
+            assert observed.contact_nodes == pressed.size
+            assert observed.contact_width == pytest.approx(x.max() - x.min() if x.size > 1 else 0.0, rel=0,
+                                                           abs=1e-9 * np.abs(us).max())
+            assert observed.max_deformation == pytest.approx(max(-us[model.top_dofs[:, 1]].min(), 0.0), rel=1e-9)
             np.testing.assert_array_equal(sf.candidates, ss.candidates)
             np.testing.assert_allclose(uf, us, rtol=0, atol=1e-9 * np.abs(us).max())
             # v = gain u + offset: its round-off is that of gain u

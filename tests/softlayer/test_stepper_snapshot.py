@@ -16,11 +16,11 @@ def _rolling(stepper, pose, steps, start=0):
 
 def _frozen(snapshot):
     """Deep copies of every array in a snapshot, to compare the snapshot with later."""
-    (values, dissipated, strain, contact), wrench, end_pose, pending, last_dt = snapshot
+    (values, dissipated, observed), wrench, end_pose, pending, last_dt = snapshot
     arrays = [np.array(v, copy=True) if isinstance(v, np.ndarray) else v for v in values]
     state = values[_STATE_KEYS.index("state")]
     return arrays, state.copy(), dict(dissipated), wrench.copy(), None if end_pose is None else end_pose.copy(), \
-        pending.copy(), last_dt, strain, contact
+        pending.copy(), last_dt, observed
 
 
 def test_a_step_changes_no_array_of_a_snapshot_and_restore_repeats_it_exactly():
@@ -51,8 +51,8 @@ def test_a_step_changes_no_array_of_a_snapshot_and_restore_repeats_it_exactly():
 
 
 def test_the_contact_observables_kept_at_each_step_equal_those_of_the_whole_surface():
-    """contact_node_count, contact_width and elastic_energy as each step leaves them (from its candidates, and
-    the compiled kernel's u^T K u / 2) against their computation over the whole layer."""
+    """contact_node_count, contact_width, max_deformation and elastic_energy as each step leaves them (the
+    compiled kernel's, from its candidates) against their computation over the whole layer."""
     from softlayer.statics import contact_width
     config = RollConfig()
     stepper = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
@@ -64,3 +64,4 @@ def test_the_contact_observables_kept_at_each_step_equal_those_of_the_whole_surf
         assert layer.contact_node_count == np.count_nonzero(layer.normal > 0) > 0
         assert layer.contact_width == contact_width(x, layer.normal > 0) > 0
         assert abs(layer.elastic_energy - model.elastic_energy(layer.u)) <= 1e-12 * model.elastic_energy(layer.u)
+        assert layer.max_deformation == max(-layer.u[model.top_dofs[:, 1]].min(), 0.0) > 0
