@@ -11,7 +11,8 @@
  * a dozen numbers.
  *
  * The dense LU is LAPACK's (scipy's own, through scipy.linalg.cython_lapack); the banded substitutions and the
- * sparse products are short loops (OpenBLAS's dtbsv calls a vector kernel per column, slow on a band of 9).
+ * sparse products are short loops (OpenBLAS's dtbsv calls a vector kernel per column, slow on a band of 9); the
+ * energies' quadratic forms read the symmetric matrices' upper bands.
  * Units as in the Python: m, m/s, rad, N, N/m, N s/m; the penalty gains are per unit area (N/m^3, N s/m^3) and
  * times each node's tributary area [m^2].
  *
@@ -1240,7 +1241,8 @@ typedef struct {
     const double *band, *reverse;                    /* A's upper band and its factor in reverse DOF order */
     double gain, a, b, ratio, h, radius, near, tol, k_n, r_n, k_t, r_t, mu_s, mu_k;
     const int *indptr, *indices;                     /* the CSR pattern of the mass and damping matrices */
-    const double *M_data, *C_data, *K_data, *factor, *u, *u_prev, *v, *v_prev;
+    const double *M_data, *C_data, *factor, *u, *u_prev, *v, *v_prev;
+    const double *C_band, *K_band;                   /* the damping's and stiffness's upper bands, as factor */
     const long long *top_dofs, *slot;
     const double *X0, *area, *elongation0, *pose0, *twist0, *P, *T, *A, *b_law, *B, *z0, *pose_prev, *block;
     const unsigned char *active0, *sliding0;
@@ -1279,35 +1281,34 @@ static void csr_matvec2(int n, const int *indptr, const int *indices, const doub
     }
 }
 
-/* ya = A xa, yb = B xb and yc = C xc for three matrices on one CSR pattern, in one pass (as csr_matvec2). Kept
- * apart from csr_matvec2 on purpose: one loop over a variable number of matrices made the kernel's step 45 % slower
- * (measured), as the compiler then cannot keep the sums in registers. */
-static void csr_matvec3(int n, const int *indptr, const int *indices, const double *A, const double *xa,
-                        const double *B, const double *xb, const double *C, const double *xc, double *ya, double *yb,
-                        double *yc)
+/* out = (xa^T A xa, xb^T B xb, xc^T C xc) for three symmetric matrices given by their upper bands, each in the
+ * layout of factor_columns ((n, kd + 1) C-contiguous: A[j - d, j] at A[j (kd + 1) + kd - d]), in one pass: each
+ * off-diagonal entry is read once and counted twice. Half the multiplications of products over the full CSR
+ * pattern, and no index loads. */
+static void band_quadratic3(int n, int kd, const double *A, const double *xa, const double *B, const double *xb,
+                            const double *C, const double *xc, double out[3])
 {
-    for (int i = 0; i < n; i++) {
-        double sa0 = 0.0, sa1 = 0.0, sb0 = 0.0, sb1 = 0.0, sc0 = 0.0, sc1 = 0.0;
-        int j = indptr[i];
-        const int end = indptr[i + 1];
-        for (; j + 1 < end; j += 2) {
-            const int c0 = indices[j], c1 = indices[j + 1];
-            sa0 += A[j] * xa[c0];
-            sa1 += A[j + 1] * xa[c1];
-            sb0 += B[j] * xb[c0];
-            sb1 += B[j + 1] * xb[c1];
-            sc0 += C[j] * xc[c0];
-            sc1 += C[j + 1] * xc[c1];
+    const int ld = kd + 1;
+    double diag_a = 0.0, diag_b = 0.0, diag_c = 0.0, off_a = 0.0, off_b = 0.0, off_c = 0.0;
+    for (int j = 0; j < n; j++) {
+        const double *a = A + (size_t)j * ld + kd, *b = B + (size_t)j * ld + kd, *c = C + (size_t)j * ld + kd;
+        const int reach = j < kd ? j : kd;
+        double sa = 0.0, sb = 0.0, sc = 0.0;
+        for (int d = 1; d <= reach; d++) {
+            sa += a[-d] * xa[j - d];
+            sb += b[-d] * xb[j - d];
+            sc += c[-d] * xc[j - d];
         }
-        if (j < end) {
-            sa0 += A[j] * xa[indices[j]];
-            sb0 += B[j] * xb[indices[j]];
-            sc0 += C[j] * xc[indices[j]];
-        }
-        ya[i] = sa0 + sa1;
-        yb[i] = sb0 + sb1;
-        yc[i] = sc0 + sc1;
+        diag_a += a[0] * xa[j] * xa[j];
+        diag_b += b[0] * xb[j] * xb[j];
+        diag_c += c[0] * xc[j] * xc[j];
+        off_a += sa * xa[j];
+        off_b += sb * xb[j];
+        off_c += sc * xc[j];
     }
+    out[0] = diag_a + 2.0 * off_a;
+    out[1] = diag_b + 2.0 * off_b;
+    out[2] = diag_c + 2.0 * off_c;
 }
 
 /* x = A^-1 x for A = U^T U, U upper with kd superdiagonals in LAPACK's band storage (column j of the band at
@@ -1509,12 +1510,12 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
 {
     *rounds = 1;
     const int n = g->n, t = g->t, k = g->k;
-    double *work = malloc(sizeof(double) * (size_t)(4 * n + 2 * t));
+    double *work = malloc(sizeof(double) * (size_t)(3 * n + 2 * t));
     if (!work)
         return -1;
     /* the free response is kept in u_new until the step's end is known (so that a second call after ADMIT, with
      * have_free, reuses it) */
-    double *bv = work, *ba = work + n, *y = work + 2 * n, *Ku = work + 3 * n, *X_free = work + 4 * n;
+    double *bv = work, *ba = work + n, *y = work + 2 * n, *X_free = work + 3 * n;
     double *u_free = g->u_new;
     int status = ADVANCE_DONE;
     for (int i = 0; i < n; i++) {
@@ -1670,14 +1671,11 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         g->v_new[i] = g->gain * g->u_new[i] + bv[i];
         y[i] = (g->u_new[i] - g->u[i]) / g->h;                            /* v_mid */
     }
-    /* C v_new, C v_mid and K u_new, into the vectors no longer needed */
-    csr_matvec3(n, g->indptr, g->indices, g->C_data, g->v_new, g->C_data, y, g->K_data, g->u_new, ba, bv, Ku);
-    double material = 0.0, mid = 0.0, strain = 0.0, dampers = 0.0, friction = 0.0;
-    for (int i = 0; i < n; i++) {
-        material += g->v_new[i] * ba[i];
-        mid += y[i] * bv[i];
-        strain += g->u_new[i] * Ku[i];
-    }
+    /* v_new^T C v_new, v_mid^T C v_mid and u_new^T K u_new */
+    double forms[3];
+    band_quadratic3(n, g->kd, g->C_band, g->v_new, g->C_band, y, g->K_band, g->u_new, forms);
+    const double material = forms[0], mid = forms[1], strain = forms[2];
+    double dampers = 0.0, friction = 0.0;
     for (int p = 0; p < m; p++) {
         const double rate = out.rate[p], v_t = out.slip_velocity[p];
         const double active = out.active[p], stick = out.active[p] && !out.sliding[p];
@@ -1724,19 +1722,20 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
                           &nnz, &g.have_free, &g.windowed, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
                           &g.r_n, &g.k_t, &g.r_t, &g.mu_s, &g.mu_k, &PyTuple_Type, &arrays))
         return NULL;
-    enum { COUNT = 51, FIRST_OUTPUT = 29 };
+    enum { COUNT = 52, FIRST_OUTPUT = 30 };
     const Py_ssize_t n = g.n, t = g.t, k = g.k, d = 8, i4 = sizeof(int), i8 = sizeof(long long);
     /* the operator's band and its factor in reverse DOF order, for the banded Newton (empty where not windowed) */
     const Py_ssize_t window_band = g.windowed ? (g.kd + 1) * n * d : 0;
     /* (bytes, item size) of each array, inputs then outputs */
     const Py_ssize_t spec[COUNT][2] = {
-        {(n + 1) * i4, i4}, {nnz * i4, i4}, {nnz * d, d}, {nnz * d, d}, {nnz * d, d}, {(g.kd + 1) * n * d, d},
+        {(n + 1) * i4, i4}, {nnz * i4, i4}, {nnz * d, d}, {nnz * d, d}, {(g.kd + 1) * n * d, d},
+        {(g.kd + 1) * n * d, d},
         {n * d, d}, {n * d, d}, {n * d, d}, {n * d, d},
         {2 * t * i8, i8}, {2 * t * d, d}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d},
         {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d}, {3 * k * d, d},
         {k * d, d},
         {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d}, {window_band, d}, {window_band, d},
-        {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
+        {(g.kd + 1) * n * d, d}, {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
         {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
         {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {9 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
     Py_buffer v[COUNT];
@@ -1759,17 +1758,17 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
         return NULL;
     }
 #define BUF(i) (v[i].buf)
-    g.indptr = BUF(0); g.indices = BUF(1); g.M_data = BUF(2); g.C_data = BUF(3); g.K_data = BUF(4);
+    g.indptr = BUF(0); g.indices = BUF(1); g.M_data = BUF(2); g.C_data = BUF(3); g.C_band = BUF(4);
     g.factor = BUF(5); g.u = BUF(6); g.u_prev = BUF(7); g.v = BUF(8); g.v_prev = BUF(9); g.top_dofs = BUF(10);
     g.X0 = BUF(11); g.area = BUF(12); g.active0 = BUF(13); g.sliding0 = BUF(14); g.elongation0 = BUF(15);
     g.pose0 = BUF(16); g.twist0 = BUF(17); g.P = BUF(18); g.T = BUF(19); g.A = BUF(20); g.b_law = BUF(21);
     g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26);
-    g.band = BUF(27); g.reverse = BUF(28); g.u_new = BUF(29); g.v_new = BUF(30); g.response = BUF(31);
-    g.u_top = BUF(32); g.cand = BUF(33); g.u_c = BUF(34); g.z = BUF(35);
+    g.band = BUF(27); g.reverse = BUF(28); g.K_band = BUF(29); g.u_new = BUF(30); g.v_new = BUF(31);
+    g.response = BUF(32); g.u_top = BUF(33); g.cand = BUF(34); g.u_c = BUF(35); g.z = BUF(36);
     /* the interface, in the order of newton's and evaluate's (the spring energy first among the scalars) */
-    g.out = (Contact){BUF(36), BUF(37), BUF(38), BUF(39), BUF(40), BUF(41), BUF(44), BUF(45), BUF(46), BUF(49),
-                      BUF(42), BUF(43), BUF(47), BUF(48), BUF(50), NULL, NULL, NULL, NULL, NULL};
-    g.scalars = (double *)BUF(46) + 1;
+    g.out = (Contact){BUF(37), BUF(38), BUF(39), BUF(40), BUF(41), BUF(42), BUF(45), BUF(46), BUF(47), BUF(50),
+                      BUF(43), BUF(44), BUF(48), BUF(49), BUF(51), NULL, NULL, NULL, NULL, NULL};
+    g.scalars = (double *)BUF(47) + 1;
 #undef BUF
     int m = 0, iterations = 0, rounds = 0;
     int status = advance(&g, &m, &iterations, &rounds);

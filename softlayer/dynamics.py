@@ -201,6 +201,7 @@ class LayerIntegrator:
         csr = m.csr_arrays
         if csr is None:
             return None
+        damping_band, stiffness_band = m.energy_bands
         k = len(disc.z0)
         law = disc.law if k else NO_DISC_LAW
         n, t = m.n_free, m.n_top
@@ -218,10 +219,10 @@ class LayerIntegrator:
                 co.gain, co.a, co.b, h / (self.h_prev or h), h, self.radius, self.radius + self.margin,
                 self.tolerance, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
                 contact.mu_static, contact.mu_kinetic,
-                (*csr, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs, m.top_positions,
-                 m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0, disc.P, disc.T,
-                 law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block, band, reverse,
-                 u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
+                (*csr, damping_band, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs,
+                 m.top_positions, m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0,
+                 disc.P, disc.T, law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block,
+                 band, reverse, stiffness_band, u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
             if status != _ADMIT or attempt:
                 break
             op.compliance(cand[:nc])             # pool the candidates (their columns: banded solves), then again

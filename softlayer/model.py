@@ -325,23 +325,32 @@ class LayerModel:
 
     @cached_property
     def csr_arrays(self) -> tuple[np.ndarray, ...] | None:
-        """(indptr, indices, mass, damping and stiffness data): the three matrices on their joint CSR pattern
-        (explicit zeros where one has no entry; column indices sorted, 32-bit), checked and read-only, for the
-        compiled kernel (which trusts them); None where they do not fit 32 bits."""
-        pattern = (abs(self.mass) + abs(self.damping) + abs(self.stiffness)).tocsr()
+        """(indptr, indices, mass and damping data): the two matrices on their joint CSR pattern (explicit zeros
+        where one has no entry; column indices sorted, 32-bit), checked and read-only, for the compiled kernel
+        (which trusts them); None where they do not fit 32 bits."""
+        pattern = (abs(self.mass) + abs(self.damping)).tocsr()
         pattern.sort_indices()
         if pattern.nnz >= 2**31 - 1:
             return None
         rows = np.repeat(np.arange(self.n_free), np.diff(pattern.indptr))
         out = [pattern.indptr.astype(np.int32), pattern.indices.astype(np.int32)]
-        for matrix in (self.mass, self.damping, self.stiffness):
+        for matrix in (self.mass, self.damping):
             values = np.asarray(matrix[rows, pattern.indices]).ravel()
             if np.count_nonzero(values) != matrix.count_nonzero():
-                raise ValueError("the joint CSR pattern misses entries of the mass, damping or stiffness matrix")
+                raise ValueError("the joint CSR pattern misses entries of the mass or damping matrix")
             out.append(values.astype(float))
         for array in out:
             array.flags.writeable = False
         return tuple(out)
+
+    @cached_property
+    def energy_bands(self) -> tuple[np.ndarray, np.ndarray]:
+        """The damping's and the stiffness's upper bands (``bands``) in the compiled kernel's layout, the
+        C-contiguous (n_free, kd + 1) transposes, read-only: what its energies' quadratic forms read."""
+        out = tuple(np.ascontiguousarray(band.T) for band in self.bands[1:])
+        for array in out:
+            array.flags.writeable = False
+        return out
 
     @cached_property
     def bands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
