@@ -4,8 +4,11 @@ Measures, in one run and interleaved (so that the machine's load falls alike on 
   reference   ``run_reference(RollConfig())``: the monolithic reference, 2 s of Case 2 at its 1.25 ms step;
   cosim       ``run_cosim(RollConfig())``: the default co-simulation (Gauss-Seidel, 1.25 ms) of the three FMUs;
 each with today's code and with the code at ``--baseline`` (default: the commit before the compiled kernel,
-checked out into a temporary git worktree and run in a child process from there, with FMUs of its own). The
-wall times are those the runs report (the stepping, not the start-up); medians of ``--repeats`` runs.
+checked out into a temporary git worktree and run in a child process from there, with FMUs of its own), one run
+per process, as a user's first run. The wall times are those the runs report: the reference's stepping (its
+static start excluded), and the co-simulation's whole ``simulate`` call, the three FMUs' instantiation and
+initialisation included (the table also prints that start-up part, ``RollResult.cosim.setup_s``, which runs to
+the end of the first macro step); medians of ``--repeats`` runs.
 
 Targets (issue 12): the reference >= 4x real time (2 s in <= 0.5 s) and the default co-simulation >= 2x
 real time (2 s in <= 1 s), on the 2-core machine.
@@ -73,7 +76,7 @@ else:
     from softroll.run_cosim import run_cosim
     ensure_fmus()
     result = run_cosim(RollConfig())
-print(json.dumps({"wall_s": result.wall_s}))
+print(json.dumps({"wall_s": result.wall_s, "setup_s": result.cosim.setup_s if result.cosim else 0.0}))
 """
 
 
@@ -84,13 +87,15 @@ def _environment(root: Path, fmu_dir: Path) -> dict:
     return env
 
 
-def _run(engine: str, root: Path, fmu_dir: Path) -> float:
-    """Wall [s] of one run of ``engine`` in a child process started in ``root``."""
+def _run(engine: str, root: Path, fmu_dir: Path) -> dict:
+    """{"wall_s": wall [s], "setup_s": its start-up part [s] (0 where none)} of one run of ``engine`` in a child
+    process started in ``root``."""
     out = subprocess.run([sys.executable, "-c", WORKER, engine], cwd=root, env=_environment(root, fmu_dir),
                          capture_output=True, text=True)
     if out.returncode != 0:
         raise RuntimeError(f"{engine} in {root} failed:\n{out.stderr[-2000:]}")
-    return float(json.loads(out.stdout.strip().splitlines()[-1])["wall_s"])
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"wall_s": float(figures["wall_s"]), "setup_s": float(figures.get("setup_s", 0.0))}
 
 
 def _profile(engine: str, lines: int = 5) -> str:
@@ -150,10 +155,13 @@ def main(argv=None) -> int:
                 for engine in ENGINES:
                     _run(engine, root, fmus)
             walls = {(code, engine): [] for code in codes for engine in ENGINES}
+            setups = {key: [] for key in walls}
             for repeat in range(args.repeats):
                 for engine in ENGINES:
                     for code, (root, fmus) in codes.items():
-                        walls[code, engine].append(_run(engine, root, fmus))
+                        figures = _run(engine, root, fmus)
+                        walls[code, engine].append(figures["wall_s"])
+                        setups[code, engine].append(figures["setup_s"])
                 print(f"  repeat {repeat + 1}/{args.repeats} done (load {os.getloadavg()[0]:.2f})", flush=True)
         finally:
             if "baseline" in codes:
@@ -162,8 +170,9 @@ def main(argv=None) -> int:
 
     simulated = 2.0
     median = {key: statistics.median(values) for key, values in walls.items()}
-    print(f"\nCase 2, nx = 200, {simulated:g} s simulated: wall [s] of the stepping, median (min) of {args.repeats} "
-          f"interleaved runs; baseline = {args.baseline}")
+    print(f"\nCase 2, nx = 200, {simulated:g} s simulated: wall [s], median (min) of {args.repeats} interleaved runs "
+          f"(the reference's stepping; the co-simulation's whole run, its FMUs' start-up included); baseline = "
+          f"{args.baseline}")
     print(f"{'':<26}{'today':>16}{'baseline':>18}{'speed-up':>10}{'real time':>11}   target")
     out, ok = {}, True
     for engine, label in (("reference", "reference (monolithic)"), ("cosim", "co-simulation (default)")):
@@ -178,8 +187,12 @@ def main(argv=None) -> int:
             line += " " * 28
         met = today <= TARGETS_S[engine]
         ok &= met
+        start_up = (f"; start-up {statistics.median(setups['today', engine]):.3f} s of it"
+                    if engine == "cosim" else "")
         print(f"{line}{simulated / today:10.2f}x   <= {TARGETS_S[engine]:g} s ({simulated / TARGETS_S[engine]:g}x real "
-              f"time): {'met' if met else 'NOT met'}")
+              f"time): {'met' if met else 'NOT met'}{start_up}")
+        if engine == "cosim":
+            row["setup_s"] = setups["today", engine]
         out[engine] = row
     today = median["today", "instantiate"]
     line = f"{'SoftLayer FMU start':<26}{today:9.3f} ({min(walls['today', 'instantiate']):.3f})"

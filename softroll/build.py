@@ -8,7 +8,8 @@ Writes into a folder (default :func:`default_fmu_dir`):
   own binary where no C compiler is found), each with ``resources/OspModelDescription.xml`` and a
   copy ``<Model>_OspModelDescription.xml`` beside it (where libcosim looks for it), and
   ``resources/start_values.json``: the Case 2 start value of every parameter and input
-  (:func:`softroll.fmus.start_values`), which the slave declares;
+  (:func:`softroll.fmus.start_values`), which the slave declares, and the hash-checked bytecode of each of its
+  Python modules for the building interpreter (a host need not compile them each time it extracts the FMU);
 * ``SoftContactRolling.ssp`` and ``OspSystemStructure.xml`` of Case 2 (:func:`softroll.fmus.write_system_files`);
 * ``build_manifest.json``: content hashes; only what changed is rebuilt.
 
@@ -26,6 +27,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import py_compile
 import shutil
 import subprocess
 import sys
@@ -104,7 +106,7 @@ def _fmu_hash(spec: FmuSpec, files: dict[str, bytes]) -> str:
     import pythonfmu
     extra = {"pythonfmu": pythonfmu.__version__.encode(), "flags": " ".join(PYTHONFMU_FLAGS).encode(),
              "osp": write_osp_model_description(spec.ports), "loader": native.SOURCE.read_bytes(),
-             "runtime": native.runtime_text().encode()}
+             "runtime": native.runtime_text().encode(), "bytecode": sys.implementation.cache_tag.encode()}
     return _digest(sorted({**files, **{f"<{k}>": v for k, v in extra.items()}}.items()))
 
 
@@ -144,11 +146,27 @@ def _build_one(spec: FmuSpec, files: dict[str, bytes], out_dir: Path) -> Path:
             fmu.writestr("resources/OspModelDescription.xml", osp)
             fmu.writestr("documentation/index.html", documentation_html(spec, read_model_description(str(built)),
                                                                        _parameter_ranges(spec, stage)))
+            _add_bytecode(fmu, Path(tmp) / "bytecode")
         native.install(built)       # our native binary (pythonfmu's stays, with a warning, without a compiler)
         target = out_dir / f"{spec.model}.fmu"
         shutil.move(str(built), str(target))
     (out_dir / f"{spec.model}_OspModelDescription.xml").write_bytes(osp)
     return target
+
+
+def _add_bytecode(fmu: zipfile.ZipFile, work: Path) -> None:
+    """Add the bytecode of every Python source under resources/, for this interpreter (``__pycache__``), so
+    that a host does not compile the FMU's modules each time it extracts it: hash-checked (PEP 552), as an
+    extracted file's modification time is the extraction's. An interpreter of another version ignores them."""
+    sources = [name for name in fmu.namelist() if name.startswith("resources/") and name.endswith(".py")]
+    for name in sources:
+        source = work / name
+        source.parent.mkdir(parents=True, exist_ok=True)
+        source.write_bytes(fmu.read(name))
+        cached = Path(importlib.util.cache_from_source(str(source)))
+        py_compile.compile(str(source), cfile=str(cached), dfile=name, doraise=True,
+                           invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+        fmu.write(cached, cached.relative_to(work).as_posix())
 
 
 # ---------------------------------------------------------------------------- library API

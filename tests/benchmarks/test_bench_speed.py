@@ -14,9 +14,12 @@ sys.modules.setdefault("bench_speed", bench)
 _spec.loader.exec_module(bench)
 
 
-def test_the_worker_times_the_reference_and_the_fmu_start(fmu_dir):
-    assert 0.0 < bench._run("reference", bench.ROOT, fmu_dir) < 60.0
-    assert 0.0 < bench._run("instantiate", bench.ROOT, fmu_dir) < 30.0
+def test_the_worker_times_each_engine_and_the_fmu_start(fmu_dir):
+    for engine, limit in (("reference", 60.0), ("instantiate", 30.0)):
+        figures = bench._run(engine, bench.ROOT, fmu_dir)
+        assert 0.0 < figures["wall_s"] < limit and figures["setup_s"] == 0.0     # no start-up part of its own
+    figures = bench._run("cosim", bench.ROOT, fmu_dir)          # its wall includes the FMUs' start-up
+    assert 0.0 < figures["setup_s"] < figures["wall_s"] < 60.0
 
 
 def test_the_profile_prints_its_five_largest_entries():

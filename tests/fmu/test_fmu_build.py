@@ -50,6 +50,26 @@ def test_every_variable_has_unit_and_description_ending_with_it(fmu_dir, model):
         assert sorted(unknowns[name]) == sorted(parameters + depends), name
 
 
+@pytest.mark.parametrize("model", MODELS)
+def test_every_bundled_module_comes_with_its_hash_checked_bytecode(fmu_dir, model):
+    """Each Python source under resources/ has its bytecode for this interpreter beside it (PEP 552, validated by
+    the source's hash, as extraction sets a new modification time), and nothing else is cached: a host loads the
+    modules without compiling them, and a source edited in an extracted FMU is recompiled."""
+    import importlib.util
+    import sys
+    with zipfile.ZipFile(_fmu(fmu_dir, model)) as fmu:
+        names = fmu.namelist()
+        sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+        cached = {n for n in names if n.endswith(".pyc")}
+        expected = {importlib.util.cache_from_source(n) for n in sources}
+        assert sources and cached == expected
+        assert all(n.endswith(f".{sys.implementation.cache_tag}.pyc") for n in cached)
+        for source in sources:
+            pyc = fmu.read(importlib.util.cache_from_source(source))
+            assert pyc[:4] == importlib.util.MAGIC_NUMBER and int.from_bytes(pyc[4:8], "little") == 0b11, source
+            assert pyc[8:16] == importlib.util.source_hash(fmu.read(source)), source
+
+
 def test_port_convention_names(fmu_dir):
     names = {m: {v.name: v.causality for v in read_model_description(str(_fmu(fmu_dir, m))).modelVariables}
              for m in ("Disc", "Controller")}
