@@ -4,7 +4,14 @@ It is optional: where no C compiler is found the build goes on without it, and s
 contact solver instead (the same arithmetic, several times slower; ``softlayer.kernel`` says which one runs).
 Everything else about the project is in pyproject.toml.
 """
+import hashlib
+from pathlib import Path
+
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("softlayer._kernel", ["softlayer/_kernel.c"], optional=True,
-                             extra_compile_args=["-O2", "-std=c99"])])
+SOURCE = "softlayer/_kernel.c"
+#: the source's digest, compiled in: softlayer.kernel runs the kernel only where it matches the _kernel.c beside it
+DIGEST = hashlib.sha256((Path(__file__).resolve().parent / SOURCE).read_bytes()).hexdigest()
+
+setup(ext_modules=[Extension("softlayer._kernel", [SOURCE], optional=True, extra_compile_args=["-O2", "-std=c99"],
+                             define_macros=[("SOFTLAYER_KERNEL_SOURCE", f'"{DIGEST}"')])])

@@ -21,6 +21,9 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#ifndef SOFTLAYER_KERNEL_SOURCE     /* the SHA-256 of this file, given by setup.py; empty: built some other way */
+#define SOFTLAYER_KERNEL_SOURCE ""
+#endif
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -1817,5 +1820,10 @@ PyMODINIT_FUNC PyInit__kernel(void)
     Py_DECREF(capi);
     if (!lapack_dgetrf || !lapack_dgetrs || !lapack_dgbtrf || !lapack_dgbtrs || !lapack_dpbtrf)
         return NULL;
-    return PyModule_Create(&module);
+    PyObject *m = PyModule_Create(&module);
+    if (m && PyModule_AddStringConstant(m, "SOURCE_SHA256", SOFTLAYER_KERNEL_SOURCE) != 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

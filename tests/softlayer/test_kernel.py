@@ -415,6 +415,27 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(engine, nx
     assert compared == config.n_steps and taken >= 0.97 * compared, (taken, compared)
 
 
+@pytest.mark.skipif(kernel.compiled is None, reason="the compiled kernel is not built")
+def test_a_kernel_built_from_another_source_does_not_run(tmp_path):
+    """A kernel whose compiled-in source digest differs from the _kernel.c beside it (the sources updated, the
+    extension not rebuilt) is not run: numpy takes the steps, and a warning says to rebuild. The same package with
+    its own source runs the kernel."""
+    import shutil
+    package = Path(kernel.__file__).parent
+    code = ("import warnings; warnings.simplefilter('always');"
+            "import softlayer.kernel as k; print(k.NAME)")
+    for edited in (False, True):
+        copy = tmp_path / ("edited" if edited else "same") / "softlayer"
+        shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+        if edited:
+            (copy / "_kernel.c").write_text((copy / "_kernel.c").read_text() + "\n/* edited */\n")
+        out = subprocess.run([sys.executable, "-c", code], cwd=copy.parent, capture_output=True, text=True,
+                             env={**os.environ, "PYTHONPATH": str(copy.parent), "SOFTLAYER_KERNEL": ""})
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == ("numpy" if edited else "compiled"), (out.stdout, out.stderr)
+        assert ("built from another _kernel.c" in out.stderr and "pip install -e ." in out.stderr) == edited
+
+
 @pytest.mark.parametrize("value, name, warned", [("numpy", "numpy", False), ("compiled", None, False),
                                                  ("nump", None, True)])
 def test_the_kernel_choice_of_the_environment(value, name, warned):
