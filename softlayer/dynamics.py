@@ -225,7 +225,7 @@ class LayerIntegrator:
                  band, reverse, stiffness_band, u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
             if status != _ADMIT or attempt:
                 break
-            op.compliance(cand[:nc])             # pool the candidates (their columns: banded solves), then again
+            op.pool_nodes(cand[:nc])             # pool the candidates (their columns: banded solves), then again
         if status != 0:
             return None
         cand = cand[:nc]

@@ -128,12 +128,7 @@ class CondensedOperator:
         if nodes.size == last_nodes.size and nodes.tobytes() == last_nodes.tobytes():
             self.mark_used(nodes)
             return last_block
-        self._clock += 1
-        new = np.unique(nodes[self._slot[nodes] < 0])
-        if new.size:
-            self._admit(new, nodes)
-        slots = self._slot[nodes]
-        self._used[slots] = self._clock
+        slots = self.pool_nodes(nodes)
         dofs = _pair(slots)
         block = self._block[np.ix_(dofs, dofs)]
         block.flags.writeable = False
@@ -146,6 +141,17 @@ class CondensedOperator:
         [m/N]), read by the compiled kernel; ``mark_used`` records what it took."""
         return self._slot, self._block
 
+    def pool_nodes(self, nodes: np.ndarray) -> np.ndarray:
+        """Pool the top ``nodes`` (m,) not pooled yet (their columns solved), mark them used now; their slots."""
+        nodes = np.asarray(nodes, int)
+        self._clock += 1
+        new = np.unique(nodes[self._slot[nodes] < 0])
+        if new.size:
+            self._admit(new, nodes)
+        slots = self._slot[nodes]
+        self._used[slots] = self._clock
+        return slots
+
     def mark_used(self, nodes: np.ndarray) -> None:
         """Record that the compliance between the pooled ``nodes`` was used now (for the pool's eviction order)."""
         self._clock += 1
@@ -157,7 +163,9 @@ class CondensedOperator:
         2 |wanted| + 32 slots when that is not enough."""
         free = np.flatnonzero(self._node < 0)
         if free.size < new.size:
-            idle = np.flatnonzero((self._node >= 0) & ~np.isin(self._node, wanted))
+            keep = np.zeros(len(self.top_dofs) + 1, bool)       # the wanted top nodes; the last entry: no node (-1)
+            keep[wanted] = keep[-1] = True
+            idle = np.flatnonzero(~keep[self._node])
             idle = idle[np.argsort(self._used[idle], kind="stable")]
             take = idle[:new.size - free.size]
             self._slot[self._node[take]] = -1
