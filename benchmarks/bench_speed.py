@@ -16,8 +16,8 @@ real time (2 s in <= 1 s), on the 2-core machine.
 Before the timings it profiles one run of each with cProfile and prints the five lines of largest own time
 (where the time goes), and it says which contact kernel runs (``softlayer.kernel``).
 
-Run from the repository root: ``python benchmarks/bench_speed.py`` (about 3 minutes; the first call builds
-the baseline's FMUs). ``--no-baseline`` measures today's code alone. BLAS runs single-threaded
+Run from the repository root: ``python benchmarks/bench_speed.py`` (about a minute on a calm machine; it first
+builds both codes' FMUs). ``--no-baseline`` measures today's code alone. BLAS runs single-threaded
 (OPENBLAS_NUM_THREADS=1 and the like): the solves are small and a shared machine makes threaded BLAS erratic.
 """
 from __future__ import annotations
