@@ -170,8 +170,8 @@ class LayerIntegrator:
         return surface.solution
 
     def _advance_numpy(self, h: float, co: Bdf2Coefficients, op: CondensedOperator, disc: DiscUnknowns, pose_prev):
-        """The step without committing it: (SurfaceSolution, u [m], v [m/s] at the step end, ``_rates``, the
-        observables at the step end where the step has them: None, left to ``_commit`` and ``elastic_energy``)."""
+        """The step without committing it: (SurfaceSolution, u [m], v [m/s] at the step end, ``_rates``, None:
+        the step's ``_Observed`` is left to ``_observe``, which computes it from the committed state)."""
         m = self.model
         bv = co.offset(self.u, self.u_prev)                  # v = gain u + bv
         ba = co.offset(self.v, self.v_prev)                  # a = gain v + ba
