@@ -5,8 +5,12 @@
              equilibrium at x0, ``--steps`` steps of 1.25 ms (default 240: the first 0.3 s, the acceleration);
   stepper    what the SoftLayer FMU wraps: ``softlayer.dynamics.LayerStepper.step``, one 1.25 ms step per call,
              driven by a prescribed rolling motion (the disc at its static height, x(t) of Case 2's trajectory,
-             theta = -(x - x0) / (R - sinkage)), the same number of steps. The FMU adds its variable copies
-             and state checks per call; the layer step is what grows with nx.
+             theta = -(x - x0) / (R - sinkage)), the same number of steps;
+  fmu        the SoftLayer FMU itself, built for each nx (``layer.nx`` is structural: ``softroll.build.build_all``
+             with that case's start values, into a temporary folder, before the runs) and driven through the
+             master's FMU wrapper (``cosim.fmu.FmuInstance``) by the same motion: per macro step the six disc
+             inputs set, fmi2DoStep, the wrench and the observables read, as the master does. Its solver
+             statistics are the FMU's own: not shown.
   Each (engine, nx) runs in a fresh process, ``--repeats`` times (default 3) in turn with the others, so that a slow
   spell of a shared machine falls on every mesh; the table shows the fastest run (a shared machine only ever adds
   time), with the spread of all, and the ratio is also printed between the median runs. A process's peak
@@ -36,6 +40,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -45,6 +50,15 @@ THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _rss_mb() -> float:
+    """This process's peak resident memory [MB]: Linux's VmHWM, which starts afresh at exec (ru_maxrss does not: a
+    child started from a large parent reports at least the parent's size), else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0                       # kB
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0        # KiB on Linux
 
 
@@ -61,8 +75,55 @@ def _solver_stats(integrator, rounds, passes, candidates):
     candidates.append(len(surface.candidates))
 
 
-def run_worker(engine: str, nx: int, steps: int) -> dict:
-    """One (engine, nx): set-up time, ms/step, solver statistics and the peak memory of this process."""
+def _rolling(config, pose0):
+    """The prescribed motion of the stepper and fmu engines: the pose (x [m], y [m], theta [rad]) at t [s], the disc
+    at its static height ``pose0[1]`` along Case 2's x(t), rolling without slip on the sunk radius."""
+    import numpy as np
+    traj = config.trajectory()
+    rolling_radius = config.disc.radius - (config.layer.thickness + config.disc.radius - pose0[1])
+
+    def pose(t: float):
+        x = float(traj.position(t))
+        return np.array([x, pose0[1], -(x - config.x0) / rolling_radius])
+    return pose
+
+
+def _fmu_worker(config, fmu_dir: Path, steps: int) -> dict:
+    """The fmu engine's run: set-up time, the wall of each macro step [s] and the contact nodes at the end."""
+    import numpy as np
+    from cosim.fmu import FmuInstance
+    start = time.perf_counter()
+    layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "layer")
+    try:
+        layer.setup_experiment(0.0)
+        layer.enter_initialization_mode()
+        layer.exit_initialization_mode()
+        inputs = layer.real_refs(["contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y",
+                                  "contact.omega"])
+        outputs = layer.real_refs(["contact.F_x", "contact.F_y", "contact.tau", "contact_width", "max_deformation",
+                                   "elastic_energy", "dissipated_energy"])
+        count = layer.refs(["contact_node_count"], "Integer")
+        pose = _rolling(config, layer.get(inputs)[:3].copy())    # the start values: the static equilibrium pose
+        setup = time.perf_counter() - start
+        h, walls = config.step, []
+        for k in range(steps):
+            p0, p1 = pose(k * h), pose((k + 1) * h)
+            t0 = time.perf_counter()
+            layer.set_real(inputs, np.concatenate([p0, (p1 - p0) / h]))
+            layer.do_step(k * h, h)
+            layer.get(outputs)
+            layer.get(count)
+            walls.append(time.perf_counter() - t0)
+        contact_nodes = int(layer.get(count)[0])
+        layer.terminate()
+    finally:
+        layer.close()
+    return {"setup_s": setup, "walls": walls, "contact_nodes": contact_nodes}
+
+
+def run_worker(engine: str, nx: int, steps: int, fmu_dir: Path | None = None) -> dict:
+    """One (engine, nx): set-up time, ms/step, solver statistics (None for the fmu engine) and the peak memory of
+    this process; the fmu engine runs the SoftLayer FMU in ``fmu_dir``, built for this nx."""
     import numpy as np
     from softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
@@ -71,6 +132,16 @@ def run_worker(engine: str, nx: int, steps: int) -> dict:
     h = config.step
     rounds, passes, candidates = [], [], []
     start = time.perf_counter()
+    if engine == "fmu":
+        if fmu_dir is None:
+            raise ValueError("the fmu engine needs the folder of a SoftLayer FMU built for this nx")
+        run = _fmu_worker(config, Path(fmu_dir), steps)
+        walls = run["walls"]
+        return {"engine": engine, "nx": nx, "steps": steps, "setup_s": run["setup_s"],
+                "ms_per_step": 1e3 * float(np.sum(walls)) / steps, "ms_median": 1e3 * float(np.median(walls)),
+                "contact_nodes": run["contact_nodes"], "candidates_max": None, "rounds_mean": None,
+                "rounds_max": None, "passes_max": None, "column_solves": None, "operators_mb": None,
+                "peak_rss_mb": _rss_mb(), "base_rss_mb": base}
     if engine == "reference":
         ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())
         ref.start_at_equilibrium(config.x0)
@@ -87,13 +158,7 @@ def run_worker(engine: str, nx: int, steps: int) -> dict:
         pose0 = stepper.set_equilibrium(config.x0, config.disc.weight)
         integrator = stepper.integrator
         setup = time.perf_counter() - start
-        traj = config.trajectory()
-        rolling_radius = config.disc.radius - (config.layer.thickness + config.disc.radius - pose0[1])
-
-        def pose(t):
-            x = float(traj.position(t))
-            return np.array([x, pose0[1], -(x - config.x0) / rolling_radius])
-
+        pose = _rolling(config, pose0)
         walls = []
         for k in range(steps):
             p0, p1 = pose(k * h), pose((k + 1) * h)
@@ -102,7 +167,7 @@ def run_worker(engine: str, nx: int, steps: int) -> dict:
             walls.append(time.perf_counter() - t0)
             _solver_stats(integrator, rounds, passes, candidates)
     else:
-        raise ValueError(f"engine must be 'reference' or 'stepper', got {engine!r}")
+        raise ValueError(f"engine must be 'reference', 'stepper' or 'fmu', got {engine!r}")
     operators = [integrator.model.static_operator, *integrator._operators.values()]
     return {"engine": engine, "nx": nx, "steps": steps, "setup_s": setup,
             "ms_per_step": 1e3 * float(np.sum(walls)) / steps, "ms_median": 1e3 * float(np.median(walls)),
@@ -113,15 +178,31 @@ def run_worker(engine: str, nx: int, steps: int) -> dict:
             "peak_rss_mb": _rss_mb(), "base_rss_mb": base}
 
 
-def _spawn(engine: str, nx: int, steps: int, threads: int | None) -> dict:
+ENGINES = ("reference", "stepper", "fmu")
+
+
+def _spawn(engine: str, nx: int, steps: int, threads: int | None, fmu_dir: Path | None = None) -> dict:
     env = dict(os.environ)
     if threads is not None:
         env.update({name: str(threads) for name in THREAD_VARS})
-    out = subprocess.run([sys.executable, __file__, "--worker", engine, str(nx), str(steps)], env=env,
+    extra = [str(fmu_dir)] if fmu_dir is not None else []
+    out = subprocess.run([sys.executable, __file__, "--worker", engine, str(nx), str(steps), *extra], env=env,
                          capture_output=True, text=True, check=False)
     if out.returncode != 0:
         raise RuntimeError(f"{engine} at nx = {nx} failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _build_fmus(nx_values, where: Path, log) -> dict[int, Path]:
+    """A SoftLayer FMU for each nx (its case's start values), each in its own folder under ``where``."""
+    from softroll.build import build_all
+    folders = {}
+    for nx in nx_values:
+        start = time.perf_counter()
+        folders[nx] = where / f"nx{nx}"
+        build_all(folders[nx], models=("SoftLayer",), log=None, config=_case(nx))
+        log(f"  built SoftLayer.fmu for nx = {nx} ({time.perf_counter() - start:.1f} s)")
+    return folders
 
 
 def scaling(nx_values, steps: int, threads: int | None, log, repeats: int = 3) -> bool:
@@ -129,12 +210,14 @@ def scaling(nx_values, steps: int, threads: int | None, log, repeats: int = 3) -
         f"in turn; BLAS threads {threads if threads is not None else 'as set'}; load average "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     runs: dict[tuple[str, int], list[dict]] = {}
-    for repeat in range(repeats):              # in turn, so that a slow spell of the machine hits every mesh
-        for engine in ("reference", "stepper"):
-            for nx in nx_values:
-                row = _spawn(engine, nx, steps, threads)
-                runs.setdefault((engine, nx), []).append(row)
-                log(f"  run {repeat + 1}/{repeats}: {engine} nx = {nx}: {row['ms_per_step']:.2f} ms/step")
+    with tempfile.TemporaryDirectory(prefix="bench_scaling_") as tmp:
+        fmus = _build_fmus(nx_values, Path(tmp), log)
+        for repeat in range(repeats):          # in turn, so that a slow spell of the machine hits every mesh
+            for engine in ENGINES:
+                for nx in nx_values:
+                    row = _spawn(engine, nx, steps, threads, fmus[nx] if engine == "fmu" else None)
+                    runs.setdefault((engine, nx), []).append(row)
+                    log(f"  run {repeat + 1}/{repeats}: {engine} nx = {nx}: {row['ms_per_step']:.2f} ms/step")
     # each (engine, nx): its fastest run (a shared machine only ever adds time), with the median and the spread of
     # all its runs
     rows = []
@@ -146,15 +229,19 @@ def scaling(nx_values, steps: int, threads: int | None, log, repeats: int = 3) -
         f"{'set-up s':>8} {'contact':>7} {'cand.':>5} {'rounds':>11} {'columns':>7} {'ops MB':>6} {'peak MB':>8} "
         f"{'base MB':>7}")
     ok = True
-    for engine in ("reference", "stepper"):
+    for engine in ENGINES:
         mine = [r for r in rows if r["engine"] == engine]
         first = mine[0]["ms_per_step"]
         for r in mine:
             spread = f"{r['spread'][0]:.2f}-{r['spread'][1]:.2f}"
+            if r["rounds_mean"] is None:        # the fmu engine: no solver statistics
+                solver = f"{'-':>5} {'-':>11} {'-':>7} {'-':>6}"
+            else:
+                solver = (f"{r['candidates_max']:>5} {r['rounds_mean']:>5.2f} / {r['rounds_max']:<3} "
+                          f"{r['column_solves']:>7} {r['operators_mb']:>6.1f}")
             log(f"{engine:<10} {r['nx']:>5} {r['ms_per_step']:>8.2f} {spread:>13} {r['ms_median']:>7.2f} "
-                f"{r['ms_per_step'] / first:>9.1f} {r['setup_s']:>8.2f} {r['contact_nodes']:>7} "
-                f"{r['candidates_max']:>5} {r['rounds_mean']:>5.2f} / {r['rounds_max']:<3} {r['column_solves']:>7} "
-                f"{r['operators_mb']:>6.1f} {r['peak_rss_mb']:>8.0f} {r['base_rss_mb']:>7.0f}")
+                f"{r['ms_per_step'] / first:>9.1f} {r['setup_s']:>8.2f} {r['contact_nodes']:>7} {solver} "
+                f"{r['peak_rss_mb']:>8.0f} {r['base_rss_mb']:>7.0f}")
         last = mine[-1]
         if last["nx"] == 3200 and mine[0]["nx"] == 200:
             ratio = last["ms_per_step"] / first
@@ -165,9 +252,10 @@ def scaling(nx_values, steps: int, threads: int | None, log, repeats: int = 3) -
                 f"nx = 3200 {last['peak_rss_mb']:.0f} MB (target < 500 MB): {'PASS' if mem_ok else 'FAIL'}")
             ok &= time_ok and mem_ok
     log("  ms/step: mean over the run's steps, of the fastest of the repeats (min-max: all runs); median: that "
-        "run's median step; rounds: active-set rounds per step (mean / max); columns: compliance columns solved (two banded solves "
-        "each), in all; ops MB: the banded factors and compliance pools kept; peak MB: the process's peak "
-        "resident memory, base MB: the same process before building the layer")
+        "run's median step; rounds: active-set rounds per step (mean / max); columns: compliance columns solved "
+        "(two banded solves each), in all; ops MB: the banded factors and compliance pools kept; peak MB: the "
+        "process's peak resident memory, base MB: the same process before building the layer (for fmu: before "
+        "loading the FMU); set-up s: the layer's start (for fmu: instantiation and initialisation)")
     return ok
 
 
@@ -233,7 +321,7 @@ def refinement(nx_values, stop_time: float, log) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--worker", nargs=3, metavar=("ENGINE", "NX", "STEPS"), help=argparse.SUPPRESS)
+    ap.add_argument("--worker", nargs="+", metavar="ARG", help=argparse.SUPPRESS)   # ENGINE NX STEPS [FMU_DIR]
     ap.add_argument("--nx", type=int, nargs="+", default=list(NX), help="meshes (elements along x)")
     ap.add_argument("--steps", type=int, default=240, help="steps per scaling run (1.25 ms each)")
     ap.add_argument("--blas-threads", type=int, default=1, help="BLAS threads of the scaling runs (0: as set)")
@@ -243,8 +331,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=2.0, help="simulated time of Case 2 in part (2) [s]")
     args = ap.parse_args(argv)
     if args.worker:
-        engine, nx, steps = args.worker
-        print(json.dumps(run_worker(engine, int(nx), int(steps))))
+        engine, nx, steps, *fmu_dir = args.worker
+        print(json.dumps(run_worker(engine, int(nx), int(steps), Path(fmu_dir[0]) if fmu_dir else None)))
         return 0
     if args.blas_threads:            # before numpy is imported: the refinement runs in this process
         os.environ.update({name: str(args.blas_threads) for name in THREAD_VARS})

@@ -73,8 +73,9 @@ def _package_dir(name: str) -> Path:
     return Path(list(spec.submodule_search_locations)[0])
 
 
-def _staged_files(spec: FmuSpec) -> dict[str, bytes]:
-    """Every file the FMU bundles besides pythonfmu, by path relative to the FMU's resources/."""
+def _staged_files(spec: FmuSpec, config: RollConfig) -> dict[str, bytes]:
+    """Every file the FMU bundles besides pythonfmu, by path relative to the FMU's resources/; its start values
+    are those of ``config``."""
     src = _package_dir("fmu_src")
     script = (src / spec.script).read_text(encoding="utf-8")
     line = "from fmu_src.fmi_support import "
@@ -83,9 +84,8 @@ def _staged_files(spec: FmuSpec) -> dict[str, bytes]:
     script = script.replace(line, f"from {spec.support_module} import ")
     if "fmu_src" in script:
         raise BuildError(f"{spec.script} still refers to fmu_src after staging; only '{line}...' is rewritten")
-    case2 = RollConfig()
-    starts = json.dumps({"experiment": {"start_time": 0.0, "stop_time": case2.stop_time, "step_size": FMU_STEP},
-                         "values": start_values(case2, spec.instance)}, indent=1, sort_keys=True)
+    starts = json.dumps({"experiment": {"start_time": 0.0, "stop_time": config.stop_time, "step_size": FMU_STEP},
+                         "values": start_values(config, spec.instance)}, indent=1, sort_keys=True)
     files = {spec.script: script.encode(), f"{spec.support_module}.py": (src / "fmi_support.py").read_bytes(),
              START_VALUES: starts.encode()}
     package = _package_dir(spec.package)
@@ -191,8 +191,10 @@ def _load_manifest(out_dir: Path) -> dict:
         return {}
 
 
-def _current(specs: list[FmuSpec]) -> tuple[dict[str, dict[str, bytes]], dict[str, str]]:
-    files = {s.model: _staged_files(s) for s in specs}
+def _current(specs: list[FmuSpec], config: RollConfig | None = None) -> tuple[dict[str, dict[str, bytes]],
+                                                                            dict[str, str]]:
+    config = config or RollConfig()
+    files = {s.model: _staged_files(s, config) for s in specs}
     return files, {s.model: _fmu_hash(s, files[s.model]) for s in specs}
 
 
@@ -218,7 +220,8 @@ def is_stale(out_dir: Optional[Path] = None) -> bool:
 
 
 def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
-              models: Optional[Sequence[str]] = None, log: Log = print) -> list[Path]:
+              models: Optional[Sequence[str]] = None, log: Log = print,
+              config: Optional[RollConfig] = None) -> list[Path]:
     """Build what changed; return the FMU paths, then the SSP and OspSystemStructure.xml paths.
 
     Parameters
@@ -228,13 +231,17 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
     models : sequence of str | None — only these FMUs (e.g. ``("Disc", "Controller")``); the system files
         need all three and are written only when ``models`` is None
     log : callable — receives one line per rebuilt artefact (``None`` for silence)
+    config : RollConfig | None — the case whose start values the FMUs declare and the system files set up (default
+        Case 2, ``RollConfig()``); its ``layer.nx`` fixes the length of SoftLayer's surface arrays. The
+        defaults of :func:`is_stale` and :func:`ensure_fmus` are Case 2's
     """
+    config = config or RollConfig()
     out_dir = Path(out_dir) if out_dir else default_fmu_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = _select(models)
     manifest = _load_manifest(out_dir)
     known = manifest.setdefault("fmus", {})
-    files, hashes = _current(specs)
+    files, hashes = _current(specs, config)
     fmus: dict[str, Path] = {}
     rebuilt = False
     for spec in specs:
@@ -254,7 +261,7 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
         outputs = [out_dir / SSP_FILE, out_dir / OSP_FILE]
         if rebuilt or manifest.get("system") != system or not all(p.is_file() for p in outputs):
             manifest.pop("system", None)
-            write_system_files(out_dir, RollConfig())
+            write_system_files(out_dir, config)
             manifest["system"] = system
             if log:
                 log(f"wrote {outputs[0]}, {outputs[1]}")

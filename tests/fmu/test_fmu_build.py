@@ -70,6 +70,21 @@ def test_every_bundled_module_comes_with_its_hash_checked_bytecode(fmu_dir, mode
             assert pyc[8:16] == importlib.util.source_hash(fmu.read(source)), source
 
 
+def test_an_fmu_built_for_another_case_declares_its_start_values(tmp_path):
+    """build_all(config=...) builds the FMUs of that case: SoftLayer's surface arrays have its nx + 1 nodes and its
+    start values are the case's; a folder so built is stale for Case 2 (the default)."""
+    from dataclasses import replace
+    from softroll.scenarios import RollConfig
+    case = RollConfig(x0=0.1)
+    case = replace(case, layer=replace(case.layer, nx=60))
+    build.build_all(tmp_path, models=("SoftLayer",), log=None, config=case)
+    md = read_model_description(str(tmp_path / "SoftLayer.fmu"))
+    starts = {v.name: v.start for v in md.modelVariables}
+    assert sum(name.startswith("surface.uy[") for name in starts) == 61
+    assert int(starts["layer.nx"]) == 60 and float(starts["initial.x"]) == pytest.approx(0.1)
+    assert build.is_stale(tmp_path)
+
+
 def test_port_convention_names(fmu_dir):
     names = {m: {v.name: v.causality for v in read_model_description(str(_fmu(fmu_dir, m))).modelVariables}
              for m in ("Disc", "Controller")}
