@@ -28,8 +28,9 @@
   one element), and the final x. Each column is followed by its successive differences and the observed order
   p = log2(|d_i| / |d_{i+1}|) of the last three meshes, with a least-squares slope over all of them.
 
-Run from the repository root: ``python benchmarks/bench_scaling.py`` (about 2 minutes on 2 cores: the scaling's
-three rounds, then the refinement's five runs of Case 2). ``--no-refine`` skips part (2), ``--no-scaling`` part (1).
+Run from the repository root: ``python benchmarks/bench_scaling.py`` (about 2.5 minutes on 2 cores: the five
+FMU builds, the scaling's three rounds, then the refinement's five runs of Case 2). ``--no-refine`` skips part (2),
+``--no-scaling`` part (1).
 """
 from __future__ import annotations
 
