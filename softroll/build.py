@@ -7,10 +7,11 @@ Writes into a folder (default :func:`default_fmu_dir`):
   (``fmu_src/native``: no LD_PRELOAD, PYTHONHOME or PYTHONPATH needed, clean exit in C hosts; pythonfmu's
   own binary where no C compiler is found), each with ``resources/OspModelDescription.xml`` and a
   copy ``<Model>_OspModelDescription.xml`` beside it (where libcosim looks for it), and
-  ``resources/start_values.json``: the Case 2 start value of every parameter and input
-  (:func:`softroll.fmus.start_values`), which the slave declares, and the hash-checked bytecode of each of its
-  Python modules for the building interpreter (a host need not compile them each time it extracts the FMU);
-* ``SoftContactRolling.ssp`` and ``OspSystemStructure.xml`` of Case 2 (:func:`softroll.fmus.write_system_files`);
+  ``resources/start_values.json``: the start value of every parameter and input in Case 2, or in the case
+  :func:`build_all` is given (:func:`softroll.fmus.start_values`), which the slave declares, and the
+  hash-checked bytecode of each of its Python modules for the building interpreter (a host need not compile them
+  each time it extracts the FMU);
+* ``SoftContactRolling.ssp`` and ``OspSystemStructure.xml`` of that case (:func:`softroll.fmus.write_system_files`);
 * ``build_manifest.json``: content hashes; only what changed is rebuilt.
 
 Unique-name scheme: the FMUs share one interpreter in a host, so each FMU bundles only its own component
