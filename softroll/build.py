@@ -35,6 +35,7 @@ import sys
 import tempfile
 import zipfile
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional, Sequence
 
@@ -209,11 +210,12 @@ def built_hashes(out_dir: Path) -> dict[str, str]:
     return dict(_load_manifest(Path(out_dir)).get("fmus", {}))
 
 
-def is_stale(out_dir: Optional[Path] = None) -> bool:
-    """True if any FMU or system file in ``out_dir`` (default :func:`default_fmu_dir`) is missing or out of date."""
+def is_stale(out_dir: Optional[Path] = None, config: Optional[RollConfig] = None) -> bool:
+    """True if any FMU or system file in ``out_dir`` (default :func:`default_fmu_dir`) is missing or out of date
+    for ``config`` (default Case 2, as :func:`build_all`)."""
     out_dir = Path(out_dir) if out_dir else default_fmu_dir()
     manifest = _load_manifest(out_dir)
-    _, hashes = _current(list(FMUS))
+    _, hashes = _current(list(FMUS), config)
     if any(manifest.get("fmus", {}).get(m) != h or not (out_dir / f"{m}.fmu").is_file() for m, h in hashes.items()):
         return True
     return manifest.get("system") != _system_hash(hashes) or not all(
@@ -289,14 +291,24 @@ def _build_lock(folder: Path):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None) -> Path:
-    """The FMU folder (default :func:`default_fmu_dir`), rebuilt first where :func:`is_stale` says so."""
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None, *, nx: Optional[int] = None) -> Path:
+    """The FMU folder, rebuilt first where :func:`is_stale` says so: Case 2's FMUs, with a SoftLayer of ``nx``
+    elements along the layer where given (``layer.nx`` is structural: it fixes the surface arrays). The default
+    folder is :func:`default_fmu_dir`, and for another nx than Case 2's the folder beside it with ``-nx<nx>``
+    appended (``dist/fmu-nx400``), so that Case 2's FMUs stay as they are."""
+    case = RollConfig()
+    if nx is not None and nx != case.layer.nx:
+        case = replace(case, layer=replace(case.layer, nx=nx))        # LayerParameters checks nx
+    if fmu_dir is None:
+        fmu_dir = default_fmu_dir()
+        if case.layer.nx != RollConfig().layer.nx:
+            fmu_dir = fmu_dir.with_name(f"{fmu_dir.name}-nx{case.layer.nx}")
+    fmu_dir = Path(fmu_dir)
     with _build_lock(fmu_dir):
-        if is_stale(fmu_dir):
+        if is_stale(fmu_dir, case):
             if log:
                 log(f"building the FMUs into {fmu_dir} ...")
-            build_all(fmu_dir, log=log)
+            build_all(fmu_dir, log=log, config=case)
     return fmu_dir
 
 

@@ -427,8 +427,11 @@ def cmd_sweep(args) -> int:
 def cmd_build(args) -> int:
     from .build import build_all
 
+    overrides, case = _parse_overrides(args.set or []), RollConfig()
+    case = replace(case, layer=replace(case.layer, **overrides["layer"]),
+                   contact=replace(case.contact, **overrides["contact"]))
     paths = build_all(Path(args.out) if args.out else None, force=args.force,
-                      log=(lambda *a, **k: None) if args.json == "-" else print)
+                      log=(lambda *a, **k: None) if args.json == "-" else print, config=case)
     _write_json({"files": [str(p) for p in paths]}, args.json)
     return 0
 
@@ -552,6 +555,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
     p.add_argument("--out", default=None, help="output folder (default dist/fmu)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="build for Case 2 with this layer or contact parameter changed (the FMUs' start values; "
+                        "layer.nx fixes SoftLayer's surface arrays), e.g. --set nx=400 --out dist/fmu-nx400; the "
+                        "co-simulation commands keep dist/fmu at Case 2's")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--json", metavar="FILE", help="write the list of files as JSON")
     p.set_defaults(func=cmd_build)

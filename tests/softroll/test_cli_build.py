@@ -40,6 +40,48 @@ def test_build_out_folder_and_force(fmu_dir, tmp_path, capsys):
         assert (out / name).stat().st_mtime >= (fmu_dir / name).stat().st_mtime
 
 
+def _surface_nodes(folder: Path) -> tuple[int, int]:
+    """(surface nodes, the layer.nx start value) of the SoftLayer FMU in ``folder``."""
+    from fmpy import read_model_description
+    variables = read_model_description(str(folder / "SoftLayer.fmu")).modelVariables
+    starts = {v.name: v.start for v in variables}
+    return sum(name.startswith("surface.uy[") for name in starts), int(starts["layer.nx"])
+
+
+@pytest.mark.slow
+def test_build_set_builds_the_fmus_of_another_case(tmp_path, capsys):
+    """``softroll build --set nx=60 --out DIR``: FMUs whose SoftLayer has 61 surface nodes and declares layer.nx =
+    60 (stale for Case 2); a value out of range is refused with its parameter named, building nothing."""
+    from dataclasses import replace
+    from softroll.scenarios import RollConfig
+    out = tmp_path / "fmu60"
+    assert main(["build", "--set", "nx=60", "--set", "mu_static=0.6", "--out", str(out), "--json", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["files"] == [str(out / name) for name in EXPECTED]
+    assert _surface_nodes(out) == (61, 60)
+    case = RollConfig()
+    case = replace(case, layer=replace(case.layer, nx=60), contact=replace(case.contact, mu_static=0.6))
+    assert build.is_stale(out) and not build.is_stale(out, case)
+    bad = tmp_path / "bad"
+    assert main(["build", "--set", "nx=0", "--out", str(bad)]) != 0
+    assert "nx" in capsys.readouterr().err and not (bad / "SoftLayer.fmu").exists()
+
+
+@pytest.mark.slow
+def test_a_cosimulation_on_another_mesh_builds_its_fmus_beside_case_2s(fmu_dir):
+    """run_cosim with layer.nx = 60 and no fmu_dir builds (once) and runs FMUs for it in the folder beside the
+    default one (``-nx60``); Case 2's FMUs are left as they are."""
+    from dataclasses import replace
+    from softroll.run_cosim import run_cosim
+    from softroll.scenarios import RollConfig
+    before = build.built_hashes(fmu_dir)
+    config = RollConfig(stop_time=0.02)
+    result = run_cosim(replace(config, layer=replace(config.layer, nx=60)))
+    assert result.steps >= 16 and result.series["contact_nodes"][-1] > 0
+    beside = fmu_dir.with_name(f"{fmu_dir.name}-nx60")
+    assert _surface_nodes(beside) == (61, 60) and build.built_hashes(fmu_dir) == before
+    assert build.ensure_fmus(nx=60) == beside
+
+
 def test_build_fmu_script_builds_into_out(fmu_dir, tmp_path):
     out = tmp_path / "script"
     shutil.copytree(fmu_dir, out)
