@@ -200,9 +200,16 @@ def _current(specs: list[FmuSpec], config: RollConfig | None = None) -> tuple[di
     return files, {s.model: _fmu_hash(s, files[s.model]) for s in specs}
 
 
-def source_hashes() -> dict[str, str]:
-    """Model -> the hash of what this code would build into that FMU (its sources, pythonfmu, the loader)."""
-    return _current(list(FMUS))[1]
+def _case_for(nx: Optional[int]) -> RollConfig:
+    """Case 2, with ``nx`` elements along the layer where given (what :func:`ensure_fmus` builds for it)."""
+    case = RollConfig()
+    return case if nx is None or nx == case.layer.nx else replace(case, layer=replace(case.layer, nx=nx))
+
+
+def source_hashes(nx: Optional[int] = None) -> dict[str, str]:
+    """Model -> the hash of what this code would build into that FMU (its sources, pythonfmu, the loader), for
+    Case 2 with ``nx`` elements along the layer where given (:func:`ensure_fmus`)."""
+    return _current(list(FMUS), _case_for(nx))[1]
 
 
 def built_hashes(out_dir: Path) -> dict[str, str]:
@@ -296,9 +303,7 @@ def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None, *, nx: Optional
     elements along the layer where given (``layer.nx`` is structural: it fixes the surface arrays). The default
     folder is :func:`default_fmu_dir`, and for another nx than Case 2's the folder beside it with ``-nx<nx>``
     appended (``dist/fmu-nx400``), so that Case 2's FMUs stay as they are."""
-    case = RollConfig()
-    if nx is not None and nx != case.layer.nx:
-        case = replace(case, layer=replace(case.layer, nx=nx))        # LayerParameters checks nx
+    case = _case_for(nx)                                             # LayerParameters checks nx
     if fmu_dir is None:
         fmu_dir = default_fmu_dir()
         if case.layer.nx != RollConfig().layer.nx:

@@ -66,7 +66,7 @@ class ConvergenceRun:
 
     def __call__(self, case: dict, fmu_hashes=None, progress=None) -> dict:
         config, options = case_config(case)
-        fmu_dir = Path(self.fmu_dir) if self.fmu_dir else fmu_dir_for(fmu_hashes)
+        fmu_dir = Path(self.fmu_dir) if self.fmu_dir else fmu_dir_for(fmu_hashes, config.layer.nx)
         row = _run(config, options["algorithm"], options["cosim_step"], options["tolerance"],
                    self.reference(config, progress), fmu_dir, progress)
         return {**case, **row, "error": row["failed"]}

@@ -174,10 +174,9 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     Returns a RollResult (engine ``"cosim"``) with the columns of :mod:`softroll.series` at the start and at
     the end of every accepted macro step, the snapshots at ``config.snapshot_times`` from the layer's surface
     arrays (``ux`` is not an FMU output: NaN, and ``x`` is the undeformed node position), and the
-    co-simulation's statistics in ``cosim``. The FMUs in ``fmu_dir`` are rebuilt first if stale; by default
-    those of :func:`softroll.build.ensure_fmus` for ``config.layer.nx`` (structural in the SoftLayer FMU: Case 2's
-    folder, or the one beside it for another nx). FMUs in a given ``fmu_dir`` built for another nx refuse the
-    run at initialisation.
+    co-simulation's statistics in ``cosim``. The FMUs in ``fmu_dir`` (default: Case 2's folder, or the one beside
+    it for another nx, :func:`softroll.build.ensure_fmus`) are rebuilt first where stale for ``config.layer.nx``,
+    which is structural in the SoftLayer FMU.
 
     Accuracy (against the reference at its default step): Jacobi's error is dominated by the controller's
     one-step lag, F_c(t_k+1) = kp (x_d(t_k+1) - x_k) + kd (v_d(t_k+1) - v_k): the disc runs ahead by about
@@ -186,7 +185,7 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     the controller x_k+1 and has neither error.
     """
     algo = algorithm_for(algorithm, step, tolerance)
-    fmu_dir = ensure_fmus(fmu_dir) if fmu_dir is not None else ensure_fmus(nx=config.layer.nx)
+    fmu_dir = ensure_fmus(fmu_dir, nx=config.layer.nx)
     system = case2_system(fmu_dir, config)
     surface = _surface_variables(_n_top(system))
     watching = {"monitor": CaseWatch(config), "max_created_energy": BOND_CREATED_FRACTION,

@@ -44,7 +44,7 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
     if not step > 0:
         raise ValueError(f"step must be > 0 s, got {step}")
     log_output_level(CosimLogLevel.WARNING)
-    fmu_dir = ensure_fmus(fmu_dir) if fmu_dir is not None else ensure_fmus(nx=config.layer.nx)
+    fmu_dir = ensure_fmus(fmu_dir, nx=config.layer.nx)
     with tempfile.TemporaryDirectory(prefix="softroll_osp_") as folder:
         path = write_osp_file(case2_system(fmu_dir, config, step), Path(folder) / OSP_FILE)
         if algorithm == "fixedStep":

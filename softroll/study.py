@@ -319,19 +319,25 @@ def measures(result, reference=None) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------------------------------- one case
-def fmu_dir_for(expected: Mapping[str, str] | None) -> Path:
-    """The FMUs for a cosim case on this worker: built where stale, and checked against the client's hashes."""
-    from .build import built_hashes, default_fmu_dir, ensure_fmus
+def fmu_dir_for(expected: Mapping[int, Mapping[str, str]] | None, nx: int | None = None) -> Path:
+    """The FMUs for a cosim case on this worker, with ``nx`` elements along the layer (default Case 2's; the
+    folder of :func:`softroll.build.ensure_fmus`): built where stale, and checked against the client's hashes
+    for that nx (``expected``: nx -> model -> hash, from :func:`_client_fmu_hashes`)."""
+    from .build import built_hashes, ensure_fmus
 
-    folder = ensure_fmus(default_fmu_dir())
+    nx = RollConfig().layer.nx if nx is None else nx
+    folder = ensure_fmus(nx=nx)
     if expected is not None:
-        if built_hashes(folder) != dict(expected):
+        if nx not in expected:
+            raise RuntimeError(f"the client sent no FMU hashes for nx = {nx} (it has them for "
+                               f"{sorted(expected)})")
+        if built_hashes(folder) != dict(expected[nx]):
             raise RuntimeError(f"the FMUs on this worker ({folder}) differ from the client's: rebuild, or install "
                                f"the same softroll version on every worker")
     return folder
 
 
-def run_case(case: Mapping[str, object], fmu_hashes: Mapping[str, str] | None = None,
+def run_case(case: Mapping[str, object], fmu_hashes: Mapping[int, Mapping[str, str]] | None = None,
              progress: Optional[Callable[[float, float], None]] = None) -> dict:
     """Run one case and return its row: the case's values, its :data:`MEASURES`, ``error`` (None, or the
     failure's one-line cause) and ``host``. Never raises for a failing case. ``progress(t, stop_time)`` is
@@ -347,7 +353,7 @@ def run_case(case: Mapping[str, object], fmu_hashes: Mapping[str, str] | None = 
             from .run_cosim import run_cosim
 
             result = run_cosim(config, options["algorithm"], options["cosim_step"], options["tolerance"],
-                               fmu_dir=fmu_dir_for(fmu_hashes), progress=progress)
+                               fmu_dir=fmu_dir_for(fmu_hashes, config.layer.nx), progress=progress)
         row.update(measures(result, reference if options["engine"] == "cosim" else None))
     except Exception as exc:  # noqa: BLE001 - a failing case is a result of the study, not its end
         frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
@@ -464,11 +470,14 @@ def run(study: Study, client=None, cache: str | Path | None = None,
                       len(missing))
 
 
-def _client_fmu_hashes(cases: Iterable[dict], missing: Sequence[int]) -> dict[str, str] | None:
-    """The hashes of the FMUs the client's code builds, for the workers to check theirs against."""
+def _client_fmu_hashes(cases: Iterable[dict], missing: Sequence[int]) -> dict[int, dict[str, str]] | None:
+    """The hashes of the FMUs the client's code builds for each mesh (nx) of the cosim cases to run, for the
+    workers to check theirs against: nx -> model -> hash; None without such a case."""
     cases = list(cases)
-    if not any(case_config(cases[i])[1]["engine"] == "cosim" for i in missing):
+    configs = [case_config(cases[i]) for i in missing]
+    meshes = sorted({config.layer.nx for config, options in configs if options["engine"] == "cosim"})
+    if not meshes:
         return None
     from .build import source_hashes
 
-    return source_hashes()
+    return {nx: source_hashes(nx) for nx in meshes}

@@ -97,6 +97,25 @@ def test_a_failing_case_is_recorded_and_the_others_complete(softroll_env, tmp_pa
     assert {m.name for m in MEASURES} >= {"rolling_resistance", "dissipation_per_metre", "x_rel"}
 
 
+@pytest.mark.slow
+def test_a_cosimulation_study_over_meshes_runs_each_on_fmus_built_for_it(softroll_env, tmp_path, fmu_dir):
+    """Co-simulated cases on two meshes: each runs on Case 2's FMUs built for its nx (layer.nx is structural), in
+    the folder beside Case 2's, checked against the client's hashes for that nx; hashes for another nx refuse."""
+    from softroll import build
+    from softroll.study import _client_fmu_hashes, fmu_dir_for
+    cases = ({"engine": "cosim", "nx": 60, "stop_time": 0.05}, {"engine": "cosim", "nx": 80, "stop_time": 0.05})
+    table = run(Study("meshes", cases=cases), cache=tmp_path)
+    assert [r["error"] for r in table.rows] == [None, None]
+    assert all(r["x_rel"] < 0.05 for r in table.rows)
+    hashes = _client_fmu_hashes(list(cases), [0, 1])
+    assert sorted(hashes) == [60, 80] and hashes[60] != hashes[80] == build.source_hashes(80)
+    assert fmu_dir_for(hashes, 60) == fmu_dir.with_name(f"{fmu_dir.name}-nx60")
+    with pytest.raises(RuntimeError, match="differ from the client's"):
+        fmu_dir_for({60: hashes[80]}, 60)
+    with pytest.raises(RuntimeError, match="no FMU hashes for nx = 200"):
+        fmu_dir_for(hashes)
+
+
 @pytest.fixture
 def cluster(tmp_path, fmu_dir):
     """A real scheduler and two single-threaded workers, each a process of its own, on localhost. The
