@@ -242,8 +242,8 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
         need all three and are written only when ``models`` is None
     log : callable — receives one line per rebuilt artefact (``None`` for silence)
     config : RollConfig | None — the case whose start values the FMUs declare and the system files set up (default
-        Case 2, ``RollConfig()``); its ``layer.nx`` fixes the length of SoftLayer's surface arrays. The
-        defaults of :func:`is_stale` and :func:`ensure_fmus` are Case 2's
+        Case 2, ``RollConfig()``); its ``layer.nx`` fixes the length of SoftLayer's surface arrays
+        (:func:`ensure_fmus` builds Case 2 on another mesh this way)
     """
     config = config or RollConfig()
     out_dir = Path(out_dir) if out_dir else default_fmu_dir()
