@@ -71,6 +71,11 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
     n_top = model.n_top
     state = ContactState.empty(n_top)
     f_top = np.zeros((n_top, 2))
+    if not np.any(np.abs(top0[:, 0] - x) < radius):
+        element = p.length / p.nx
+        raise ValueError(f"the mesh is too coarse for the disc: no top-surface node lies within its radius "
+                         f"R = {radius:g} m of x = {x:g} m (elements of {element * 1e3:g} mm); nx must give elements "
+                         f"shorter than 2 R, nx > {p.length / (2 * radius):g} (got nx = {p.nx})")
     y = _first_touch_height(top0, x, radius)
     pose_prev = np.array([x, y, 0.0])
     X_prev = top0.copy()

@@ -105,6 +105,14 @@ def test_static_input_errors(args, message):
         solve_static(LayerModel(LayerParameters(nx=20)), CONTACT, call["radius"], call["x"], call["weight"])
 
 
+@pytest.mark.parametrize("nx, x", [(1, 0.125), (2, 0.075)])
+def test_a_mesh_with_no_node_under_the_disc_is_refused_naming_nx(nx, x):
+    """Elements of at least the disc's diameter can leave no node under it: refused, with the bound on nx (the
+    0.25 m layer and R = 0.05 m: nx > 2.5), not a numpy error."""
+    with pytest.raises(ValueError, match=rf"mesh is too coarse for the disc: .*nx > 2\.5 \(got nx = {nx}\)"):
+        solve_static(LayerModel(LayerParameters(nx=nx)), CONTACT, R, x, 10.0)
+
+
 def test_zero_weight_leaves_the_layer_undeformed():
     sol = solve_static(LayerModel(LayerParameters(nx=20)), CONTACT, R, 0.125, 0.0)
     assert sol.max_deformation == 0.0 and sol.contact_nodes == 0
