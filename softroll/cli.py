@@ -427,9 +427,8 @@ def cmd_sweep(args) -> int:
 def cmd_build(args) -> int:
     from .build import build_all
 
-    overrides, case = _parse_overrides(args.set or []), RollConfig()
-    case = replace(case, layer=replace(case.layer, **overrides["layer"]),
-                   contact=replace(case.contact, **overrides["contact"]))
+    layer, contact = _parameters(args)
+    case = replace(RollConfig(), layer=layer, contact=contact)
     paths = build_all(Path(args.out) if args.out else None, force=args.force,
                       log=(lambda *a, **k: None) if args.json == "-" else print, config=case)
     _write_json({"files": [str(p) for p in paths]}, args.json)
