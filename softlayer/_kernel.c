@@ -1083,15 +1083,38 @@ static Contact newton_contact(Py_buffer *v)
 #undef BUF
 }
 
+/* The numbers of newton's and interface's arguments (m, k, max_iter and the law's nine reals) into p, the rest of p
+ * cleared, and their array tuple: 0, or -1 with the error set. */
+static int parse_newton_args(PyObject *args, Problem *p, PyObject **arrays)
+{
+    memset(p, 0, sizeof *p);
+    return PyArg_ParseTuple(args, "iiiddddddddd" "O!", &p->m, &p->k, &p->max_iter, &p->k_n, &p->r_n, &p->k_t,
+                            &p->r_t, &p->mu_s, &p->mu_k, &p->radius, &p->gain, &p->tol, &PyTuple_Type, arrays) ? 0 : -1;
+}
+
+/* The step's data among newton's (and interface's) array arguments into p, and the frozen modes where ``modes``. */
+static void newton_problem(Problem *p, Py_buffer *v, int modes)
+{
+#define BUF(i) (v[i].buf)
+    p->X0 = BUF(A_X0); p->u_free = BUF(A_UFREE); p->X_prev = BUF(A_XPREV); p->v_offset = BUF(A_VOFFSET);
+    p->area = BUF(A_AREA); p->elongation0 = BUF(A_ELONG0); p->pose_prev = BUF(A_POSEPREV);
+    p->active0 = BUF(A_ACTIVE0); p->sliding0 = BUF(A_SLIDING0); p->pose0 = BUF(A_POSE0); p->twist0 = BUF(A_TWIST0);
+    p->P = BUF(A_P); p->T = BUF(A_T); p->A = BUF(A_A); p->b = BUF(A_B_VEC); p->B = BUF(A_B_MAT); p->G = BUF(A_G);
+    if (modes) {
+        p->touching = BUF(A_TOUCHING); p->sticking = BUF(A_STICKING); p->slip_sign = BUF(A_SIGN);
+        p->slip_mu = BUF(A_MU);
+    }
+#undef BUF
+}
+
 static PyObject *py_newton(PyObject *self, PyObject *args)
 {
-    int m, k, max_iter;
-    double k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol;
+    Problem p;
     PyObject *arrays;
     (void)self;
-    if (!PyArg_ParseTuple(args, "iiiddddddddd" "O!", &m, &k, &max_iter, &k_n, &r_n, &k_t, &r_t, &mu_s, &mu_k,
-                          &radius, &gain, &tol, &PyTuple_Type, &arrays))
+    if (parse_newton_args(args, &p, &arrays) != 0)
         return NULL;
+    const int m = p.m, k = p.k;
     /* the Newton matrix's size n = 2 (touching nodes) + k sizes its outputs */
     Py_ssize_t n = k;
     Py_buffer touching;
@@ -1110,11 +1133,7 @@ static PyObject *py_newton(PyObject *self, PyObject *args)
     if (acquire("newton", arrays, v, A_COUNT, A_U, spec) != 0)
         return NULL;
 #define BUF(i) (v[i].buf)
-    Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
-                 BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
-                 BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
-                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), BUF(A_TOUCHING), BUF(A_STICKING), BUF(A_SIGN), BUF(A_MU),
-                 NULL};
+    newton_problem(&p, v, 1);
     Contact c = newton_contact(v);
     int iterations = 0, have_linear = 0;
     int status = newton(&p, BUF(A_U), BUF(A_Z), &c, &iterations, &have_linear, BUF(A_LU), BUF(A_PIV),
@@ -1136,13 +1155,12 @@ static PyObject *py_newton(PyObject *self, PyObject *args)
  * round's. Status: 0 converged, 1 not converged, 2 singular Newton matrix, 3 too many rounds. */
 static PyObject *py_interface(PyObject *self, PyObject *args)
 {
-    int m, k, max_iter;
-    double k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol;
+    Problem p;
     PyObject *arrays;
     (void)self;
-    if (!PyArg_ParseTuple(args, "iiiddddddddd" "O!", &m, &k, &max_iter, &k_n, &r_n, &k_t, &r_t, &mu_s, &mu_k,
-                          &radius, &gain, &tol, &PyTuple_Type, &arrays))
+    if (parse_newton_args(args, &p, &arrays) != 0)
         return NULL;
+    const int m = p.m, k = p.k;
     if (m < 0 || k < 0) {
         PyErr_SetString(PyExc_ValueError, "interface: m and k must be >= 0");
         return NULL;
@@ -1164,10 +1182,7 @@ static PyObject *py_interface(PyObject *self, PyObject *args)
     memcpy(flags + m, BUF(A_STICKING), (size_t)m);
     memcpy(modes, BUF(A_SIGN), sizeof(double) * (size_t)m);
     memcpy(modes + m, BUF(A_MU), sizeof(double) * (size_t)m);
-    Problem p = {m, k, max_iter, k_n, r_n, k_t, r_t, mu_s, mu_k, radius, gain, tol,
-                 BUF(A_X0), BUF(A_UFREE), BUF(A_XPREV), BUF(A_VOFFSET), BUF(A_AREA), BUF(A_ELONG0), BUF(A_POSEPREV),
-                 BUF(A_ACTIVE0), BUF(A_SLIDING0), BUF(A_POSE0), BUF(A_TWIST0), BUF(A_P), BUF(A_T), BUF(A_A),
-                 BUF(A_B_VEC), BUF(A_B_MAT), BUF(A_G), NULL, NULL, NULL, NULL, NULL};
+    newton_problem(&p, v, 0);              /* the modes are solve_interface's own, from the copies above */
     Contact c = newton_contact(v);
     int iterations = 0, rounds = 0;
     int status = solve_interface(&p, flags, flags + m, modes, modes + m, BUF(A_U), BUF(A_Z), &c, &iterations,
