@@ -2,9 +2,11 @@
 
 It is optional: where no C compiler is found the build goes on without it, and softlayer runs its numpy
 contact solver instead (the same arithmetic, several times slower; ``softlayer.kernel`` says which one runs).
+``SOFTLAYER_KERNEL_REQUIRED=1`` makes a failed compile fail the build (CI's checked builds, ``.ci/sanitize``).
 Everything else about the project is in pyproject.toml.
 """
 import hashlib
+import os
 from pathlib import Path
 
 from setuptools import Extension, setup
@@ -13,5 +15,6 @@ SOURCE = "softlayer/_kernel.c"
 #: the source's digest, compiled in: softlayer.kernel runs the kernel only where it matches the _kernel.c beside it
 DIGEST = hashlib.sha256((Path(__file__).resolve().parent / SOURCE).read_bytes()).hexdigest()
 
-setup(ext_modules=[Extension("softlayer._kernel", [SOURCE], optional=True, extra_compile_args=["-O2", "-std=c99"],
+setup(ext_modules=[Extension("softlayer._kernel", [SOURCE], optional=os.environ.get("SOFTLAYER_KERNEL_REQUIRED") != "1",
+                             extra_compile_args=["-O2", "-std=c11"],
                              define_macros=[("SOFTLAYER_KERNEL_SOURCE", f'"{DIGEST}"')])])

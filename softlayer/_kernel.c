@@ -1,10 +1,12 @@
 /* softlayer._kernel: the layer's step, compiled, for its common path.
  *
- * Three entries, each the same arithmetic as numpy code that is its specification (tests/softlayer/
+ * Four entries, each the same arithmetic as numpy code that is its specification (tests/softlayer/
  * test_kernel.py holds the kernel to it):
- *   evaluate  the contact law with its derivatives      softlayer.contact.evaluate_contact
- *   newton    one frozen-mode Newton solve             softlayer.interface._newton_numpy
- *   advance   one BDF2 step of the layer               softlayer.dynamics.LayerIntegrator._advance_numpy
+ *   evaluate   the contact law with its derivatives      softlayer.contact.evaluate_contact
+ *   newton     one frozen-mode Newton solve             softlayer.interface_numpy.newton_numpy
+ *   interface  the active-set interface solve           softlayer.interface_numpy.solve_interface_numpy
+ *   advance    one BDF2 step of the layer               softlayer.dynamics.LayerIntegrator._advance_numpy
+ * Each takes one dict of its numbers and arrays by name (see "The call boundary" below).
  * ``advance`` takes the step where it is on its common path (the candidates pooled, at most two active-set rounds
  * with no node leaving contact, no node outside the candidates inside the disc) and otherwise returns a status and
  * changes nothing, and the step is taken in Python. One call replaces some hundreds of numpy calls on arrays of
@@ -24,7 +26,9 @@
 #ifndef SOFTLAYER_KERNEL_SOURCE     /* the SHA-256 of this file, given by setup.py; empty: built some other way */
 #define SOFTLAYER_KERNEL_SOURCE ""
 #endif
+#include <limits.h>
 #include <math.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -81,6 +85,62 @@ typedef struct {
     unsigned char *active, *sliding, *nat_touching, *nat_sticking, *within_bound;
     double *dfdX, *dfdV, *d_theta, *d_omega, *arm;  /* (m, 2, 2), (m, 2, 2), (m, 2), (m, 2), (m, 2) */
 } Contact;
+
+/* Work space: one allocation carved into typed slices, each declared once with its element count
+ * (SLICE(pointer, count)), so that no offset or total is written by hand. Built with SOFTLAYER_CHECKED (the
+ * sanitizer build, .ci/sanitize), each slice is an allocation of its own instead, so that AddressSanitizer
+ * checks every slice's bounds, not only the whole block's. */
+typedef struct {
+    void **at;              /* where the slice's pointer goes */
+    size_t bytes;
+} Slice;
+#define SLICE(pointer, count) {(void **)&(pointer), sizeof *(pointer) * (size_t)(count)}
+#define SLICE_ALIGN 16
+#define COUNT_OF(array) ((int)(sizeof(array) / sizeof((array)[0])))
+
+/* The slices' pointers set, in one block (freed by uncarve); NULL out of memory, nothing held. */
+static void *carve(const Slice *slices, int count)
+{
+#ifndef SOFTLAYER_CHECKED
+    size_t total = 0;
+    for (int i = 0; i < count; i++)
+        total += (slices[i].bytes + SLICE_ALIGN - 1) / SLICE_ALIGN * SLICE_ALIGN;
+    char *block = malloc(total ? total : 1);
+    if (!block)
+        return NULL;
+    size_t at = 0;
+    for (int i = 0; i < count; i++) {
+        void *slice = block + at;
+        memcpy(slices[i].at, &slice, sizeof slice);
+        at += (slices[i].bytes + SLICE_ALIGN - 1) / SLICE_ALIGN * SLICE_ALIGN;
+    }
+    return block;
+#else
+    void **parts = calloc((size_t)count + 1, sizeof *parts);    /* the slices, then NULL */
+    if (!parts)
+        return NULL;
+    for (int i = 0; i < count; i++) {
+        parts[i] = malloc(slices[i].bytes ? slices[i].bytes : 1);
+        if (!parts[i]) {
+            for (int j = 0; j < i; j++)
+                free(parts[j]);
+            free(parts);
+            return NULL;
+        }
+        memcpy(slices[i].at, &parts[i], sizeof parts[i]);
+    }
+    return parts;
+#endif
+}
+
+static void uncarve(void *block)
+{
+#ifdef SOFTLAYER_CHECKED
+    for (void **part = block; part && *part; part++)
+        free(*part);
+#endif
+    free(block);
+}
 
 static double sign_of(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : (x == 0.0 ? 0.0 : x)); }
 
@@ -333,7 +393,7 @@ static void force_jacobian_z(const Problem *p, const Contact *c, double *d_z)
             }
 }
 
-/* The disc equations at an evaluation (interface._disc_rows): their residual r_z = A z + b + B W (k,) and their
+/* The disc equations at an evaluation (interface_numpy._disc_rows): their residual r_z = A z + b + B W (k,) and their
  * Newton rows over the nd node DOFs ``dofs`` and z, rows (k, nd + k) row-major: B dW/du, then A + B dW/dz.
  * d_u (m, 2, 2): d force_i / d u_i; d_z (2m, k): force_jacobian_z; dW_du (3 nd), dW_dz (3 k): work space. */
 static void disc_rows(const Problem *p, const Contact *c, const double *z, const double *d_u, const double *d_z,
@@ -391,35 +451,18 @@ typedef struct {
 
 static int work_alloc(Work *w, int m, int k, int nt, int nn, int dense_g)
 {
-    const size_t n = (size_t)nt + k;
-    const size_t ints = 4 * (size_t)m + n + 4;
-    const size_t g_size = dense_g ? (size_t)nt * nt + (size_t)nn * nt : 2 * (size_t)m;   /* G_tt, G_nt or G f */
-    const size_t dbls = g_size + nt + 4 * (size_t)m + 2 * (size_t)m * k
-                        + (size_t)nt * k + 3 * n + 3 * (size_t)k + n * n + n + 4 * (size_t)m + 16;
-    w->block = malloc(ints * sizeof(int) + dbls * sizeof(double));
-    if (!w->block)
-        return -1;
-    double *d = (double *)w->block;
-    w->G_tt = d;            d += dense_g ? (size_t)nt * nt : 2 * (size_t)m;   /* banded: G f_t at every DOF */
-    w->G_nt = d;            d += dense_g ? (size_t)nn * nt : 0;
-    w->f_t = d;             d += nt + 1;
-    w->d_u = d;             d += 4 * (size_t)m;
-    w->d_z = d;             d += 2 * (size_t)m * k + 1;
-    w->d_zt = d;            d += (size_t)nt * k + 1;
-    w->dW_du_t = d;         d += 3 * n;
-    w->dW_dz = d;           d += 3 * (size_t)k + 1;
-    w->jac = d;             d += n * n + 1;
-    w->rhs = d;             d += n + 1;
-    w->step_u = d;          d += 2 * (size_t)m + 1;
-    w->d_f = d;             d += 2 * (size_t)m + 1;
-    int *i = (int *)d;
-    w->dofs_t = i;          i += 2 * m + 1;
-    w->dofs_n = i;          i += 2 * m + 1;
-    w->piv = i;
-    return 0;
+    const size_t n = (size_t)nt + k, m2 = 2 * (size_t)m;
+    const Slice plan[] = {
+        SLICE(w->G_tt, dense_g ? (size_t)nt * nt : m2),              /* banded: G f_t at every DOF */
+        SLICE(w->G_nt, dense_g ? (size_t)nn * nt : 0), SLICE(w->f_t, nt), SLICE(w->d_u, 2 * m2),
+        SLICE(w->d_z, m2 * k), SLICE(w->d_zt, (size_t)nt * k), SLICE(w->dW_du_t, 3 * n), SLICE(w->dW_dz, 3 * k),
+        SLICE(w->jac, n * n), SLICE(w->rhs, n), SLICE(w->step_u, m2), SLICE(w->d_f, m2),
+        SLICE(w->dofs_t, m2), SLICE(w->dofs_n, m2), SLICE(w->piv, n)};
+    w->block = carve(plan, COUNT_OF(plan));
+    return w->block ? 0 : -1;
 }
 
-/* The frozen-mode Newton solve (softlayer.interface._newton). Outputs: u, z updated in place; the interface at
+/* The frozen-mode Newton solve (softlayer.interface_numpy.newton_numpy). Outputs: u, z updated in place; the interface at
  * the last evaluation in c; *iterations; the last Newton matrix (column-major LU factors, 0-based pivots, and
  * its disc rows z_rows (k, n) and columns z_cols (n, k) before factorisation) when *have_linear.
  * The compliance G is symmetric (it is E^T A^-1 E): its rows serve as columns where the Newton matrix needs them.
@@ -573,11 +616,11 @@ static int newton(const Problem *p, double *u, double *z, Contact *c, int *itera
         final = size < p->tol || size * size / scale < p->tol;
         size_prev = size;
     }
-    free(w.block);
+    uncarve(w.block);
     return status;
 }
 
-/* The modes by the laws that differ from the frozen ones (interface._changed): changed (m); returns whether any. */
+/* The modes by the laws that differ from the frozen ones (interface_numpy.changed_modes): changed (m); returns whether any. */
 static int modes_changed(const Problem *p, const Contact *c, unsigned char *changed)
 {
     int any = 0;
@@ -591,37 +634,19 @@ static int modes_changed(const Problem *p, const Contact *c, unsigned char *chan
     return any;
 }
 
-/* The interface arrays of m nodes, derivatives included, in one allocation (Contact.force is its start). */
-static int contact_alloc(Contact *c, int m)
+/* The interface arrays of m nodes, derivatives included, carved: the block (for uncarve), NULL out of memory. */
+static void *contact_alloc(Contact *c, int m)
 {
-    double *d = malloc(sizeof(double) * (25 * (size_t)m + 8) + 5 * (size_t)m + 8);
-    if (!d)
-        return -1;
-    c->force = d;           d += 2 * (size_t)m;
-    c->normal = d;          d += m;
-    c->tangential = d;      d += m;
-    c->penetration = d;     d += m;
-    c->rate = d;            d += m;
-    c->slip_velocity = d;   d += m;
-    c->elongation = d;      d += m;
-    c->nat_sign = d;        d += m;
-    c->dfdX = d;            d += 4 * (size_t)m;
-    c->dfdV = d;            d += 4 * (size_t)m;
-    c->d_theta = d;         d += 2 * (size_t)m;
-    c->d_omega = d;         d += 2 * (size_t)m;
-    c->arm = d;             d += 2 * (size_t)m;
-    c->wrench = d;          d += 3;
-    c->spring_energy = d;   d += 1;
-    unsigned char *b = (unsigned char *)(d + 4);
-    c->active = b;          b += m;
-    c->sliding = b;         b += m;
-    c->nat_touching = b;    b += m;
-    c->nat_sticking = b;    b += m;
-    c->within_bound = b;
-    return 0;
+    const Slice plan[] = {
+        SLICE(c->force, 2 * m), SLICE(c->normal, m), SLICE(c->tangential, m), SLICE(c->penetration, m),
+        SLICE(c->rate, m), SLICE(c->slip_velocity, m), SLICE(c->elongation, m), SLICE(c->nat_sign, m),
+        SLICE(c->dfdX, 4 * m), SLICE(c->dfdV, 4 * m), SLICE(c->d_theta, 2 * m), SLICE(c->d_omega, 2 * m),
+        SLICE(c->arm, 2 * m), SLICE(c->wrench, 3), SLICE(c->spring_energy, 1), SLICE(c->active, m),
+        SLICE(c->sliding, m), SLICE(c->nat_touching, m), SLICE(c->nat_sticking, m), SLICE(c->within_bound, m)};
+    return carve(plan, COUNT_OF(plan));
 }
 
-/* The last factorised Newton matrix of a frozen-mode solve (interface._Linear): LU factors (n, n) column-major and
+/* The last factorised Newton matrix of a frozen-mode solve (interface_types.NewtonMatrix): LU factors (n, n) column-major and
  * LAPACK's 1-based pivots, over the nt DOFs of the touching nodes and the k disc unknowns; its disc rows (k, n) and
  * columns (n, k), row-major. */
 typedef struct {
@@ -695,7 +720,7 @@ static int dense_solve(double *a, int n, double *x, int *piv)
     return 0;
 }
 
-/* softlayer.interface._predict_release: the nodes, besides ``release``, that the linearised interface puts in
+/* softlayer.interface_numpy.predict_release: the nodes, besides ``release``, that the linearised interface puts in
  * tension once those are released, into ``added`` (m). p holds the converged round's frozen modes, u and z its
  * iterate, lin its factorised Newton matrix. Returns 0, or -1 out of memory. */
 static int predict_release(const Problem *p, const double *u, const double *z, const Linear *lin,
@@ -703,30 +728,30 @@ static int predict_release(const Problem *p, const double *u, const double *z, c
 {
     const int m = p->m, k = p->k, nt = lin->nt, n = lin->n, m2 = 2 * m;
     Contact c;
-    if (contact_alloc(&c, m) != 0)
+    void *contact = contact_alloc(&c, m);
+    if (!contact)
         return -1;
-    const size_t nn = (size_t)n * n;
-    const size_t dbls = 2 * nn + (size_t)n * (4 * k + 4) + 2 * (size_t)m2 * (k + 4) + 8 * (size_t)(n + k + 2) * (k + 1)
-                        + 3 * (size_t)m + 16 + 12 * (size_t)k * k + 2 * (size_t)m2;
-    double *d = malloc(sizeof(double) * dbls);
-    int *ints = malloc(sizeof(int) * (6 * (size_t)n + 4 * (size_t)m + 16));
-    unsigned char *flags = malloc(5 * (size_t)m + (size_t)n + 8);
-    if (!d || !ints || !flags) {
-        free(d); free(ints); free(flags); free(c.force);
+    const size_t nn = (size_t)n * n, nk = (size_t)n + k;
+    double *b_cols, *b_rr, *padded, *tmp, *normal, *d_u, *d_z, *rhs, *x, *z_cols, *delta_rows, *delta_cols, *left,
+        *a_left, *small, *rx, *dW_du, *dW_dz, *r_z, *rows, *f_normal;
+    int *nodes_s, *dofs_keep, *s_idx, *r_idx, *b_piv, *small_piv;
+    unsigned char *released, *keep, *t_touch, *t_stick, *tension, *have;
+    const Slice plan[] = {
+        SLICE(b_cols, nn), SLICE(b_rr, nn), SLICE(padded, (size_t)n * (2 * k + 1)),
+        SLICE(tmp, (size_t)n * (2 * k + 1)), SLICE(normal, m2), SLICE(d_u, 2 * (size_t)m2),
+        SLICE(d_z, (size_t)m2 * k), SLICE(rhs, nk), SLICE(x, nk), SLICE(z_cols, nk * k), SLICE(delta_rows, k * nk),
+        SLICE(delta_cols, nk * k), SLICE(left, nk * 2 * k), SLICE(a_left, nk * 2 * k),
+        SLICE(small, 4 * (size_t)k * k), SLICE(rx, 2 * k), SLICE(dW_du, 3 * (size_t)m2), SLICE(dW_dz, 3 * k),
+        SLICE(r_z, k), SLICE(rows, (size_t)k * (m2 + k)), SLICE(f_normal, m2),
+        SLICE(nodes_s, m), SLICE(dofs_keep, m2), SLICE(s_idx, n), SLICE(r_idx, n), SLICE(b_piv, n),
+        SLICE(small_piv, 2 * k),
+        SLICE(released, m), SLICE(keep, m), SLICE(t_touch, m), SLICE(t_stick, m), SLICE(tension, m),
+        SLICE(have, n)};
+    void *work = carve(plan, COUNT_OF(plan));
+    if (!work) {
+        uncarve(contact);
         return -1;
     }
-    double *b_cols = d, *b_rr = b_cols + nn, *padded = b_rr + nn, *tmp = padded + (size_t)n * (2 * k + 1),
-           *normal = tmp + (size_t)n * (2 * k + 1) + 1, *d_u = normal + m2, *d_z = d_u + 2 * (size_t)m2,
-           *rhs = d_z + (size_t)m2 * k + 1, *x = rhs + n + k + 1, *z_cols = x + n + k + 1,
-           *delta_rows = z_cols + (size_t)(n + k) * k + 1, *delta_cols = delta_rows + (size_t)k * (n + k) + 1,
-           *left = delta_cols + (size_t)(n + k) * k + 1, *a_left = left + (size_t)(n + k) * 2 * k + 1,
-           *small = a_left + (size_t)(n + k) * 2 * k + 1, *rx = small + 4 * (size_t)k * k + 1,
-           *dW_du = rx + 2 * k + 1, *dW_dz = dW_du + 3 * (size_t)m2 + 1, *r_z = dW_dz + 3 * k + 1,
-           *rows = r_z + k + 1, *f_normal = rows + (size_t)k * (m2 + k) + 1;
-    int *nodes_s = ints, *dofs_keep = nodes_s + m + 1, *s_idx = dofs_keep + m2 + 1, *r_idx = s_idx + n + 1,
-        *b_piv = r_idx + n + 1, *small_piv = b_piv + n + 1;
-    unsigned char *released = flags, *keep = released + m, *t_touch = keep + m, *t_stick = t_touch + m,
-                  *tension = t_stick + m, *have = tension + m;
     memset(have, 0, (size_t)n);
     int n_s_nodes = 0;
     for (int i = 0; i < m; i++) {
@@ -903,16 +928,14 @@ static int predict_release(const Problem *p, const double *u, const double *z, c
     }
     for (int i = 0; i < m; i++)
         added[i] = (unsigned char)(released[i] && !release[i]);
-    free(d);
-    free(ints);
-    free(flags);
-    free(c.force);
+    uncarve(work);
+    uncarve(contact);
     return 0;
 }
 
 enum { INTERFACE_DONE = 0, INTERFACE_NOT_CONVERGED = 1, INTERFACE_SINGULAR = 2, INTERFACE_ROUNDS = 3 };
 
-/* softlayer.interface.solve_interface from the modes in touching, sticking, sign and mu (m each, changed: they end
+/* softlayer.interface_numpy.solve_interface_numpy from the modes in touching, sticking, sign and mu (m each, changed: they end
  * as the last round's), which p's modes point to. u (2m), z (k) updated in place; c the interface at the solution;
  * *iterations, *rounds. Returns INTERFACE_*, or -1 out of memory. No more than 3 m + 8 rounds (the numpy solver
  * needs at most 3 m + 2): INTERFACE_ROUNDS beyond. */
@@ -924,18 +947,17 @@ static int solve_interface(Problem *p, unsigned char *touching, unsigned char *s
     p->sticking = sticking;
     p->slip_sign = sign;
     p->slip_mu = mu;
-    double *lu = malloc(sizeof(double) * ((size_t)n_max * n_max + 2 * (size_t)k * n_max + 2 * (size_t)m + 1));
-    int *piv = malloc(sizeof(int) * (2 * (size_t)n_max + 1) + sizeof(int) * (size_t)m);
-    unsigned char *flags = malloc(8 * (size_t)m + 1);
-    if (!lu || !piv || !flags) {
-        free(lu); free(piv); free(flags);
+    double *lu, *z_rows, *z_cols, *nat_sign;
+    int *piv, *piv1, *excused;
+    unsigned char *changed, *toggled, *speculative, *was_sliding, *nat_touch, *nat_stick, *release, *outside;
+    const Slice plan[] = {
+        SLICE(lu, (size_t)n_max * n_max), SLICE(z_rows, (size_t)k * n_max), SLICE(z_cols, (size_t)k * n_max),
+        SLICE(nat_sign, m), SLICE(piv, n_max), SLICE(piv1, n_max), SLICE(excused, m), SLICE(changed, m),
+        SLICE(toggled, m), SLICE(speculative, m), SLICE(was_sliding, m), SLICE(nat_touch, m), SLICE(nat_stick, m),
+        SLICE(release, m), SLICE(outside, m)};
+    void *work = carve(plan, COUNT_OF(plan));
+    if (!work)
         return -1;
-    }
-    double *z_rows = lu + (size_t)n_max * n_max, *z_cols = z_rows + (size_t)k * n_max, *nat_sign = z_cols + (size_t)k * n_max;
-    int *piv1 = piv + n_max, *excused = piv1 + n_max;
-    unsigned char *changed = flags, *toggled = changed + m, *speculative = toggled + m, *was_sliding = speculative + m,
-                  *nat_touch = was_sliding + m, *nat_stick = nat_touch + m, *release = nat_stick + m,
-                  *outside = release + m;
     for (int i = 0; i < m; i++) {
         toggled[i] = speculative[i] = 0;
         excused[i] = 0;
@@ -1007,11 +1029,45 @@ static int solve_interface(Problem *p, unsigned char *touching, unsigned char *s
             mu[i] = p->mu_k;
         }
     }
-    free(lu);
-    free(piv);
-    free(flags);
+    uncarve(work);
     return status;
 }
+
+/* ---------------------------------------------------------------------------------------------------------
+ * The call boundary. Each entry takes one dict that holds its numbers and arrays by name, the names of the C
+ * fields they fill; nothing is passed by position. Each entry lists its arguments once, in an X-macro of
+ * (name, C type, element count, direction), from which come the slots' enum, their specs and their typed
+ * access (BUF(name) has the slot's C type, so a field of another type does not compile). Every array is checked
+ * for its element kind (the buffer's format), item size, element count and, for outputs, writability; the
+ * dict must hold exactly the listed names. softlayer.kernel builds the dicts.
+ */
+enum { IN = 0, OUT = 1 };
+
+/* One array argument: its name, its element count and size, its kind ('f' float64, 'i' signed integer,
+ * 'b' byte flags: numpy bool or uint8) and whether the kernel writes it. */
+typedef struct {
+    const char *name;
+    Py_ssize_t count, itemsize;
+    char kind;
+    int writable;
+} ArraySpec;
+
+/* One number argument: its name, where it goes in its struct, 'i' (a C int, >= 0: counts and flags) or 'd'. */
+typedef struct {
+    const char *name;
+    size_t offset;
+    char kind;
+} NumberSpec;
+
+#define KIND_OF(type) _Generic((type)0, double: 'f', int: 'i', long long: 'i', unsigned char: 'b')
+#define SLOT_ENUM(name, type, count, dir) SLOT_##name,
+#define SLOT_TYPE(name, type, count, dir) typedef type slot_type_##name;
+#define SLOT_SPEC(name, type, count, dir) {#name, (Py_ssize_t)(count), (Py_ssize_t)sizeof(type), KIND_OF(type), dir},
+#define SLOT_NAME(name, type, count, dir) #name,
+#define BUF(name) ((slot_type_##name *)views[SLOT_##name].buf)
+#define NUMBER_SPEC(Struct, name) \
+    {#name, offsetof(Struct, name), _Generic(((Struct *)0)->name, int: 'i', double: 'd')},
+#define NUMBER_NAME(Struct, name) #name,
 
 static void release(Py_buffer *views, int count)
 {
@@ -1019,25 +1075,76 @@ static void release(Py_buffer *views, int count)
         PyBuffer_Release(&views[i]);
 }
 
-/* The ``count`` buffers of the tuple ``arrays``, C-contiguous and writable from ``first_output`` on, each checked
- * against its (bytes, item size) in ``spec``; else ValueError naming ``call`` and the argument, nothing held. The
- * Python wrappers build the arrays; the checks keep a wrong call from reading or writing out of bounds. */
-static int acquire(const char *call, PyObject *arrays, Py_buffer *views, int count, int first_output,
-                   const Py_ssize_t (*spec)[2])
+/* Whether a buffer's format (struct syntax, native order) holds elements of ``kind``. */
+static int format_is(const char *format, char kind)
 {
-    if (PyTuple_GET_SIZE(arrays) != count) {
-        PyErr_Format(PyExc_ValueError, "%s: expected %d arrays, got %zd", call, count, PyTuple_GET_SIZE(arrays));
-        return -1;
+    if (!format)
+        return 0;
+    if (*format == '@' || *format == '=' || *format == '<')   /* native or little-endian: x86-64, aarch64 */
+        format++;
+    if (format[0] == '\0' || format[1] != '\0')
+        return 0;
+    switch (kind) {
+    case 'f': return format[0] == 'd';
+    case 'i': return strchr("bhilqn", format[0]) != NULL;
+    case 'b': return format[0] == '?' || format[0] == 'B';
     }
+    return 0;
+}
+
+/* The numbers of ``spec`` from ``args`` into the struct at ``target``: 0, or -1 with TypeError or ValueError
+ * naming ``call`` and the argument. */
+static int read_numbers(const char *call, PyObject *args, const NumberSpec *spec, int count, void *target)
+{
     for (int i = 0; i < count; i++) {
-        const int flags = PyBUF_C_CONTIGUOUS | (i >= first_output ? PyBUF_WRITABLE : 0);
-        if (PyObject_GetBuffer(PyTuple_GET_ITEM(arrays, i), &views[i], flags) != 0) {
+        PyObject *item = PyDict_GetItemString(args, spec[i].name);       /* borrowed */
+        if (!item) {
+            PyErr_Format(PyExc_ValueError, "%s: the number %s is missing", call, spec[i].name);
+            return -1;
+        }
+        char *at = (char *)target + spec[i].offset;
+        if (spec[i].kind == 'd') {
+            const double value = PyFloat_AsDouble(item);
+            if (value == -1.0 && PyErr_Occurred()) {
+                PyErr_Format(PyExc_TypeError, "%s: %s must be a real number", call, spec[i].name);
+                return -1;
+            }
+            memcpy(at, &value, sizeof value);
+        } else {
+            const long value = PyLong_AsLong(item);
+            if ((value == -1 && PyErr_Occurred()) || value < 0 || value > INT_MAX) {
+                PyErr_Clear();
+                PyErr_Format(PyExc_ValueError, "%s: %s must be an integer in 0..%d", call, spec[i].name, INT_MAX);
+                return -1;
+            }
+            const int narrow = (int)value;
+            memcpy(at, &narrow, sizeof narrow);
+        }
+    }
+    return 0;
+}
+
+/* The buffers of ``spec`` from ``args`` into ``views``, each checked against its spec: 0, or -1 with ValueError
+ * naming ``call`` and the array, nothing held. */
+static int bind_arrays(const char *call, PyObject *args, const ArraySpec *spec, int count, Py_buffer *views)
+{
+    for (int i = 0; i < count; i++) {
+        const ArraySpec *s = &spec[i];
+        PyObject *item = PyDict_GetItemString(args, s->name);             /* borrowed */
+        const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (s->writable ? PyBUF_WRITABLE : 0);
+        if (!item || PyObject_GetBuffer(item, &views[i], flags) != 0) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "%s: the array %s is %s", call, s->name,
+                         !item ? "missing" : s->writable ? "not a writable C-contiguous buffer"
+                                                         : "not a C-contiguous buffer");
             release(views, i);
             return -1;
         }
-        if (views[i].len != spec[i][0] || views[i].itemsize != spec[i][1]) {
-            PyErr_Format(PyExc_ValueError, "%s: array argument %d holds %zd bytes of %zd, needs %zd of %zd", call, i,
-                         views[i].len, views[i].itemsize, spec[i][0], spec[i][1]);
+        const Py_buffer *v = &views[i];
+        if (v->itemsize != s->itemsize || !format_is(v->format, s->kind) || v->len != s->count * s->itemsize) {
+            PyErr_Format(PyExc_ValueError, "%s: the array %s holds %zd bytes of %zd (format %s), needs %zd of %s "
+                         "%zd-byte items", call, s->name, v->len, v->itemsize, v->format ? v->format : "?",
+                         s->count, s->kind == 'f' ? "float64" : s->kind == 'i' ? "integer" : "flag", s->itemsize);
             release(views, i + 1);
             return -1;
         }
@@ -1045,201 +1152,214 @@ static int acquire(const char *call, PyObject *arrays, Py_buffer *views, int cou
     return 0;
 }
 
-/* Python entry: newton(ints, reals, arrays) -> (status, iterations, have_linear). See softlayer.interface. */
-enum {  /* the array arguments, in order */
-    A_X0, A_UFREE, A_XPREV, A_VOFFSET, A_AREA, A_ELONG0, A_POSEPREV, A_ACTIVE0, A_SLIDING0,
-    A_POSE0, A_TWIST0, A_P, A_T, A_A, A_B_VEC, A_B_MAT, A_G, A_TOUCHING, A_STICKING, A_SIGN, A_MU,
-    A_U, A_Z,
-    A_FORCE, A_NORMAL, A_TANGENTIAL, A_PENETRATION, A_RATE, A_SLIP_VELOCITY, A_ACTIVE, A_SLIDING, A_ELONGATION,
-    A_WRENCH, A_ENERGY,
-    A_NAT_TOUCHING, A_NAT_STICKING, A_NAT_SIGN, A_WITHIN, A_CHANGED, A_DFDX, A_DFDV, A_DTHETA, A_DOMEGA, A_ARM,
-    A_LU, A_PIV, A_ZROWS, A_ZCOLS, A_COUNT
-};
-
-/* The (bytes, item size) of newton's array arguments (the first A_LU of them: interface's), for m nodes, k disc
- * unknowns and an n x n Newton matrix. */
-static void newton_spec(Py_ssize_t m, Py_ssize_t k, Py_ssize_t n, Py_ssize_t (*spec)[2])
+/* 0 where the dict ``args`` holds no key but the ``count`` names, else -1 with ValueError naming ``call`` and
+ * an unknown key. The names missing are named where they are read: a dict of ``count`` keys that holds them
+ * all holds nothing else, so the keys are searched only where there are more. */
+static int only_known(const char *call, PyObject *args, const char *const *names, int count)
 {
-    const Py_ssize_t d = sizeof(double), i4 = sizeof(int);
-    const Py_ssize_t all[A_COUNT][2] = {
-        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1},
-        {m, 1}, {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d},
-        {3 * k * d, d}, {4 * m * m * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
-        {2 * m * d, d}, {k * d, d},
-        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
-        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {m, 1}, {4 * m * d, d}, {4 * m * d, d},
-        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {n * n * d, d}, {n * i4, i4}, {k * n * d, d}, {n * k * d, d}};
-    memcpy(spec, all, sizeof all);
-}
-
-/* The interface outputs among newton's (and interface's) array arguments. */
-static Contact newton_contact(Py_buffer *v)
-{
-#define BUF(i) (v[i].buf)
-    return (Contact){BUF(A_FORCE), BUF(A_NORMAL), BUF(A_TANGENTIAL), BUF(A_PENETRATION), BUF(A_RATE),
-                     BUF(A_SLIP_VELOCITY), BUF(A_ELONGATION), BUF(A_WRENCH), BUF(A_ENERGY), BUF(A_NAT_SIGN),
-                     BUF(A_ACTIVE), BUF(A_SLIDING), BUF(A_NAT_TOUCHING), BUF(A_NAT_STICKING), BUF(A_WITHIN),
-                     BUF(A_DFDX), BUF(A_DFDV), BUF(A_DTHETA), BUF(A_DOMEGA), BUF(A_ARM)};
-#undef BUF
-}
-
-/* The numbers of newton's and interface's arguments (m, k, max_iter and the law's nine reals) into p, the rest of p
- * cleared, and their array tuple: 0, or -1 with the error set. */
-static int parse_newton_args(PyObject *args, Problem *p, PyObject **arrays)
-{
-    memset(p, 0, sizeof *p);
-    return PyArg_ParseTuple(args, "iiiddddddddd" "O!", &p->m, &p->k, &p->max_iter, &p->k_n, &p->r_n, &p->k_t,
-                            &p->r_t, &p->mu_s, &p->mu_k, &p->radius, &p->gain, &p->tol, &PyTuple_Type, arrays) ? 0 : -1;
-}
-
-/* The step's data among newton's (and interface's) array arguments into p, and the frozen modes where ``modes``. */
-static void newton_problem(Problem *p, Py_buffer *v, int modes)
-{
-#define BUF(i) (v[i].buf)
-    p->X0 = BUF(A_X0); p->u_free = BUF(A_UFREE); p->X_prev = BUF(A_XPREV); p->v_offset = BUF(A_VOFFSET);
-    p->area = BUF(A_AREA); p->elongation0 = BUF(A_ELONG0); p->pose_prev = BUF(A_POSEPREV);
-    p->active0 = BUF(A_ACTIVE0); p->sliding0 = BUF(A_SLIDING0); p->pose0 = BUF(A_POSE0); p->twist0 = BUF(A_TWIST0);
-    p->P = BUF(A_P); p->T = BUF(A_T); p->A = BUF(A_A); p->b = BUF(A_B_VEC); p->B = BUF(A_B_MAT); p->G = BUF(A_G);
-    if (modes) {
-        p->touching = BUF(A_TOUCHING); p->sticking = BUF(A_STICKING); p->slip_sign = BUF(A_SIGN);
-        p->slip_mu = BUF(A_MU);
+    if (PyDict_Size(args) <= count)
+        return 0;
+    Py_ssize_t at = 0;
+    PyObject *key, *value;
+    while (PyDict_Next(args, &at, &key, &value)) {
+        int known = 0;
+        for (int i = 0; i < count && !known && PyUnicode_Check(key); i++)
+            known = PyUnicode_CompareWithASCIIString(key, names[i]) == 0;
+        if (!known) {
+            PyErr_Format(PyExc_ValueError, "%s: unknown argument %R", call, key);
+            return -1;
+        }
     }
-#undef BUF
+    return 0;
 }
 
+/* The entries' arguments. The counts are in the entry's own sizes: m nodes (2m DOFs), k disc unknowns, an n x n
+ * Newton matrix; advance's n free DOFs, t top nodes, half-bandwidth kd, nnz CSR entries, pool slots. */
+#define CONTACT_LAW_ARRAYS(X)                                   /* the step's data of the contact law */          \
+    X(X0, double, 2 * m, IN) X(X_prev, double, 2 * m, IN) X(v_offset, double, 2 * m, IN)                      \
+    X(area, double, m, IN) X(elongation0, double, m, IN) X(pose_prev, double, 3, IN)                           \
+    X(active0, unsigned char, m, IN) X(sliding0, unsigned char, m, IN) X(pose0, double, 3, IN)                 \
+    X(twist0, double, 3, IN) X(P, double, 3 * k, IN) X(T, double, 3 * k, IN)
+#define MODE_ARRAYS(X)                                          /* the frozen (or first) modes */                 \
+    X(touching, unsigned char, m, IN) X(sticking, unsigned char, m, IN) X(slip_sign, double, m, IN)            \
+    X(slip_mu, double, m, IN)
+#define CONTACT_ARRAYS(X)                                       /* the interface at the iterate: outputs */      \
+    X(force, double, 2 * m, OUT) X(normal, double, m, OUT) X(tangential, double, m, OUT)                       \
+    X(penetration, double, m, OUT) X(rate, double, m, OUT) X(slip_velocity, double, m, OUT)                    \
+    X(active, unsigned char, m, OUT) X(sliding, unsigned char, m, OUT) X(elongation, double, m, OUT)           \
+    X(wrench, double, 3, OUT) X(spring_energy, double, 1, OUT) X(nat_touching, unsigned char, m, OUT)          \
+    X(nat_sticking, unsigned char, m, OUT) X(nat_sign, double, m, OUT) X(within_bound, unsigned char, m, OUT)
+#define DERIVATIVE_ARRAYS(X)                                    /* the law's derivatives: outputs */              \
+    X(dfdX, double, 4 * m, OUT) X(dfdV, double, 4 * m, OUT) X(d_theta, double, 2 * m, OUT)                     \
+    X(d_omega, double, 2 * m, OUT) X(arm, double, 2 * m, OUT)
+#define NEWTON_ARRAYS(X)                                        /* newton's and interface's */                    \
+    CONTACT_LAW_ARRAYS(X) MODE_ARRAYS(X)                                                                       \
+    X(u_free, double, 2 * m, IN) X(A, double, k * k, IN) X(b, double, k, IN) X(B, double, 3 * k, IN)           \
+    X(G, double, 4 * m * m, IN) X(u, double, 2 * m, OUT) X(z, double, k, OUT)                                  \
+    CONTACT_ARRAYS(X) X(changed, unsigned char, m, OUT) DERIVATIVE_ARRAYS(X)
+#define LINEAR_ARRAYS(X)                                        /* newton's last Newton matrix: outputs */        \
+    X(lu, double, n * n, OUT) X(piv, int, n, OUT) X(z_rows, double, k * n, OUT) X(z_cols, double, n * k, OUT)
+#define NEWTON_NUMBERS(X)                                                                                       \
+    X(Problem, m) X(Problem, k) X(Problem, max_iter) X(Problem, k_n) X(Problem, r_n) X(Problem, k_t)           \
+    X(Problem, r_t) X(Problem, mu_s) X(Problem, mu_k) X(Problem, radius) X(Problem, gain) X(Problem, tol)
+#define EVALUATE_ARRAYS(X)                                                                                      \
+    CONTACT_LAW_ARRAYS(X) MODE_ARRAYS(X) X(u, double, 2 * m, IN) X(z, double, k, IN) CONTACT_ARRAYS(X)          \
+    DERIVATIVE_ARRAYS(X)
+#define EVALUATE_NUMBERS(X)                                                                                     \
+    X(Problem, m) X(Problem, k) X(Problem, k_n) X(Problem, r_n) X(Problem, k_t) X(Problem, r_t)                \
+    X(Problem, mu_s) X(Problem, mu_k) X(Problem, radius) X(Problem, gain)
+
+/* The step's data and the frozen modes among the bound arrays, into p. */
+#define PROBLEM_FROM_VIEWS(p)                                                                                   \
+    do {                                                                                                        \
+        (p).X0 = BUF(X0); (p).X_prev = BUF(X_prev); (p).v_offset = BUF(v_offset); (p).area = BUF(area);         \
+        (p).elongation0 = BUF(elongation0); (p).pose_prev = BUF(pose_prev); (p).active0 = BUF(active0);          \
+        (p).sliding0 = BUF(sliding0); (p).pose0 = BUF(pose0); (p).twist0 = BUF(twist0); (p).P = BUF(P);         \
+        (p).T = BUF(T); (p).touching = BUF(touching); (p).sticking = BUF(sticking);                             \
+        (p).slip_sign = BUF(slip_sign); (p).slip_mu = BUF(slip_mu);                                             \
+    } while (0)
+/* The interface outputs among the bound arrays (derivatives: with them, else NULL). */
+#define CONTACT_FROM_VIEWS(...)                                                                                 \
+    (Contact){BUF(force), BUF(normal), BUF(tangential), BUF(penetration), BUF(rate), BUF(slip_velocity),       \
+              BUF(elongation), BUF(wrench), BUF(spring_energy), BUF(nat_sign), BUF(active), BUF(sliding),        \
+              BUF(nat_touching), BUF(nat_sticking), BUF(within_bound), __VA_ARGS__}
+#define DERIVATIVES_FROM_VIEWS BUF(dfdX), BUF(dfdV), BUF(d_theta), BUF(d_omega), BUF(arm)
+#define NO_DERIVATIVES NULL, NULL, NULL, NULL, NULL
+
+/* The numbers of newton's (and interface's) arguments into p, the rest of p cleared, and the arrays but the
+ * Newton matrix's bound into views: 0, or -1 with the error set. */
+static int problem_args(const char *call, PyObject *args, Problem *p, Py_buffer *views, int with_linear)
+{
+    static const NumberSpec numbers[] = {NEWTON_NUMBERS(NUMBER_SPEC)};
+    static const char *const names[] = {NEWTON_NUMBERS(NUMBER_NAME) NEWTON_ARRAYS(SLOT_NAME) LINEAR_ARRAYS(SLOT_NAME)};
+    static const char *const linear_names[] = {LINEAR_ARRAYS(SLOT_NAME)};        /* the last of ``names`` */
+    const int known = COUNT_OF(names) - (with_linear ? 0 : COUNT_OF(linear_names));
+    memset(p, 0, sizeof *p);
+    if (only_known(call, args, names, known) != 0 || read_numbers(call, args, numbers, COUNT_OF(numbers), p) != 0)
+        return -1;
+    const Py_ssize_t m = p->m, k = p->k;
+    const ArraySpec spec[] = {NEWTON_ARRAYS(SLOT_SPEC)};
+    return bind_arrays(call, args, spec, COUNT_OF(spec), views);
+}
+
+/* Python entry: newton(args) -> (status, iterations, have_linear), the frozen-mode Newton solve; args: the
+ * names of NEWTON_NUMBERS, NEWTON_ARRAYS and LINEAR_ARRAYS. See softlayer.kernel.newton. */
 static PyObject *py_newton(PyObject *self, PyObject *args)
 {
+    enum { NEWTON_ARRAYS(SLOT_ENUM) SLOTS };
+    NEWTON_ARRAYS(SLOT_TYPE)
     Problem p;
-    PyObject *arrays;
+    Py_buffer views[SLOTS];
     (void)self;
-    if (parse_newton_args(args, &p, &arrays) != 0)
+    if (!PyDict_Check(args)) {
+        PyErr_SetString(PyExc_TypeError, "newton: takes one dict of its arguments by name");
+        return NULL;
+    }
+    if (problem_args("newton", args, &p, views, 1) != 0)
         return NULL;
     const int m = p.m, k = p.k;
     /* the Newton matrix's size n = 2 (touching nodes) + k sizes its outputs */
     Py_ssize_t n = k;
-    Py_buffer touching;
-    if (!PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) <= A_TOUCHING
-        || PyObject_GetBuffer(PyTuple_GET_ITEM(arrays, A_TOUCHING), &touching, PyBUF_C_CONTIGUOUS) != 0) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "newton: the modes' touching array is missing");
+    for (int i = 0; i < m; i++)
+        n += BUF(touching)[i] ? 2 : 0;
+    enum { LINEAR_ARRAYS(SLOT_ENUM) LINEAR_SLOTS };
+    LINEAR_ARRAYS(SLOT_TYPE)
+    const ArraySpec linear_spec[] = {LINEAR_ARRAYS(SLOT_SPEC)};
+    Py_buffer linear[LINEAR_SLOTS];
+    if (bind_arrays("newton", args, linear_spec, LINEAR_SLOTS, linear) != 0) {
+        release(views, SLOTS);
         return NULL;
     }
-    for (Py_ssize_t i = 0; i < m && i < touching.len; i++)
-        n += ((const unsigned char *)touching.buf)[i] ? 2 : 0;
-    PyBuffer_Release(&touching);
-    Py_ssize_t spec[A_COUNT][2];
-    newton_spec(m, k, n, spec);
-    Py_buffer v[A_COUNT];
-    if (acquire("newton", arrays, v, A_COUNT, A_U, spec) != 0)
-        return NULL;
-#define BUF(i) (v[i].buf)
-    newton_problem(&p, v, 1);
-    Contact c = newton_contact(v);
+    PROBLEM_FROM_VIEWS(p);
+    p.u_free = BUF(u_free); p.A = BUF(A); p.b = BUF(b); p.B = BUF(B); p.G = BUF(G);
+    Contact c = CONTACT_FROM_VIEWS(DERIVATIVES_FROM_VIEWS);
     int iterations = 0, have_linear = 0;
-    int status = newton(&p, BUF(A_U), BUF(A_Z), &c, &iterations, &have_linear, BUF(A_LU), BUF(A_PIV),
-                        BUF(A_ZROWS), BUF(A_ZCOLS));
-    /* the nodes whose modes by the laws differ from the frozen ones (softlayer.interface._changed) */
+#define LINEAR(name) ((slot_type_##name *)linear[SLOT_##name].buf)
+    int status = newton(&p, BUF(u), BUF(z), &c, &iterations, &have_linear, LINEAR(lu), LINEAR(piv),
+                        LINEAR(z_rows), LINEAR(z_cols));
+#undef LINEAR
+    /* the nodes whose modes by the laws differ from the frozen ones (softlayer.interface_numpy.changed_modes) */
     if (status == 0)
-        modes_changed(&p, &c, BUF(A_CHANGED));
+        modes_changed(&p, &c, BUF(changed));
     else
-        memset(BUF(A_CHANGED), 0, (size_t)m);
-#undef BUF
-    release(v, A_COUNT);
+        memset(BUF(changed), 0, (size_t)m);
+    release(linear, LINEAR_SLOTS);
+    release(views, SLOTS);
     if (status < 0)
         return PyErr_NoMemory();
     return Py_BuildValue("iii", status, iterations, have_linear);
 }
 
-/* Python entry: interface(ints, reals, arrays) -> (status, iterations, rounds): solve_interface from the frozen
- * modes given, with newton's arguments less its last four (the Newton matrix); ``changed`` ends as the last
- * round's. Status: 0 converged, 1 not converged, 2 singular Newton matrix, 3 too many rounds. */
+/* Python entry: interface(args) -> (status, iterations, rounds): solve_interface from the modes given; args:
+ * newton's less the Newton matrix (LINEAR_ARRAYS); ``changed`` ends as the last round's. Status: 0 converged,
+ * 1 not converged, 2 singular Newton matrix, 3 too many rounds. See softlayer.kernel.solve_interface. */
 static PyObject *py_interface(PyObject *self, PyObject *args)
 {
+    enum { NEWTON_ARRAYS(SLOT_ENUM) SLOTS };
+    NEWTON_ARRAYS(SLOT_TYPE)
     Problem p;
-    PyObject *arrays;
+    Py_buffer views[SLOTS];
     (void)self;
-    if (parse_newton_args(args, &p, &arrays) != 0)
-        return NULL;
-    const int m = p.m, k = p.k;
-    if (m < 0 || k < 0) {
-        PyErr_SetString(PyExc_ValueError, "interface: m and k must be >= 0");
+    if (!PyDict_Check(args)) {
+        PyErr_SetString(PyExc_TypeError, "interface: takes one dict of its arguments by name");
         return NULL;
     }
-    Py_ssize_t spec[A_LU][2];
-    newton_spec(m, k, 0, spec);
-    Py_buffer v[A_LU];
-    if (acquire("interface", arrays, v, A_LU, A_U, spec) != 0)
+    if (problem_args("interface", args, &p, views, 0) != 0)
         return NULL;
-    unsigned char *flags = malloc(2 * (size_t)m + 1);
-    double *modes = malloc(sizeof(double) * (2 * (size_t)m + 1));
-    if (!flags || !modes) {
-        free(flags); free(modes);
-        release(v, A_LU);
+    const int m = p.m;
+    unsigned char *touching, *sticking;
+    double *sign, *mu;
+    const Slice plan[] = {SLICE(touching, m), SLICE(sticking, m), SLICE(sign, m), SLICE(mu, m)};
+    void *work = carve(plan, COUNT_OF(plan));
+    if (!work) {
+        release(views, SLOTS);
         return PyErr_NoMemory();
     }
-#define BUF(i) (v[i].buf)
-    memcpy(flags, BUF(A_TOUCHING), (size_t)m);
-    memcpy(flags + m, BUF(A_STICKING), (size_t)m);
-    memcpy(modes, BUF(A_SIGN), sizeof(double) * (size_t)m);
-    memcpy(modes + m, BUF(A_MU), sizeof(double) * (size_t)m);
-    newton_problem(&p, v, 0);              /* the modes are solve_interface's own, from the copies above */
-    Contact c = newton_contact(v);
+    memcpy(touching, BUF(touching), (size_t)m);
+    memcpy(sticking, BUF(sticking), (size_t)m);
+    memcpy(sign, BUF(slip_sign), sizeof(double) * (size_t)m);
+    memcpy(mu, BUF(slip_mu), sizeof(double) * (size_t)m);
+    PROBLEM_FROM_VIEWS(p);                 /* its modes are replaced by solve_interface's own, the copies above */
+    p.u_free = BUF(u_free); p.A = BUF(A); p.b = BUF(b); p.B = BUF(B); p.G = BUF(G);
+    Contact c = CONTACT_FROM_VIEWS(DERIVATIVES_FROM_VIEWS);
     int iterations = 0, rounds = 0;
-    int status = solve_interface(&p, flags, flags + m, modes, modes + m, BUF(A_U), BUF(A_Z), &c, &iterations,
-                                 &rounds);
+    int status = solve_interface(&p, touching, sticking, sign, mu, BUF(u), BUF(z), &c, &iterations, &rounds);
     if (status >= 0)
-        modes_changed(&p, &c, BUF(A_CHANGED));
-#undef BUF
-    free(flags);
-    free(modes);
-    release(v, A_LU);
+        modes_changed(&p, &c, BUF(changed));
+    uncarve(work);
+    release(views, SLOTS);
     if (status < 0)
         return PyErr_NoMemory();
     return Py_BuildValue("iii", status, iterations, rounds);
 }
 
-/* Python entry: evaluate(...) -> None, the interface at (u, z) under the given modes (evaluate_contact with
- * derivatives, the disc's among them). The array arguments, in order: */
-enum {
-    E_X0, E_XPREV, E_VOFFSET, E_AREA, E_ELONG0, E_POSEPREV, E_ACTIVE0, E_SLIDING0, E_POSE0, E_TWIST0, E_P, E_T,
-    E_TOUCHING, E_STICKING, E_SIGN, E_MU, E_U, E_Z,
-    E_FORCE, E_NORMAL, E_TANGENTIAL, E_PENETRATION, E_RATE, E_SLIP_VELOCITY, E_ACTIVE, E_SLIDING, E_ELONGATION,
-    E_WRENCH, E_ENERGY, E_NAT_TOUCHING, E_NAT_STICKING, E_NAT_SIGN, E_WITHIN, E_DFDX, E_DFDV, E_DTHETA, E_DOMEGA,
-    E_ARM, E_COUNT
-};
-
+/* Python entry: evaluate(args) -> None, the interface at (u, z) under the given modes (evaluate_contact with
+ * derivatives, the disc's among them); args: the names of EVALUATE_NUMBERS and EVALUATE_ARRAYS. */
 static PyObject *py_evaluate(PyObject *self, PyObject *args)
 {
+    enum { EVALUATE_ARRAYS(SLOT_ENUM) SLOTS };
+    EVALUATE_ARRAYS(SLOT_TYPE)
+    static const NumberSpec numbers[] = {EVALUATE_NUMBERS(NUMBER_SPEC)};
+    static const char *const names[] = {EVALUATE_NUMBERS(NUMBER_NAME) EVALUATE_ARRAYS(SLOT_NAME)};
     Problem p;
-    PyObject *arrays;
+    Py_buffer views[SLOTS];
     (void)self;
     memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "iiddddddddO!", &p.m, &p.k, &p.k_n, &p.r_n, &p.k_t, &p.r_t, &p.mu_s, &p.mu_k,
-                          &p.radius, &p.gain, &PyTuple_Type, &arrays))
+    if (!PyDict_Check(args)) {
+        PyErr_SetString(PyExc_TypeError, "evaluate: takes one dict of its arguments by name");
         return NULL;
-    const Py_ssize_t m = p.m, k = p.k, d = 8;
-    const Py_ssize_t spec[E_COUNT][2] = {
-        {2 * m * d, d}, {2 * m * d, d}, {2 * m * d, d}, {m * d, d}, {m * d, d}, {3 * d, d}, {m, 1}, {m, 1},
-        {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {m, 1}, {m, 1}, {m * d, d}, {m * d, d},
-        {2 * m * d, d}, {k * d, d},
-        {2 * m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m * d, d}, {m, 1}, {m, 1}, {m * d, d},
-        {3 * d, d}, {d, d}, {m, 1}, {m, 1}, {m * d, d}, {m, 1}, {4 * m * d, d}, {4 * m * d, d}, {2 * m * d, d},
-        {2 * m * d, d}, {2 * m * d, d}};
-    Py_buffer v[E_COUNT];
-    if (acquire("evaluate", arrays, v, E_COUNT, E_FORCE, spec) != 0)
+    }
+    if (only_known("evaluate", args, names, COUNT_OF(names)) != 0
+        || read_numbers("evaluate", args, numbers, COUNT_OF(numbers), &p) != 0)
         return NULL;
-#define BUF(i) (v[i].buf)
-    p.X0 = BUF(E_X0); p.X_prev = BUF(E_XPREV); p.v_offset = BUF(E_VOFFSET); p.area = BUF(E_AREA);
-    p.elongation0 = BUF(E_ELONG0); p.pose_prev = BUF(E_POSEPREV); p.active0 = BUF(E_ACTIVE0);
-    p.sliding0 = BUF(E_SLIDING0); p.pose0 = BUF(E_POSE0); p.twist0 = BUF(E_TWIST0); p.P = BUF(E_P); p.T = BUF(E_T);
-    p.touching = BUF(E_TOUCHING); p.sticking = BUF(E_STICKING); p.slip_sign = BUF(E_SIGN); p.slip_mu = BUF(E_MU);
-    Contact c = {BUF(E_FORCE), BUF(E_NORMAL), BUF(E_TANGENTIAL), BUF(E_PENETRATION), BUF(E_RATE),
-                 BUF(E_SLIP_VELOCITY), BUF(E_ELONGATION), BUF(E_WRENCH), BUF(E_ENERGY), BUF(E_NAT_SIGN),
-                 BUF(E_ACTIVE), BUF(E_SLIDING), BUF(E_NAT_TOUCHING), BUF(E_NAT_STICKING), BUF(E_WITHIN),
-                 BUF(E_DFDX), BUF(E_DFDV), BUF(E_DTHETA), BUF(E_DOMEGA), BUF(E_ARM)};
-    evaluate(&p, BUF(E_U), BUF(E_Z), 1, &c);
-#undef BUF
-    release(v, E_COUNT);
+    const Py_ssize_t m = p.m, k = p.k;
+    const ArraySpec spec[] = {EVALUATE_ARRAYS(SLOT_SPEC)};
+    if (bind_arrays("evaluate", args, spec, SLOTS, views) != 0)
+        return NULL;
+    PROBLEM_FROM_VIEWS(p);
+    Contact c = CONTACT_FROM_VIEWS(DERIVATIVES_FROM_VIEWS);
+    evaluate(&p, BUF(u), BUF(z), 1, &c);
+    release(views, SLOTS);
     Py_RETURN_NONE;
 }
 
@@ -1253,7 +1373,8 @@ static PyObject *py_evaluate(PyObject *self, PyObject *args)
 enum { ADVANCE_DONE = 0, ADVANCE_ADMIT = 1, ADVANCE_NEWTON = 2, ADVANCE_INSIDE = 4 };   /* 3: no longer */
 
 typedef struct {
-    int n, t, kd, k, max_iter, pool;                 /* free DOFs, top nodes, half-bandwidth, disc unknowns, slots */
+    int n, t, kd, k, max_iter, pool, nnz;            /* free DOFs, top nodes, half-bandwidth, disc unknowns, pool
+                                                      * slots, CSR entries */
     int have_free;                                   /* u_new holds the free response already (a call after ADMIT) */
     int windowed;                                    /* solve the Newton steps on a window's banded system */
     const double *band, *reverse;                    /* A's upper band and its factor in reverse DOF order */
@@ -1528,12 +1649,13 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
 {
     *rounds = 1;
     const int n = g->n, t = g->t, k = g->k;
-    double *work = malloc(sizeof(double) * (size_t)(3 * n + 2 * t));
+    double *bv, *ba, *y, *X_free;
+    const Slice plan[] = {SLICE(bv, n), SLICE(ba, n), SLICE(y, n), SLICE(X_free, 2 * (size_t)t)};
+    void *work = carve(plan, COUNT_OF(plan));
     if (!work)
         return -1;
     /* the free response is kept in u_new until the step's end is known (so that a second call after ADMIT, with
      * have_free, reuses it) */
-    double *bv = work, *ba = work + n, *y = work + 2 * n, *X_free = work + 3 * n;
     double *u_free = g->u_new;
     int status = ADVANCE_DONE;
     for (int i = 0; i < n; i++) {
@@ -1569,13 +1691,20 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     if (missing && !windowed) { status = ADVANCE_ADMIT; goto done; }   /* the caller pools them, calls again */
     /* the step restricted to the candidates, and their compliance from the pool */
     const size_t m2 = 2 * (size_t)m, g_size = windowed ? 0 : m2 * m2;
-    double *c = malloc(sizeof(double) * (10 * (size_t)m + g_size + 8 * (size_t)m + 8 * (size_t)m + 1));
-    unsigned char *flags = malloc(4 * (size_t)m + 1);
-    long long *slot_dof = malloc(sizeof(long long) * ((size_t)m + 1));
-    if (!c || !flags || !slot_dof) { free(c); free(flags); free(slot_dof); free(work); return -1; }
-    double *X0c = c, *ufc = c + m2, *Xpc = c + 2 * m2, *voc = c + 3 * m2, *areac = c + 4 * m2,
-           *el0c = areac + m, *sign = el0c + m, *mu = sign + m, *G = mu + m, *deriv = G + g_size;
-    unsigned char *act0c = flags, *sl0c = flags + m, *touching = flags + 2 * m, *sticking = flags + 3 * m;
+    double *X0c, *ufc, *Xpc, *voc, *areac, *el0c, *sign, *mu, *G;
+    unsigned char *act0c, *sl0c, *touching, *sticking;
+    long long *slot_dof;
+    Contact out = g->out;                       /* the interface's outputs, and its derivatives in work space */
+    const Slice candidate_plan[] = {
+        SLICE(X0c, m2), SLICE(ufc, m2), SLICE(Xpc, m2), SLICE(voc, m2), SLICE(areac, m), SLICE(el0c, m),
+        SLICE(sign, m), SLICE(mu, m), SLICE(G, g_size), SLICE(out.dfdX, 2 * m2), SLICE(out.dfdV, 2 * m2),
+        SLICE(out.d_theta, m2), SLICE(out.d_omega, m2), SLICE(out.arm, m2), SLICE(act0c, m), SLICE(sl0c, m),
+        SLICE(touching, m), SLICE(sticking, m), SLICE(slot_dof, m)};
+    void *candidates = carve(candidate_plan, COUNT_OF(candidate_plan));
+    if (!candidates) {
+        uncarve(work);
+        return -1;
+    }
     double zpose[3];
     for (int j = 0; j < k; j++)
         g->z[j] = g->z0[j];
@@ -1615,35 +1744,32 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     Problem prob = {m, k, g->max_iter, g->k_n, g->r_n, g->k_t, g->r_t, g->mu_s, g->mu_k, g->radius, g->gain,
                     g->tol, X0c, ufc, Xpc, voc, areac, el0c, g->pose_prev, act0c, sl0c, g->pose0, g->twist0, g->P,
                     g->T, g->A, g->b_law, g->B, windowed ? NULL : G, touching, sticking, sign, mu, NULL};
-    Contact out = g->out;
-    out.dfdX = deriv;
-    out.dfdV = deriv + 4 * m;
-    out.d_theta = deriv + 8 * m;
-    out.d_omega = deriv + 10 * m;
-    out.arm = deriv + 12 * m;
     Banded banded;
-    double *band_work = NULL;
-    int *band_ints = NULL;
+    void *band_work = NULL;
     if (windowed) {
         const int kd = g->kd, w = win_stop - win_start;
-        band_work = malloc(sizeof(double) * (2 * (size_t)w * (kd + 1) + (size_t)w * (3 * kd + 1) + 2 * (size_t)w
-                                             + 2 * m2 + m2 * k + (size_t)k * k + k * m2 + 8));
-        band_ints = malloc(sizeof(int) * ((size_t)w + 2 * m2 + (size_t)k + 8));
-        if (!band_work || !band_ints) {
-            free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
+        double *S, *chol, *ab, *v, *gv, *d_t, *x2, *sz, *jzt;
+        int *ipiv, *local, *loc_t, *sz_piv;
+        const size_t band = (size_t)w * (kd + 1);
+        const Slice band_plan[] = {
+            SLICE(S, band), SLICE(chol, band), SLICE(ab, (size_t)w * (3 * kd + 1)), SLICE(v, w), SLICE(gv, w),
+            SLICE(d_t, 2 * m2), SLICE(x2, m2 * k), SLICE(sz, (size_t)k * k), SLICE(jzt, k * m2), SLICE(ipiv, w),
+            SLICE(local, m2), SLICE(loc_t, m2), SLICE(sz_piv, k)};
+        band_work = carve(band_plan, COUNT_OF(band_plan));
+        if (!band_work) {
+            uncarve(candidates);
+            uncarve(work);
             return -1;
         }
-        double *S = band_work, *chol = S + (size_t)w * (kd + 1), *ab = chol + (size_t)w * (kd + 1),
-               *v = ab + (size_t)w * (3 * kd + 1), *gv = v + w, *d_t = gv + w, *x2 = d_t + 2 * m2,
-               *sz = x2 + m2 * k, *jzt = sz + (size_t)k * k;
-        int *ipiv = band_ints, *local = ipiv + w, *loc_t = local + m2, *sz_piv = loc_t + m2;
         window_schur(g, win_start, win_stop, S);
         memcpy(chol, S, sizeof(double) * (size_t)w * (kd + 1));
         int ww = w, kdd = kd, ld = kd + 1, info = 0;
         char upper = 'U';
         lapack_dpbtrf(&upper, &ww, &kdd, chol, &ld, &info);
         if (info != 0) {                     /* S is positive definite: not expected; the numpy path then */
-            free(band_work); free(band_ints); free(slot_dof); free(c); free(flags); free(work);
+            uncarve(band_work);
+            uncarve(candidates);
+            uncarve(work);
             return ADVANCE_NEWTON;
         }
         for (int p = 0; p < m; p++)
@@ -1652,21 +1778,15 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
         banded = (Banded){w, kd, S, local, ab, ipiv, 0, k, loc_t, d_t, x2, sz, jzt, v, sz_piv, chol, gv};
         prob.banded = &banded;
     }
-    /* the active-set rounds of softlayer.interface.solve_interface */
+    /* the active-set rounds of softlayer.interface_numpy.solve_interface_numpy */
     *iterations = 0;
     const int interface_status = solve_interface(&prob, touching, sticking, sign, mu, g->u_c, g->z, &out, iterations,
                                                  rounds);
-    free(band_work);
-    free(band_ints);
-    free(slot_dof);
+    uncarve(band_work);
     if (interface_status != INTERFACE_DONE)
         status = interface_status < 0 ? -1 : ADVANCE_NEWTON;
-    if (status != ADVANCE_DONE) {
-        free(c);
-        free(flags);
-        free(work);
-        return status;
-    }
+    if (status != ADVANCE_DONE)
+        goto candidates_done;
     /* the displacement by the contact forces, and no node outside the candidates inside the disc */
     for (int i = 0; i < n; i++)
         g->response[i] = 0.0;
@@ -1723,47 +1843,63 @@ static int advance(Advance *g, int *m_out, int *iterations, int *rounds)
     g->scalars[6] = pressed > 1 ? highest_x - lowest_x : 0.0;
     g->scalars[7] = deepest;
 candidates_done:
-    free(c);
-    free(flags);
+    uncarve(candidates);
 done:
-    free(work);
+    uncarve(work);
     return status;
 }
 
+#define ADVANCE_NUMBERS(X)                                                                                      \
+    X(Advance, n) X(Advance, t) X(Advance, kd) X(Advance, k) X(Advance, max_iter) X(Advance, pool)             \
+    X(Advance, nnz) X(Advance, have_free) X(Advance, windowed) X(Advance, gain) X(Advance, a) X(Advance, b)     \
+    X(Advance, ratio) X(Advance, h) X(Advance, radius) X(Advance, near) X(Advance, tol) X(Advance, k_n)        \
+    X(Advance, r_n) X(Advance, k_t) X(Advance, r_t) X(Advance, mu_s) X(Advance, mu_k)
+/* the interface outputs (CONTACT_ARRAYS) are sized for all t top nodes (m = t), their first entries the
+ * candidates'; band and reverse are empty where not windowed */
+#define ADVANCE_ARRAYS(X)                                                                                       \
+    X(indptr, int, n + 1, IN) X(indices, int, nnz, IN) X(M_data, double, nnz, IN) X(C_data, double, nnz, IN)   \
+    X(C_band, double, (kd + 1) * n, IN) X(factor, double, (kd + 1) * n, IN) X(K_band, double, (kd + 1) * n, IN) \
+    X(u, double, n, IN) X(u_prev, double, n, IN) X(v, double, n, IN) X(v_prev, double, n, IN)                  \
+    X(top_dofs, long long, 2 * t, IN) X(X0, double, 2 * t, IN) X(area, double, t, IN)                          \
+    X(active0, unsigned char, t, IN) X(sliding0, unsigned char, t, IN) X(elongation0, double, t, IN)           \
+    X(pose0, double, 3, IN) X(twist0, double, 3, IN) X(P, double, 3 * k, IN) X(T, double, 3 * k, IN)           \
+    X(A, double, k * k, IN) X(b_law, double, k, IN) X(B, double, 3 * k, IN) X(z0, double, k, IN)               \
+    X(pose_prev, double, 3, IN) X(slot, long long, t, IN) X(block, double, pool * pool, IN)                    \
+    X(band, double, window_band, IN) X(reverse, double, window_band, IN)                                       \
+    X(u_new, double, n, OUT) X(v_new, double, n, OUT) X(response, double, n, OUT) X(u_top, double, 2 * t, OUT) \
+    X(cand, long long, t, OUT) X(u_c, double, 2 * t, OUT) X(z, double, k, OUT) X(scalars, double, 8, OUT)       \
+    CONTACT_ARRAYS(X)
+
+/* Python entry: advance(args) -> (status, candidates, iterations, rounds), one BDF2 step on its common path;
+ * args: the names of ADVANCE_NUMBERS and ADVANCE_ARRAYS. See softlayer.kernel.advance. */
 static PyObject *py_advance(PyObject *self, PyObject *args)
 {
+    enum { ADVANCE_ARRAYS(SLOT_ENUM) SLOTS };
+    ADVANCE_ARRAYS(SLOT_TYPE)
+    static const NumberSpec numbers[] = {ADVANCE_NUMBERS(NUMBER_SPEC)};
+    static const char *const names[] = {ADVANCE_NUMBERS(NUMBER_NAME) ADVANCE_ARRAYS(SLOT_NAME)};
     Advance g;
-    int nnz;
-    PyObject *arrays;
+    Py_buffer views[SLOTS];
     (void)self;
-    if (!PyArg_ParseTuple(args, "iiiiiiiii" "dddddddddddddd" "O!", &g.n, &g.t, &g.kd, &g.k, &g.max_iter, &g.pool,
-                          &nnz, &g.have_free, &g.windowed, &g.gain, &g.a, &g.b, &g.ratio, &g.h, &g.radius, &g.near, &g.tol, &g.k_n,
-                          &g.r_n, &g.k_t, &g.r_t, &g.mu_s, &g.mu_k, &PyTuple_Type, &arrays))
+    memset(&g, 0, sizeof g);
+    if (!PyDict_Check(args)) {
+        PyErr_SetString(PyExc_TypeError, "advance: takes one dict of its arguments by name");
         return NULL;
-    enum { COUNT = 52, FIRST_OUTPUT = 30 };
-    const Py_ssize_t n = g.n, t = g.t, k = g.k, d = 8, i4 = sizeof(int), i8 = sizeof(long long);
+    }
+    if (only_known("advance", args, names, COUNT_OF(names)) != 0
+        || read_numbers("advance", args, numbers, COUNT_OF(numbers), &g) != 0)
+        return NULL;
+    const Py_ssize_t n = g.n, t = g.t, k = g.k, kd = g.kd, nnz = g.nnz, pool = g.pool, m = t;
     /* the operator's band and its factor in reverse DOF order, for the banded Newton (empty where not windowed) */
-    const Py_ssize_t window_band = g.windowed ? (g.kd + 1) * n * d : 0;
-    /* (bytes, item size) of each array, inputs then outputs */
-    const Py_ssize_t spec[COUNT][2] = {
-        {(n + 1) * i4, i4}, {nnz * i4, i4}, {nnz * d, d}, {nnz * d, d}, {(g.kd + 1) * n * d, d},
-        {(g.kd + 1) * n * d, d},
-        {n * d, d}, {n * d, d}, {n * d, d}, {n * d, d},
-        {2 * t * i8, i8}, {2 * t * d, d}, {t * d, d}, {t, 1}, {t, 1}, {t * d, d},
-        {3 * d, d}, {3 * d, d}, {3 * k * d, d}, {3 * k * d, d}, {k * k * d, d}, {k * d, d}, {3 * k * d, d},
-        {k * d, d},
-        {3 * d, d}, {t * i8, i8}, {(Py_ssize_t)g.pool * g.pool * d, d}, {window_band, d}, {window_band, d},
-        {(g.kd + 1) * n * d, d}, {n * d, d}, {n * d, d}, {n * d, d}, {2 * t * d, d}, {t * i8, i8},
-        {2 * t * d, d}, {k * d, d}, {2 * t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d}, {t * d, d},
-        {t, 1}, {t, 1}, {t * d, d}, {3 * d, d}, {9 * d, d}, {t, 1}, {t, 1}, {t * d, d}, {t, 1}};
-    Py_buffer v[COUNT];
-    if (acquire("advance", arrays, v, COUNT, FIRST_OUTPUT, spec) != 0)
+    const Py_ssize_t window_band = g.windowed ? (kd + 1) * n : 0;
+    const ArraySpec spec[] = {ADVANCE_ARRAYS(SLOT_SPEC)};
+    if (bind_arrays("advance", args, spec, SLOTS, views) != 0)
         return NULL;
     /* the indices must stay within the vectors; the CSR arrays' own (O(nnz)) are checked once, where
      * softlayer.model.LayerModel.csr_arrays makes them (read-only) */
-    const int *indptr = v[0].buf;
+    const int *indptr = BUF(indptr);
     const char *bad = indptr[0] != 0 || indptr[n] != nnz ? "CSR row pointers" : NULL;
-    const long long *top = v[10].buf, *slot = v[25].buf;
+    const long long *top = BUF(top_dofs), *slot = BUF(slot);
     for (Py_ssize_t j = 0; j < 2 * t && !bad; j++)
         if (top[j] < 0 || top[j] >= n)
             bad = "top-node DOF indices";
@@ -1772,28 +1908,24 @@ static PyObject *py_advance(PyObject *self, PyObject *args)
             bad = "pool slots";
     if (bad) {
         PyErr_Format(PyExc_ValueError, "advance: %s out of range", bad);
-        release(v, COUNT);
+        release(views, SLOTS);
         return NULL;
     }
-#define BUF(i) (v[i].buf)
-    g.indptr = BUF(0); g.indices = BUF(1); g.M_data = BUF(2); g.C_data = BUF(3); g.C_band = BUF(4);
-    g.factor = BUF(5); g.u = BUF(6); g.u_prev = BUF(7); g.v = BUF(8); g.v_prev = BUF(9); g.top_dofs = BUF(10);
-    g.X0 = BUF(11); g.area = BUF(12); g.active0 = BUF(13); g.sliding0 = BUF(14); g.elongation0 = BUF(15);
-    g.pose0 = BUF(16); g.twist0 = BUF(17); g.P = BUF(18); g.T = BUF(19); g.A = BUF(20); g.b_law = BUF(21);
-    g.B = BUF(22); g.z0 = BUF(23); g.pose_prev = BUF(24); g.slot = BUF(25); g.block = BUF(26);
-    g.band = BUF(27); g.reverse = BUF(28); g.K_band = BUF(29); g.u_new = BUF(30); g.v_new = BUF(31);
-    g.response = BUF(32); g.u_top = BUF(33); g.cand = BUF(34); g.u_c = BUF(35); g.z = BUF(36);
-    /* the interface, in the order of newton's and evaluate's (the spring energy first among the scalars) */
-    g.out = (Contact){BUF(37), BUF(38), BUF(39), BUF(40), BUF(41), BUF(42), BUF(45), BUF(46), BUF(47), BUF(50),
-                      BUF(43), BUF(44), BUF(48), BUF(49), BUF(51), NULL, NULL, NULL, NULL, NULL};
-    g.scalars = (double *)BUF(47) + 1;
-#undef BUF
-    int m = 0, iterations = 0, rounds = 0;
-    int status = advance(&g, &m, &iterations, &rounds);
-    release(v, COUNT);
+    g.indptr = indptr; g.indices = BUF(indices); g.M_data = BUF(M_data); g.C_data = BUF(C_data);
+    g.C_band = BUF(C_band); g.factor = BUF(factor); g.K_band = BUF(K_band); g.u = BUF(u); g.u_prev = BUF(u_prev);
+    g.v = BUF(v); g.v_prev = BUF(v_prev); g.top_dofs = top; g.X0 = BUF(X0); g.area = BUF(area);
+    g.active0 = BUF(active0); g.sliding0 = BUF(sliding0); g.elongation0 = BUF(elongation0); g.pose0 = BUF(pose0);
+    g.twist0 = BUF(twist0); g.P = BUF(P); g.T = BUF(T); g.A = BUF(A); g.b_law = BUF(b_law); g.B = BUF(B);
+    g.z0 = BUF(z0); g.pose_prev = BUF(pose_prev); g.slot = slot; g.block = BUF(block); g.band = BUF(band);
+    g.reverse = BUF(reverse); g.u_new = BUF(u_new); g.v_new = BUF(v_new); g.response = BUF(response);
+    g.u_top = BUF(u_top); g.cand = BUF(cand); g.u_c = BUF(u_c); g.z = BUF(z); g.scalars = BUF(scalars);
+    g.out = CONTACT_FROM_VIEWS(NO_DERIVATIVES);
+    int candidates = 0, iterations = 0, rounds = 0;
+    int status = advance(&g, &candidates, &iterations, &rounds);
+    release(views, SLOTS);
     if (status < 0)
         return PyErr_NoMemory();
-    return Py_BuildValue("iiii", status, m, iterations, rounds);
+    return Py_BuildValue("iiii", status, candidates, iterations, rounds);
 }
 
 static void *lapack_function(PyObject *capi, const char *name)
@@ -1807,10 +1939,10 @@ static void *lapack_function(PyObject *capi, const char *name)
 }
 
 static PyMethodDef methods[] = {
-    {"newton", py_newton, METH_VARARGS, "The frozen-mode Newton solve of the contact interface."},
-    {"interface", py_interface, METH_VARARGS, "The contact interface's active-set solve."},
-    {"evaluate", py_evaluate, METH_VARARGS, "The contact law with its derivatives."},
-    {"advance", py_advance, METH_VARARGS, "One BDF2 step of the layer on its common path."},
+    {"newton", py_newton, METH_O, "The frozen-mode Newton solve of the contact interface."},
+    {"interface", py_interface, METH_O, "The contact interface's active-set solve."},
+    {"evaluate", py_evaluate, METH_O, "The contact law with its derivatives."},
+    {"advance", py_advance, METH_O, "One BDF2 step of the layer on its common path."},
     {"solve", py_solve, METH_VARARGS, "Banded Cholesky back-substitution, in place, for one or more vectors."},
     {NULL, NULL, 0, NULL}};
 

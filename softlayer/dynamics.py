@@ -22,8 +22,9 @@ import numpy as np
 
 from . import kernel
 from .contact import ContactState
-from .interface import (NO_DISC_LAW, DiscUnknowns, InterfaceSolution, KernelContact, SurfaceSolution, SurfaceStep,
-                        solve_surface, within)
+from .kernel import KernelContact
+from .interface import (NO_DISC_LAW, DiscUnknowns, InterfaceSolution, SurfaceSolution, SurfaceStep, solve_surface,
+                        within)
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
@@ -208,21 +209,28 @@ class LayerIntegrator:
         u_new, v_new, response = np.empty(n), np.empty(n), np.empty(n)
         u_top, u_c = np.empty((t, 2)), np.empty((t, 2))
         cand, z = np.empty(t, np.int64), np.empty(k)
-        out = KernelContact(t, scalars=9, derivatives=False)   # the spring energy, ``_rates``, ``_Observed``
+        out = KernelContact(t, derivatives=False)
+        scalars = np.empty(8)                    # ``_rates``, the strain energy [J], ``_Observed``'s three
         windowed = n >= self.banded_newton_dofs
         band, reverse = (op.band_columns, op.reverse_columns) if windowed else (_NONE, _NONE)
+        indptr, indices, mass, damping = csr
+        # the BDF2 step's numbers (co: gain [1/s], a, b), the contact law's, and the arrays by the kernel's names
+        arguments = dict(
+            n=n, t=t, kd=op.bandwidth, k=k, max_iter=40, nnz=indices.size, windowed=int(windowed), gain=co.gain,
+            a=co.a, b=co.b, ratio=h / (self.h_prev or h), h=h, radius=self.radius, near=self.radius + self.margin,
+            tol=self.tolerance, k_n=contact.k_normal, r_n=contact.r_normal, k_t=contact.k_tangential,
+            r_t=contact.r_tangential, mu_s=contact.mu_static, mu_k=contact.mu_kinetic,
+            indptr=indptr, indices=indices, M_data=mass, C_data=damping, C_band=damping_band,
+            factor=op.factor_columns, K_band=stiffness_band, u=self.u, u_prev=self.u_prev, v=self.v,
+            v_prev=self.v_prev, top_dofs=m.top_dofs, X0=m.top_positions, area=m.top_area, active0=state.active,
+            sliding0=state.sliding, elongation0=state.elongation, pose0=disc.pose0, twist0=disc.twist0, P=disc.P,
+            T=disc.T, A=law.A, b_law=law.b, B=law.B, z0=disc.z0, pose_prev=np.asarray(pose_prev, float),
+            band=band, reverse=reverse, u_new=u_new, v_new=v_new, response=response, u_top=u_top, cand=cand,
+            u_c=u_c, z=z, scalars=scalars, **out.arguments())
         for attempt in range(2):
             pool_slots, pool_block = op.pool
-            status, nc, iterations, rounds = kernel.compiled.advance(
-                n, t, op.bandwidth, k, 40, pool_block.shape[0], csr[1].size, attempt,     # attempt 1: u_new is u_free
-                int(windowed),
-                co.gain, co.a, co.b, h / (self.h_prev or h), h, self.radius, self.radius + self.margin,
-                self.tolerance, contact.k_normal, contact.r_normal, contact.k_tangential, contact.r_tangential,
-                contact.mu_static, contact.mu_kinetic,
-                (*csr, damping_band, op.factor_columns, self.u, self.u_prev, self.v, self.v_prev, m.top_dofs,
-                 m.top_positions, m.top_area, state.active, state.sliding, state.elongation, disc.pose0, disc.twist0,
-                 disc.P, disc.T, law.A, law.b, law.B, disc.z0, np.asarray(pose_prev, float), pool_slots, pool_block,
-                 band, reverse, stiffness_band, u_new, v_new, response, u_top, cand, u_c, z, *out.outputs()))
+            arguments.update(have_free=attempt, pool=pool_block.shape[0], slot=pool_slots, block=pool_block)
+            status, nc, iterations, rounds = kernel.compiled.advance(arguments)   # attempt 1: u_new is u_free
             if status != _ADMIT or attempt:
                 break
             op.pool_nodes(cand[:nc])             # pool the candidates (their columns: banded solves), then again
@@ -232,9 +240,9 @@ class LayerIntegrator:
         if not windowed:                         # windowed, the kernel needs no compliance pool
             op.mark_used(cand)
         solution = InterfaceSolution(u_c[:nc], z, out.result(contact.mu_kinetic, count=nc), iterations, rounds)
-        scalars = out.scalars.tolist()
-        observed = _Observed(scalars[5], int(scalars[6]), scalars[7], scalars[8])
-        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, tuple(scalars[1:5]), observed
+        scalars = scalars.tolist()
+        observed = _Observed(scalars[4], int(scalars[5]), scalars[6], scalars[7])
+        return SurfaceSolution(solution, cand, u_top, response, 1), u_new, v_new, tuple(scalars[:4]), observed
 
     def _commit(self, h: float, surface: SurfaceSolution, u_new, v_new, rates, observed: _Observed | None) -> None:
         """Make the step's end the state: u, v [m, m/s], the contact state and forces, the dissipation, and the

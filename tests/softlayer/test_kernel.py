@@ -1,10 +1,10 @@
 """The compiled kernel (softlayer/_kernel.c) against its specification, the numpy code: the frozen-mode Newton
-solve (``_newton_numpy``), the active-set interface solve (``_solve_interface_numpy``, releases predicted by
-``_predict_release`` included), the banded solves and the whole layer step.
+solve (``newton_numpy``), the active-set interface solve (``solve_interface_numpy``, releases predicted by
+``predict_release`` included), the banded solves and the whole layer step.
 
 Held to the same iterates to round-off: on random interfaces (every branch of the contact law, k = 0, 1 and 3 disc
 unknowns) and on every solve of real runs (statics, the monolithic reference, the layer stepper, on the default
-mesh and a finer one); then whole runs with either kernel; and the kernel's refusal of wrongly sized arrays.
+mesh and a finer one); then whole runs with either kernel; and the kernel's refusal of wrong arguments, by name.
 """
 import os
 import subprocess
@@ -17,8 +17,9 @@ import pytest
 from softlayer import ContactParameters, ContactState, kernel
 from softlayer.contact import ContactModes
 import softlayer.interface as interface
-from softlayer.interface import (ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep, _newton_compiled,
-                                 _newton_numpy, _solve_interface_compiled, _solve_interface_numpy)
+import softlayer.interface_numpy as interface_numpy
+from softlayer.interface import ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep
+from softlayer.interface_numpy import newton_numpy, solve_interface_numpy, start_modes
 from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,7 +106,7 @@ def test_the_kernel_matches_the_numpy_newton_on_random_interfaces(k):
     for case in range(40):
         step, disc, compliance, modes, u0 = _random_problem(rng, int(rng.integers(1, 14)), k)
         args = (contact, R, compliance, step, disc, u0, disc.z0, modes, 1e-12, 40)
-        a, b = _newton_compiled(*args), _newton_numpy(*args)
+        a, b = kernel.newton(*args), newton_numpy(*args)
         _assert_same(a, b, f"k = {k}, case {case}")
         branches += [np.any(modes.touching & modes.sticking), np.any(modes.touching & ~modes.sticking),
                      np.any(~modes.touching), b.linear is not None]
@@ -118,19 +119,20 @@ def _captured_solves(run):
     import softlayer.dynamics as dynamics
     calls = []
 
+    original, compiled_step = kernel.newton, dynamics.LayerIntegrator._advance_compiled
+    compiled_interface = kernel.solve_interface
+
     def spy(*args):
         calls.append(args)
-        return _newton_compiled(*args)
+        return original(*args)
 
-    original, compiled_step = interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled
-    compiled_interface = interface._solve_interface_compiled
-    interface._newton_compiled = spy
-    dynamics.LayerIntegrator._advance_compiled = interface._solve_interface_compiled = lambda *args: None
+    kernel.newton = spy
+    dynamics.LayerIntegrator._advance_compiled = kernel.solve_interface = lambda *args: None
     try:
         run()
     finally:
-        interface._newton_compiled, dynamics.LayerIntegrator._advance_compiled = original, compiled_step
-        interface._solve_interface_compiled = compiled_interface
+        kernel.newton, dynamics.LayerIntegrator._advance_compiled = original, compiled_step
+        kernel.solve_interface = compiled_interface
     return calls
 
 
@@ -160,14 +162,14 @@ def test_the_kernel_matches_the_numpy_newton_on_every_solve_of_real_runs():
     for i, args in enumerate(calls):
         step = args[3]
         speed = step.velocity_gain * np.abs(args[5]).max(initial=0.0) + np.abs(args[4].twist0).max()
-        _assert_same(_newton_compiled(*args), _newton_numpy(*args), f"solve {i} (k = {len(args[4].z0)})", speed)
+        _assert_same(kernel.newton(*args), newton_numpy(*args), f"solve {i} (k = {len(args[4].z0)})", speed)
 
 
 def _numpy_interface(*args, **kwargs):
-    """``_solve_interface_numpy`` all on numpy (its Newton solves and contact law too), or the error it raises."""
+    """``solve_interface_numpy`` all on numpy (its Newton solves and contact law too), or the error it raises."""
     saved, kernel.compiled = kernel.compiled, None
     try:
-        return _solve_interface_numpy(*args, **kwargs)
+        return solve_interface_numpy(*args, **kwargs)
     except ConvergenceError as exc:
         return exc
     finally:
@@ -175,8 +177,9 @@ def _numpy_interface(*args, **kwargs):
 
 
 def _compiled_interface(contact, radius, compliance, step, disc, u_guess=None, tol=1e-12, max_iter=40):
+    modes = start_modes(contact, radius, step, disc, step.u_free if u_guess is None else u_guess, disc.z0)
     try:
-        return _solve_interface_compiled(contact, radius, compliance, step, disc, u_guess, tol, max_iter)
+        return kernel.solve_interface(contact, radius, compliance, step, disc, modes, u_guess, tol, max_iter)
     except ConvergenceError as exc:
         return exc
 
@@ -192,16 +195,16 @@ def _assert_same_solution(a, b, label, velocity_scale=0.0):
 
 
 class _Releases:
-    """Counts the nodes that the numpy solver's ``_predict_release`` releases ahead of the laws."""
+    """Counts the nodes that the numpy solver's ``predict_release`` releases ahead of the laws."""
 
     def __init__(self, monkeypatch):
-        self.count, original = 0, interface._predict_release
+        self.count, original = 0, interface_numpy.predict_release
 
         def spy(*args):
             added = original(*args)
             self.count += int(added.sum())
             return added
-        monkeypatch.setattr(interface, "_predict_release", spy)
+        monkeypatch.setattr(interface_numpy, "predict_release", spy)
 
 
 @compiled
@@ -307,20 +310,55 @@ def test_a_run_on_either_kernel_gives_the_same_case_2():
 
 @compiled
 def test_the_kernel_refuses_arrays_of_the_wrong_size_or_type():
-    """A wrong call raises ValueError naming the argument; it never writes out of bounds."""
+    """A wrong call raises ValueError naming the array; it never writes out of bounds."""
     rng = np.random.default_rng(2)
     step, disc, compliance, modes, u0 = _random_problem(rng, 6, 0)
     contact = ContactParameters()
     bad_area = SurfaceStep(**{**step.__dict__, "area": step.area[:-1]})
-    with pytest.raises(ValueError, match="array argument 4 holds"):
-        _newton_compiled(contact, R, compliance, bad_area, disc, u0, disc.z0, modes, 1e-12, 40)
+    with pytest.raises(ValueError, match="newton: the array area holds 40 bytes"):
+        kernel.newton(contact, R, compliance, bad_area, disc, u0, disc.z0, modes, 1e-12, 40)
     float_modes = ContactModes(modes.touching.astype(float), *modes[1:])
-    with pytest.raises(ValueError, match="array argument 17 holds"):
-        _newton_compiled(contact, R, compliance, step, disc, u0, disc.z0, float_modes, 1e-12, 40)
-    with pytest.raises(ValueError, match="array argument 16 holds"):
-        _newton_compiled(contact, R, compliance[:-1], step, disc, u0, disc.z0, modes, 1e-12, 40)
-    with pytest.raises(ValueError, match="interface: array argument 4 holds"):
-        _solve_interface_compiled(contact, R, compliance, bad_area, disc, u0, 1e-12, 40)
+    with pytest.raises(ValueError, match="newton: the array touching holds 48 bytes of 8 .*needs 6 of flag"):
+        kernel.newton(contact, R, compliance, step, disc, u0, disc.z0, float_modes, 1e-12, 40)
+    int_sign = ContactModes(modes.touching, modes.sticking, modes.slip_sign.astype(np.int64), modes.slip_mu)
+    with pytest.raises(ValueError, match="the array slip_sign .* needs 6 of float64"):     # same size, other kind
+        kernel.newton(contact, R, compliance, step, disc, u0, disc.z0, int_sign, 1e-12, 40)
+    with pytest.raises(ValueError, match="the array G holds"):
+        kernel.newton(contact, R, compliance[:-1], step, disc, u0, disc.z0, modes, 1e-12, 40)
+    modes0 = start_modes(contact, R, step, disc, u0, disc.z0)
+    with pytest.raises(ValueError, match="interface: the array area holds"):
+        kernel.solve_interface(contact, R, compliance, bad_area, disc, modes0, u0, 1e-12, 40)
+
+
+@compiled
+def test_the_kernel_takes_its_arguments_by_name_only():
+    """Each entry takes one dict: a name missing or unknown, a number of the wrong type or sign, an output that
+    cannot be written, or arguments by position are refused, naming what is wrong."""
+    rng = np.random.default_rng(3)
+    step, disc, compliance, modes, u0 = _random_problem(rng, 5, 0)
+    contact = ContactParameters()
+    out = kernel.KernelContact(5)
+    good = kernel._problem(contact, R, compliance, step, disc, modes, np.array(u0), np.zeros(0), out, 1e-12, 40)
+    assert kernel.compiled.interface(dict(good))[0] in (0, 1)
+    cases = [({k: v for k, v in good.items() if k != "X_prev"}, ValueError, "interface: the array X_prev is missing"),
+             ({k: v for k, v in good.items() if k != "tol"}, ValueError, "interface: the number tol is missing"),
+             ({**good, "lu": np.zeros(1)}, ValueError, "interface: unknown argument 'lu'"),   # newton's, not its
+             ({**good, "X_Prev": good["X_prev"]}, ValueError, "interface: unknown argument 'X_Prev'"),
+             ({**good, "m": -5}, ValueError, "interface: m must be an integer in 0"),
+             ({**good, "m": 5.0}, ValueError, "interface: m must be an integer"),
+             ({**good, "k_n": "stiff"}, TypeError, "interface: k_n must be a real number"),
+             ({**good, "u": np.array(u0).reshape(-1)[::-1]}, ValueError, "the array u is not a writable"),
+             ({**good, "force": np.zeros(10).view()}, None, None)]
+    readonly = np.zeros(10)
+    readonly.flags.writeable = False
+    cases[-1] = ({**good, "force": readonly}, ValueError, "interface: the array force is not a writable")
+    for arguments, error, match in cases:
+        with pytest.raises(error, match=match):
+            kernel.compiled.interface(arguments)
+    with pytest.raises(TypeError, match="interface: takes one dict"):
+        kernel.compiled.interface(list(good.values()))
+    with pytest.raises(TypeError):
+        kernel.compiled.interface(*good.values())
 
 
 @compiled
