@@ -24,6 +24,8 @@ from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 
+from cosim.fmu import fmi2_functions
+
 WARMUP = 20         # cycles (or 1/20 of the steps) run before the first reading
 
 
@@ -99,7 +101,7 @@ def cosim(disc: Loaded, controller: Loaded, steps: int, dt: float = 1e-3) -> tup
     controller.new()
     disc.initialize()
     controller.initialize()
-    d, c = disc.fmu._functions, controller.fmu._functions       # raw ctypes calls: no fmpy wrapper per call
+    d, c = fmi2_functions(disc.fmu), fmi2_functions(controller.fmu)   # raw ctypes calls: no fmpy wrapper per call
     dc, cc = disc.fmu.component, controller.fmu.component
     motion_vr = (fmi2ValueReference * 2)(disc.vr["actuator.x"], disc.vr["actuator.v"])
     measured_vr = (fmi2ValueReference * 2)(controller.vr["actuator.x"], controller.vr["actuator.v"])

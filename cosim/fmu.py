@@ -30,14 +30,16 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
     fmi2Boolean,
+    fmi2Component,
     fmi2FMUstate,
     fmi2Integer,
     fmi2Real,
+    fmi2Status,
     fmi2ValueReference,
 )
 from fmpy.model_description import ModelDescription, ModelVariable
 
-__all__ = ["FmuCallError", "FmuInstance", "ValueRefs", "variable_unit"]
+__all__ = ["FmuCallError", "FmuInstance", "ValueRefs", "fmi2_functions", "variable_unit"]
 
 _log = logging.getLogger("cosim.fmu")
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -99,6 +101,29 @@ class FmuCallError(RuntimeError):
 #: FMI type -> (its ctypes type, the fmi2Get function that reads it)
 _TYPES = {"Real": (fmi2Real, "fmi2GetReal"), "Integer": (fmi2Integer, "fmi2GetInteger"),
           "Enumeration": (fmi2Integer, "fmi2GetInteger"), "Boolean": (fmi2Boolean, "fmi2GetBoolean")}
+
+#: The FMI 2.0 functions of the hot path -> their argument types (fmi2Functions.h; all return fmi2Status)
+_HOT_PATH = {f"fmi2{op}{kind}": (fmi2Component, ctypes.POINTER(fmi2ValueReference), ctypes.c_size_t,
+                                 ctypes.POINTER(ctype))
+             for op in ("Get", "Set") for kind, ctype in (("Real", fmi2Real), ("Integer", fmi2Integer),
+                                                          ("Boolean", fmi2Boolean))}
+_HOT_PATH["fmi2DoStep"] = (fmi2Component, fmi2Real, fmi2Real, fmi2Boolean)
+
+
+def fmi2_functions(slave: FMU2Slave) -> dict[str, Any]:
+    """The raw ctypes functions of the hot path (fmi2Get/SetReal, -Integer, -Boolean, fmi2DoStep) of a loaded
+    fmpy ``FMU2Slave``, by FMI name: one ctypes call each, no fmpy wrapper, the status returned, not checked.
+
+    They come from the slave's shared library (``slave.dll``, the ``ctypes.CDLL`` that fmpy loaded), as new
+    function objects typed here from the FMI 2.0 standard, so they depend neither on fmpy's private table of
+    functions (``FMU2Slave._functions``, fmpy >= 0.3.26 only) nor on how fmpy types its own; see
+    ``docs/third-party-api.md``."""
+    functions = {}
+    for name, argtypes in _HOT_PATH.items():
+        function = slave.dll[name]      # CDLL[name]: a new function object (getattr would share fmpy's)
+        function.argtypes, function.restype = argtypes, fmi2Status
+        functions[name] = function
+    return functions
 
 
 class ValueRefs:
@@ -187,6 +212,8 @@ class FmuInstance:
                 instanceName=name,
                 fmiCallLogger=(lambda msg: _log.debug("[%s] %s", name, msg)) if self._debug else None,
             )
+            # hot path: the raw ctypes functions (status checked here), skipping fmpy's per-call wrapper
+            self._raw = fmi2_functions(self._slave)
             self._call("fmi2Instantiate", lambda: self._slave.instantiate(callbacks=_callbacks()))
             self._enable_logging()
         except BaseException as exc:            # KeyboardInterrupt too: never leave the extracted folder behind
@@ -201,16 +228,14 @@ class FmuInstance:
                 raise
             raise FmuCallError(name, "load", 0.0, None, f"{self.path}: {exc}") from exc
         self._component = self._slave.component
-        # hot path: the raw ctypes functions (status checked here), skipping fmpy's per-call wrapper
-        self._functions = self._slave._functions
-        self._set_real = self._functions["fmi2SetReal"]
-        self._do_step = self._functions["fmi2DoStep"]
+        self._set_real = self._raw["fmi2SetReal"]
+        self._do_step = self._raw["fmi2DoStep"]
 
     # -- logging and errors -------------------------------------------------------------------------------
     def _enable_logging(self) -> None:
         """All FMU log categories when ``cosim.fmu.<instance>`` logs debug, else only the standard
         warning/error categories (pythonfmu, like many FMUs, forwards nothing until this is called)."""
-        declared = [c.name for c in getattr(self.model_description, "logCategories", []) or []]
+        declared = [c.name for c in getattr(self.model_description, "logCategories", []) or []]  # fmpy >= 0.3.28
         if self._fmu_log.isEnabledFor(logging.DEBUG):
             wanted = []
         else:
@@ -277,7 +302,7 @@ class FmuInstance:
             call = _TYPES[refs.type][1]
             if self._debug:
                 _log.debug("%s.%s(%s) at t = %.9g s", self.name, call, refs.names, self.time)
-            status = self._functions[call](self._component, refs.vr, refs.size, refs.buffer)
+            status = self._raw[call](self._component, refs.vr, refs.size, refs.buffer)
             if status > 1:
                 raise self._error(call, status)
         return refs.values
