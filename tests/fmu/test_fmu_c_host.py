@@ -85,10 +85,16 @@ def host(compiler, tmp_path_factory) -> Path:
     return binary
 
 
+#: the sanitizer runtimes preloaded (.ci/sanitize), which must stay first in every process: kept by clean_env
+SANITIZERS = " ".join(lib for lib in os.environ.get("LD_PRELOAD", "").split()
+                      if Path(lib).name.startswith(("libasan", "libubsan")))
+
+
 def clean_env(**extra: str) -> dict[str, str]:
-    """The caller's environment without LD_PRELOAD, PYTHONHOME, PYTHONPATH or SOFTROLL_* overrides."""
+    """The caller's environment without LD_PRELOAD (but for the sanitizers'), PYTHONHOME, PYTHONPATH or SOFTROLL_*
+    overrides."""
     env = {k: v for k, v in os.environ.items() if k not in UNSET and not k.startswith("SOFTROLL_")}
-    return {**env, **extra}
+    return {**env, **({"LD_PRELOAD": SANITIZERS} if SANITIZERS else {}), **extra}
 
 
 def extract(fmu: Path, folder: Path) -> Path:
@@ -133,7 +139,7 @@ class HostRun:
 
 def run_host(host: Path, folders: list[Path], *options: str, env: dict[str, str] | None = None) -> HostRun:
     env = clean_env() if env is None else env
-    assert not set(UNSET) & set(env), env
+    assert not set(UNSET) & set(env) - {"LD_PRELOAD"} and env.get("LD_PRELOAD", "") == SANITIZERS, env
     run = subprocess.run([str(host), *options, *map(str, folders)], capture_output=True, text=True, timeout=120,
                          env=env)
     return HostRun(run.returncode, run.stdout, run.stderr)
@@ -170,12 +176,13 @@ def test_disc_falls_freely_in_c_host(host, folders):
     assert run.clean, run.output
     rows = run.rows("Disc")
     assert len(rows) == steps + 1
+    rel = 4 * steps * sys.float_info.epsilon        # N exact steps, each rounding x, y and v a few times: 4 N eps
     for k, (t, x, y, v_y, energy) in enumerate(rows):
         assert t == pytest.approx(k * dt, abs=1e-15)
-        assert x == pytest.approx(x0 + v_x0 * t, rel=1e-13)
-        assert y == pytest.approx(y0 - 0.5 * G * t**2, rel=1e-13)
-        assert v_y == pytest.approx(-G * t, rel=1e-13, abs=1e-15)
-        assert energy == pytest.approx(0.5 * m * (v_x0**2 + (G * t)**2), rel=1e-12)
+        assert x == pytest.approx(x0 + v_x0 * t, rel=rel)
+        assert y == pytest.approx(y0 - 0.5 * G * t**2, rel=rel)
+        assert v_y == pytest.approx(-G * t, rel=rel, abs=1e-15)
+        assert energy == pytest.approx(0.5 * m * (v_x0**2 + (G * t)**2), rel=2 * rel)   # a square: twice v's error
 
 
 def rest_to_rest(t: float, start: float, travel: float, duration: float, t_start: float) -> tuple[float, float]:
@@ -186,7 +193,7 @@ def rest_to_rest(t: float, start: float, travel: float, duration: float, t_start
     return start + travel * s, travel * ds / duration
 
 
-def test_controller_follows_pd_law_in_c_host(host, folders):
+def test_controller_follows_pd_law_in_c_host(host, folders, trajectory_round_off):
     move = {"trajectory.start": 0.1, "trajectory.travel": 0.05, "trajectory.duration": 0.06,
             "trajectory.t_start": 0.02}
     kp, kd, x, v = 1500.0, 40.0, 0.105, 0.3                        # inputs held: before, during, after the move
@@ -197,9 +204,11 @@ def test_controller_follows_pd_law_in_c_host(host, folders):
     assert run.clean, run.output
     rows = run.rows("Controller")
     assert len(rows) == 11
+    # x_d and v_d: the round-off of the trajectory's 8x8 LAPACK solve (the force's 1e-9 N is about kp and kd times it)
+    dx, dv = trajectory_round_off(0.05, 0.06, start=0.1), trajectory_round_off(0.05, 0.06, order=1)
     for t, force, x_d, v_d in rows:
         x_ref, v_ref = rest_to_rest(t, *move.values())
-        assert (x_d, v_d) == pytest.approx((x_ref, v_ref), rel=1e-10, abs=1e-12)
+        assert x_d == pytest.approx(x_ref, rel=1e-10, abs=dx) and v_d == pytest.approx(v_ref, rel=1e-10, abs=dv)
         assert force == pytest.approx(kp * (x_ref - x) + kd * (v_ref - v), rel=1e-10, abs=1e-9)
 
 
