@@ -50,7 +50,7 @@ def test_zero_gains_give_zero_force():
     assert pd_force(PDGains(kp=0.0, kd=0.0), 1.0, 1.0, 0.0, 0.0).force == 0.0
 
 
-def test_controller_tracks_trajectory():
+def test_controller_tracks_trajectory(trajectory_round_off):
     traj = RestToRestTrajectory(start=0.075, travel=0.1, duration=1.0, t_start=0.2)
     gains = PDGains(kp=2000.0, kd=50.0)
     ctrl = TrajectoryController(traj, gains)
@@ -59,9 +59,11 @@ def test_controller_tracks_trajectory():
     tau = (t - traj.t_start) / traj.duration
     x_d = 0.075 + 0.1 * (35 * tau**4 - 84 * tau**5 + 70 * tau**6 - 20 * tau**7)
     v_d = 0.1 * (140 * tau**3 - 420 * tau**4 + 420 * tau**5 - 140 * tau**6)
-    assert out.x_d == pytest.approx(x_d, abs=1e-14)
-    assert out.v_d == pytest.approx(v_d, abs=1e-13)
-    assert out.force == pytest.approx(2000.0 * (x_d - x) + 50.0 * (v_d - v), abs=1e-10)
+    # x_d and v_d come from the coefficients of an 8x8 LAPACK solve: the round-off of its componentwise condition
+    dx, dv = trajectory_round_off(0.1, 1.0, start=0.075), trajectory_round_off(0.1, 1.0, order=1)
+    assert out.x_d == pytest.approx(x_d, abs=dx)
+    assert out.v_d == pytest.approx(v_d, abs=dv)
+    assert out.force == pytest.approx(2000.0 * (x_d - x) + 50.0 * (v_d - v), abs=2000.0 * dx + 50.0 * dv)
 
 
 def test_controller_at_rest_before_and_after_move():

@@ -25,12 +25,33 @@ def textbook_s() -> np.ndarray:
     return s / P.polyval(1.0, s)  # s(1) = 1
 
 
+def solve_bound() -> float:
+    """The round-off bound of the unit coefficients (dimensionless): ``numpy.linalg.solve`` of the 8x8
+    end-condition system is backward stable, so its error is at most cond(A) eps |c| (normwise, 2-norm)."""
+    rows = [[math.perm(k, j) * tau ** (k - j) if k >= j else 0.0 for k in range(8)]
+            for tau in (0.0, 1.0) for j in range(4)]
+    return np.linalg.cond(rows) * np.finfo(float).eps * np.linalg.norm(textbook_s())
+
+
+def round_off(traj: RestToRestTrajectory, order: int = 0) -> float:
+    """The bound of the error in d^order x / dt^order over the move [m/s^order]: for tau in [0, 1],
+    |d^j tau^k / dtau^j| <= k!/(k-j)!, so the coefficients' errors add up to at most the 2-norm of those factors
+    times their bound; the evaluation adds a few ulps of the values."""
+    factors = [math.perm(k, order) for k in range(8)]
+    evaluation = 8 * np.finfo(float).eps * (abs(traj.start) + abs(traj.travel)) * 140 ** order
+    return (np.linalg.norm(factors) * solve_bound() * abs(traj.travel) + evaluation) / traj.duration ** order
+
+
 def tau_of(traj: RestToRestTrajectory, t):
     return (np.asarray(t) - traj.t_start) / traj.duration
 
 
 def test_textbook_closed_form_is_35_84_70_20():
-    np.testing.assert_allclose(textbook_s(), [0, 0, 0, 0, 35, -84, 70, -20], atol=1e-12)
+    # the normalisation by s(1) = sum of the integrated terms, which cancel: its relative error is at most
+    # 8 eps times the terms' magnitudes over their sum
+    s = P.polyint(P.polymul(P.polypow([0.0, 1.0], 3), P.polypow([1.0, -1.0], 3)))
+    cancellation = np.abs(s).sum() / abs(s.sum())
+    np.testing.assert_allclose(textbook_s(), [0, 0, 0, 0, 35, -84, 70, -20], rtol=8 * np.finfo(float).eps * cancellation)
 
 
 @pytest.mark.parametrize("traj", CASES)
@@ -38,7 +59,7 @@ def test_agrees_with_closed_form(traj):
     t = traj.t_start + traj.duration * np.linspace(0.0, 1.0, 101)
     tau = tau_of(traj, t)
     expected = traj.start + traj.travel * (35 * tau**4 - 84 * tau**5 + 70 * tau**6 - 20 * tau**7)
-    np.testing.assert_allclose(traj.position(t), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.position(t), expected, rtol=0, atol=round_off(traj))
 
 
 @pytest.mark.parametrize("traj", CASES)
@@ -46,8 +67,10 @@ def test_coefficients_scale_to_physical_time(traj):
     c = textbook_s()
     expected = traj.travel * c / traj.duration ** np.arange(8)
     expected[0] += traj.start
-    scale = abs(traj.travel) / min(traj.duration, 1.0) ** 7 + abs(traj.start)
-    np.testing.assert_allclose(traj.coefficients, expected, rtol=0, atol=1e-12 * scale)
+    # the unit coefficients' bound, scaled to physical time like the coefficients (the start adds one ulp)
+    tolerance = solve_bound() * abs(traj.travel) / traj.duration ** np.arange(8)
+    tolerance[0] += np.spacing(abs(traj.start))
+    np.testing.assert_array_less(np.abs(traj.coefficients - expected), tolerance)
     # eq. (13) in local time reproduces position()
     t = traj.t_start + traj.duration * np.array([0.1, 0.37, 0.8])
     np.testing.assert_allclose(
@@ -58,11 +81,11 @@ def test_coefficients_scale_to_physical_time(traj):
 @pytest.mark.parametrize("traj", CASES)
 def test_end_conditions(traj):
     t0, t1 = traj.t_start, traj.t_start + traj.duration
-    assert traj.position(t0) == pytest.approx(traj.start, abs=1e-14)
-    assert traj.position(t1) == pytest.approx(traj.start + traj.travel, abs=1e-14)
-    for f in (traj.velocity, traj.acceleration, traj.jerk):
-        assert f(t0) == pytest.approx(0.0, abs=1e-12)
-        assert f(t1) == pytest.approx(0.0, abs=1e-12)
+    assert traj.position(t0) == pytest.approx(traj.start, abs=round_off(traj))
+    assert traj.position(t1) == pytest.approx(traj.start + traj.travel, abs=round_off(traj))
+    for order, f in enumerate((traj.velocity, traj.acceleration, traj.jerk), start=1):
+        assert f(t0) == pytest.approx(0.0, abs=round_off(traj, order))
+        assert f(t1) == pytest.approx(0.0, abs=round_off(traj, order))
 
 
 @pytest.mark.parametrize("traj", CASES)
@@ -97,15 +120,15 @@ def test_monotonic_in_direction_of_travel(traj):
 @pytest.mark.parametrize("traj", CASES)
 def test_symmetry_about_midpoint(traj):
     t_mid = traj.t_start + 0.5 * traj.duration
-    assert traj.position(t_mid) == pytest.approx(traj.start + 0.5 * traj.travel, abs=1e-14)
+    assert traj.position(t_mid) == pytest.approx(traj.start + 0.5 * traj.travel, abs=round_off(traj))
     d = traj.duration * np.linspace(0.0, 0.5, 21)
     np.testing.assert_allclose(
         traj.position(t_mid + d) + traj.position(t_mid - d),
         2 * traj.start + traj.travel,
-        atol=1e-14,
+        atol=2 * round_off(traj),
     )
     # peak velocity s'(1/2) = 140 / 64 (from s' = 140 tau^3 (1 - tau)^3)
-    assert traj.velocity(t_mid) == pytest.approx(140 / 64 * traj.travel / traj.duration, rel=1e-12)
+    assert traj.velocity(t_mid) == pytest.approx(140 / 64 * traj.travel / traj.duration, abs=round_off(traj, 1))
 
 
 @pytest.mark.parametrize("traj", CASES)

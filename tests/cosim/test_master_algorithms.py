@@ -99,10 +99,11 @@ def test_energy_algorithm_rejects_and_rolls_back(fmus):
         k = np.flatnonzero(starts == round(rejected.time * 1e9))
         assert len(k) == 1 and steps[k[0]] < round(rejected.step_size * 1e9)  # redone shorter
     assert starts[0] == 0 and np.all(starts[1:] == np.cumsum(steps)[:-1])  # contiguous, no gaps
-    # the rejected attempts left no trace in the FMUs: plain Jacobi with the accepted steps gives the same
+    # the rejected attempts left no trace in the FMUs: plain Jacobi with the accepted steps gives the same, to the
+    # bit (the same master's calls with the same numbers on restored states)
     replayed = replay_jacobi(system, steps, to_ns(0.3), experiment.observe)
     for var in ("mass.x", "mass.v", "spring.F_a"):
-        assert result[var][-1] == pytest.approx(replayed[var], abs=1e-12)
+        assert result[var][-1] == replayed[var], var
 
 
 def test_iterative_converges_to_the_monolithic_solution(fmus):

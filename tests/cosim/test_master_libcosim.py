@@ -1,4 +1,4 @@
-"""The jacobi master reproduces libcosim's fixed-step algorithm (libcosimpy) on the same FMUs to 1e-12."""
+"""The jacobi master reproduces libcosim's fixed-step algorithm (libcosimpy) on the same FMUs, to round-off."""
 import numpy as np
 import pytest
 
@@ -48,7 +48,10 @@ def assert_same(ours, theirs):
         times, values = theirs[var]
         assert len(times) == N_STEPS + 1
         np.testing.assert_array_equal(np.round(ours.time * 1e9).astype(np.int64), times)
-        np.testing.assert_allclose(ours[var], values, rtol=0, atol=1e-12, err_msg=var)
+        # the same algorithm in another program (its own time arithmetic): an ulp of difference per step, carried
+        # by the linear oscillator, adds up to at most N eps |x| over the N steps
+        np.testing.assert_allclose(ours[var], values, rtol=0, atol=N_STEPS * np.finfo(float).eps * np.abs(values).max(),
+                                   err_msg=var)
 
 
 def test_jacobi_matches_libcosim_fixed_step(fmus):

@@ -9,6 +9,15 @@ from disc import STANDARD_GRAVITY, DiscParameters, DiscState, kinetic_energy, mo
 from softroll.scenarios import RollConfig
 
 PARAMS = DiscParameters(mass=2.0, radius=0.1, gravity=9.81)
+EPS = np.finfo(float).eps
+
+
+def sum_rel(terms) -> float:
+    """Relative round-off bound of ``sum(terms)`` over the disc quadrature: recursive summation errs by at most
+    (n - 1) u sum|t| (u = eps / 2), each term by a few ulps of its factors (the Gauss nodes, from an eigensolve,
+    one Newton step polished): 2 n eps sum|t| / |sum t| covers both."""
+    terms = np.asarray(terms)
+    return 2 * terms.size * EPS * np.abs(terms).sum() / abs(terms.sum())
 
 
 def disc_quadrature(radius: float, mass: float):
@@ -35,8 +44,9 @@ def test_parameters_defaults_inertia_weight():
 
 def test_inertia_equals_integral_of_r_squared():
     points, dm = disc_quadrature(PARAMS.radius, PARAMS.mass)
-    assert np.sum(dm) == pytest.approx(PARAMS.mass, rel=1e-13)
-    assert np.sum(dm * np.sum(points**2, axis=1)) == pytest.approx(PARAMS.inertia, rel=1e-13)
+    assert np.sum(dm) == pytest.approx(PARAMS.mass, rel=sum_rel(dm))
+    r2_dm = dm * np.sum(points**2, axis=1)
+    assert np.sum(r2_dm) == pytest.approx(PARAMS.inertia, rel=sum_rel(r2_dm))
 
 
 def test_rim_velocity_matches_cross_product():
@@ -65,12 +75,10 @@ def test_momenta_and_energy_match_disc_integrals():
     points, dm = disc_quadrature(PARAMS.radius, PARAMS.mass)
     v_p = rim_velocity(twist, points)
     p_x, p_y, l_z = momenta(PARAMS, twist)
-    assert p_x == pytest.approx(np.sum(dm * v_p[:, 0]), rel=1e-12)
-    assert p_y == pytest.approx(np.sum(dm * v_p[:, 1]), rel=1e-12)
-    l_int = np.sum(dm * (points[:, 0] * v_p[:, 1] - points[:, 1] * v_p[:, 0]))
-    assert l_z == pytest.approx(l_int, rel=1e-12)
-    ke_int = 0.5 * np.sum(dm * np.sum(v_p**2, axis=1))
-    assert kinetic_energy(PARAMS, twist) == pytest.approx(ke_int, rel=1e-12)
+    for value, terms in [(p_x, dm * v_p[:, 0]), (p_y, dm * v_p[:, 1]),
+                         (l_z, dm * (points[:, 0] * v_p[:, 1] - points[:, 1] * v_p[:, 0])),
+                         (kinetic_energy(PARAMS, twist), 0.5 * dm * np.sum(v_p**2, axis=1))]:
+        assert value == pytest.approx(np.sum(terms), rel=sum_rel(terms))
 
 
 def test_momenta_hand_values():
@@ -96,16 +104,19 @@ def test_step_exact_for_constant_efforts():
          wrench[2] / PARAMS.inertia]
     )
     dt, n = 1e-3, 250
+    # each step rounds pose and twist a few times (the pose also takes the twist's error): 4 N eps |x| after N steps,
+    # |x| at its largest over the run (at one end: the motion is quadratic)
+    scale = np.abs(np.concatenate([state0.pose, state0.twist, *closed_form(state0, accel, n * dt)])).max()
     state = state0
     for k in range(1, n + 1):
         state = step(PARAMS, state, wrench, f_c, dt)
         if k % 50 == 0:
             pose, twist = closed_form(state0, accel, k * dt)
-            np.testing.assert_allclose(state.pose, pose, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(state.twist, twist, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(state.pose, pose, rtol=0, atol=4 * k * EPS * scale)
+            np.testing.assert_allclose(state.twist, twist, rtol=0, atol=4 * k * EPS * scale)
     big = step(PARAMS, state0, wrench, f_c, n * dt)
-    np.testing.assert_allclose(state.pose, big.pose, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(state.twist, big.twist, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.pose, big.pose, rtol=0, atol=4 * n * EPS * scale)
+    np.testing.assert_allclose(state.twist, big.twist, rtol=0, atol=4 * n * EPS * scale)
 
 
 def test_step_energy_balance():

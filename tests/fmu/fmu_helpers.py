@@ -103,9 +103,12 @@ class Slave:
         self.fmu.freeInstance()
 
 
-def assert_close(actual, expected, rel=1e-12, abs_=1e-12) -> None:
-    for a, e in zip(actual, expected, strict=True):
-        assert math.isclose(a, e, rel_tol=rel, abs_tol=abs_), (actual, expected)
+def assert_close(actual, expected, *, rel: float, abs_) -> None:
+    """Each value within ``rel`` or ``abs_`` (one bound, or one per value) of its expected value: no default, as
+    the tolerance follows from each value's computation."""
+    bounds = list(abs_) if isinstance(abs_, (list, tuple)) else [abs_] * len(expected)
+    for a, e, bound in zip(actual, expected, bounds, strict=True):
+        assert math.isclose(a, e, rel_tol=rel, abs_tol=bound), (actual, expected, bounds)
 
 
 #: Prepended to every child script: this folder on sys.path, ``Slave`` and the status codes imported,

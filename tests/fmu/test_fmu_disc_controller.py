@@ -14,6 +14,7 @@ from fmu_helpers import DISCARD, ERROR, OK, assert_close
 
 DISC_OUT = ("contact.x", "contact.y", "contact.theta", "contact.v_x", "contact.v_y", "contact.omega",
             "actuator.x", "actuator.v", "p_x", "p_y", "L_z", "kinetic_energy")
+EPS = np.finfo(float).eps
 
 
 def disc_closed_form(t, m, R, g, q0, v0, wrench, f_c):
@@ -42,8 +43,9 @@ def test_disc_constant_efforts_match_closed_form(fmu_dir, tmp_path):
                           stop_time=1.0, output_interval=0.05)
     expected = disc_closed_form(result["time"], m, R, g, q0, v0, wrench, f_c)
     assert len(result) == 21
-    for name in DISC_OUT:
-        np.testing.assert_allclose(result[name], expected[name], rtol=1e-12, atol=1e-13, err_msg=name)
+    for name in DISC_OUT:   # N = 20 exact steps, each rounding pose and twist a few times: 4 N eps |x| at most
+        np.testing.assert_allclose(result[name], expected[name], rtol=0,
+                                   atol=4 * 20 * EPS * np.abs(expected[name]).max(), err_msg=name)
 
 
 def rest_to_rest(t, start, travel, duration, t_start):
@@ -54,19 +56,23 @@ def rest_to_rest(t, start, travel, duration, t_start):
     return start + travel * s, travel * ds / duration
 
 
-def test_controller_fed_recorded_motion_follows_pd_law(open_slave):
+def test_controller_fed_recorded_motion_follows_pd_law(open_slave, trajectory_round_off):
     params = {"trajectory.start": 0.1, "trajectory.travel": -0.05, "trajectory.duration": 0.8,
               "trajectory.t_start": 0.2, "kp": 1234.0, "kd": 56.0}
     c = open_slave("Controller")
     c.initialize(**params)
     dt = 0.01
+    # x_d and v_d: the round-off of the trajectory's 8x8 LAPACK solve (the instance's time, summed step by step,
+    # adds below 1e-15 m and 1e-15 m/s); the force: kp and kd times theirs
+    dx, dv = trajectory_round_off(-0.05, 0.8, start=0.1), trajectory_round_off(-0.05, 0.8, order=1)
     for n in range(121):                        # t = 0 .. 1.2 s, through the whole move
         t = n * dt
         x, v = 0.1 + 0.01 * math.sin(5 * t), 0.05 * math.cos(5 * t)   # the recorded disc motion
         c.set_many({"actuator.x": x, "actuator.v": v})
         x_d, v_d = rest_to_rest(t, 0.1, -0.05, 0.8, 0.2)
         force = 1234.0 * (x_d - x) + 56.0 * (v_d - v)
-        assert_close(c.get("actuator.F", "x_d", "v_d", "error"), (force, x_d, v_d, x_d - x), rel=1e-10, abs_=1e-12)
+        assert_close(c.get("actuator.F", "x_d", "v_d", "error"), (force, x_d, v_d, x_d - x), rel=1e-10,
+                     abs_=(1234.0 * dx + 56.0 * dv, dx, dv, dx))
         assert c.step(dt) == OK
 
 
@@ -162,7 +168,8 @@ def test_instances_are_independent(open_slave):
             assert d.step(0.1) == OK
     for d, (m, f) in zip(discs, cases):
         x, v = d.get("contact.x", "contact.v_x")
-        assert_close((x, v), (0.075 + 0.5 * f / m * 1.0**2, f / m * 1.0), rel=1e-12)
+        # N = 10 exact steps, each rounding x and v a few times (x takes v's error too): 4 N eps
+        assert_close((x, v), (0.075 + 0.5 * f / m * 1.0**2, f / m * 1.0), rel=4 * 10 * EPS, abs_=0.0)
 
 
 def test_reset_returns_to_defaults(open_slave):

@@ -188,6 +188,13 @@ def test_a_truncated_cache_file_is_recomputed_with_one_line(work, softroll_env):
     assert cached_reference(config, softroll_env).cached                  # repaired: loads again
 
 
+def test_a_child_of_the_tests_gets_sigint_at_its_default():
+    # however pytest was started (in the background, SIGINT is inherited ignored): the Ctrl-C test needs it
+    probe = "import signal; print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=TIMEOUT_S).stdout.strip() == "True"
+
+
 def test_ctrl_c_during_a_co_simulation_exits_130_and_frees_the_fmus(work, softroll_env, tmp_path):
     temp = tmp_path / "child_tmp"                  # the FMUs are extracted below $TMPDIR, and removed when freed
     temp.mkdir()

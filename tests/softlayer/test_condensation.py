@@ -11,6 +11,17 @@ from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_surfac
 
 R = 0.05
 CONTACT = ContactParameters()
+EPS = np.finfo(float).eps
+NEWTON_TOL = 1e-15      # [m], of the static increments of ``_indent``
+
+
+def solve_round_off(matrix, solutions) -> float:
+    """The round-off bound of a backward-stable solve with the sparse SPD ``matrix``, the columns ``solutions``:
+    cond(matrix) eps |x| (the largest column's 2-norm; cond = largest / smallest eigenvalue)."""
+    matrix = matrix.tocsc()
+    largest = spla.eigsh(matrix, k=1, which="LA", return_eigenvectors=False)[0]
+    smallest = spla.eigsh(matrix, k=1, sigma=0.0, which="LM", return_eigenvectors=False)[0]
+    return largest / smallest * EPS * np.linalg.norm(np.reshape(solutions, (len(solutions), -1)), axis=0).max()
 
 
 @pytest.fixture(scope="module")
@@ -72,12 +83,14 @@ def test_columns_on_a_window_of_the_layer_match_the_dense_condensation(numpy_onl
     model, a, _ = operator(120)
     unit = np.zeros((model.n_free, 2 * model.n_top))
     unit[model.top_dofs.ravel(), np.arange(2 * model.n_top)] = 1.0
-    dense = unit.T @ np.linalg.solve(a.toarray(), unit)
+    full = np.linalg.solve(a.toarray(), unit)
+    dense = unit.T @ full
+    bound = 2 * solve_round_off(a, full)            # the dense solve's and the window's, cond(a) = 79
     for nodes in (np.arange(55, 66), np.arange(0, 9), np.arange(112, 121)):
         op = operator(120)[2]
         windows = _windows_of(op, monkeypatch)
         np.testing.assert_allclose(op.compliance(nodes), dense[np.ix_(_dofs(nodes), _dofs(nodes))], rtol=1e-10,
-                                   atol=1e-12 * np.abs(dense).max())
+                                   atol=bound)
         (start, stop), = windows
         assert 4 * (stop - start) <= model.n_free and (start == 0) == (nodes[0] == 0)
         assert (stop == model.n_free) == (nodes[-1] == model.n_top - 1)
@@ -88,8 +101,10 @@ def test_columns_on_a_window_of_the_layer_match_the_dense_condensation(numpy_onl
         dofs = model.top_dofs[nodes].ravel()
         unit = np.zeros((model.n_free, dofs.size))
         unit[dofs, np.arange(dofs.size)] = 1.0
-        whole = lapack.dpbtrs(op._factor[0], unit, lower=0)[0][dofs]
-        np.testing.assert_allclose(op.compliance(nodes), whole, rtol=1e-10, atol=1e-12 * np.abs(whole).max())
+        full = lapack.dpbtrs(op._factor[0], unit, lower=0)[0]
+        whole = full[dofs]
+        bound = 2 * solve_round_off(a, full)        # the banded solve's and the window's, cond(a) = 527
+        np.testing.assert_allclose(op.compliance(nodes), whole, rtol=1e-10, atol=bound)
     assert len(windows) == 8 and all(0 < start and stop < model.n_free for start, stop in windows)
     assert op._reverse is not None
 
@@ -101,17 +116,20 @@ def test_response_is_one_banded_solve_of_the_top_load(small):
     forces = np.random.default_rng(1).normal(0.0, 1.0, (4, 2))
     load = np.zeros(model.n_free)
     load[model.top_dofs[nodes].ravel()] = forces.ravel()
-    np.testing.assert_allclose(op.response(nodes, forces), spla.spsolve(model.stiffness.tocsc(), load),
-                               rtol=1e-9, atol=1e-18)
+    expected = spla.spsolve(model.stiffness.tocsc(), load)
+    np.testing.assert_allclose(op.response(nodes, forces), expected, rtol=1e-9,
+                               atol=2 * solve_round_off(model.stiffness, expected))   # two solves, cond(K) = 116
 
 
 def test_tributary_areas():
     layer = LayerParameters(nx=200)
     area = LayerModel(layer).top_area
     dx = layer.length / layer.nx
-    assert area.sum() == pytest.approx(layer.length * layer.width, rel=1e-12)
-    np.testing.assert_allclose(area[1:-1], dx * layer.width, rtol=1e-12)
-    np.testing.assert_allclose(area[[0, -1]], 0.5 * dx * layer.width, rtol=1e-12)
+    # a sum of n + 1 positive terms: n eps; each share (x_{i+1} - x_{i-1}) / 2 of linspace's x_i = i dx carries the
+    # rounding of x_i, up to i ulps of dx: n eps
+    assert area.sum() == pytest.approx(layer.length * layer.width, rel=area.size * EPS)
+    np.testing.assert_allclose(area[1:-1], dx * layer.width, rtol=layer.nx * EPS)
+    np.testing.assert_allclose(area[[0, -1]], 0.5 * dx * layer.width, rtol=layer.nx * EPS)
 
 
 def test_penetration_no_longer_shrinks_with_the_mesh():
@@ -138,7 +156,7 @@ def _indent(model, sink_guess, weight=49.05):
                        np.array([x, touch, 0.0]), model.top_area)
     near = within(top0, (x, y0), R + 5e-4)
     first = int(np.count_nonzero(np.hypot(top0[:, 0] - x, top0[:, 1] - y0) < R))
-    return solve_surface(CONTACT, R, op, step, disc, u_guess=np.zeros((n, 2)), near=near, tol=1e-15), first
+    return solve_surface(CONTACT, R, op, step, disc, u_guess=np.zeros((n, 2)), near=near, tol=NEWTON_TOL), first
 
 
 @pytest.mark.parametrize("nx", [200, 800])
@@ -151,7 +169,7 @@ def test_any_excess_of_contact_is_released_in_two_rounds(nx):
         assert sol.rounds <= 2, (sink, sol.rounds)
         results.append((int(sol.contact.state.active.sum()), sol.z[0], first))
     nodes, heights, firsts = zip(*results)
-    assert len(set(nodes)) == 1 and np.ptp(heights) < 1e-12
+    assert len(set(nodes)) == 1 and np.ptp(heights) <= 2 * NEWTON_TOL     # each converged to within tol of the root
     assert firsts[-1] > 1.8 * nodes[0]                # the widest start was about twice the contact
 
 
@@ -163,7 +181,7 @@ def test_a_start_too_narrow_finds_the_same_contact():
     assert narrow.solution.rounds <= 3
     in_contact = [s.candidates[s.solution.contact.state.active] for s in (narrow, wide)]
     np.testing.assert_array_equal(*in_contact)
-    assert narrow.solution.z[0] == pytest.approx(wide.solution.z[0], abs=1e-12)
+    assert narrow.solution.z[0] == pytest.approx(wide.solution.z[0], abs=2 * NEWTON_TOL)   # both within tol of it
     assert np.all(narrow.solution.contact.normal >= 0.0)   # no node glued to the disc in tension
 
 

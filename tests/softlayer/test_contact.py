@@ -158,8 +158,11 @@ def test_gains_are_per_unit_area():
     nodes = NodeMotion(X, np.zeros_like(X), X, areas)
     res = evaluate_contact(P, R, nodes, DiscMotion(pose, (0, 0, 0), pose), ContactState.empty(3))
     penetration = R - np.hypot(X[:, 0], X[:, 1] - R)
-    np.testing.assert_allclose(res.normal, P.k_normal * areas * penetration, rtol=1e-12)
-    assert res.spring_energy == pytest.approx(0.5 * P.k_normal * float(areas @ penetration**2), rel=1e-12)
+    # R - dist amplifies the few ulps of dist (a sqrt of squares there, hypot here) by R / penetration = 556: 4 eps
+    # times that; the energy's squares double it
+    rel = 4 * np.finfo(float).eps * R / penetration.min()
+    np.testing.assert_allclose(res.normal, P.k_normal * areas * penetration, rtol=rel)
+    assert res.spring_energy == pytest.approx(0.5 * P.k_normal * float(areas @ penetration**2), rel=2 * rel)
     gains = node_gains(P, areas)
     np.testing.assert_allclose(gains.r_tangential, P.r_tangential * areas)
 

@@ -59,7 +59,9 @@ def test_total_mass(mesh, lumped):
     m = mass_matrix(mesh, RHO, B, lumped=lumped)
     ones_x = np.zeros(mesh.n_dofs)
     ones_x[0::2] = 1.0
-    assert ones_x @ (m @ ones_x) == pytest.approx(RHO * B * 0.25 * 0.005, rel=1e-12)
+    # a sum of positive terms, each through at most 4 quadrature points, 4 elements, a row's 9 entries and the
+    # n_dofs / 2 x entries: fewer than n_dofs roundings of u = eps / 2
+    assert ones_x @ (m @ ones_x) == pytest.approx(RHO * B * 0.25 * 0.005, rel=mesh.n_dofs * np.finfo(float).eps)
 
 
 def test_bottom_is_fixed_and_constrained_stiffness_is_positive_definite():

@@ -71,6 +71,9 @@ def test_solution_satisfies_the_condensed_equations_and_disc_balance():
                        state=ContactState.empty(m), pose_prev=np.array([0.0, R, 0.0]), area=np.full(m, AREA))
     sol = solve_interface(P, R, compliance, step, disc, tol=1e-15)
     res = sol.contact
-    np.testing.assert_allclose(sol.u.ravel(), compliance @ res.force.ravel(), atol=1e-14)
+    # u ends within Newton's tol (1e-15 m) of the root, where u = G f: the residual is at most (1 + |G df/du|) tol,
+    # the forces' gain through the compliance 2e-5 m/N, normal and tangential
+    gain = 2e-5 * (P.k_normal + P.k_tangential) * AREA
+    np.testing.assert_allclose(sol.u.ravel(), compliance @ res.force.ravel(), atol=(1 + gain) * 1e-15)
     assert res.wrench[1] == pytest.approx(weight, rel=1e-10)
     assert res.state.active.sum() >= 3

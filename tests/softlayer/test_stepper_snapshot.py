@@ -58,10 +58,14 @@ def test_the_contact_observables_kept_at_each_step_equal_those_of_the_whole_surf
     stepper = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
     pose = stepper.set_equilibrium(config.x0, config.disc.weight)
     layer, model = stepper.integrator, stepper.model
+    k = model.stiffness
+    # both sum the u_i K_ij u_j in their own order, each within (n + a row's entries) u |u|^T |K| |u| / 2 (u = eps / 2)
+    roundings = k.shape[0] + np.diff(k.indptr).max()
     for i in range(60):
         stepper.step(1.25e-3, pose + [2e-5 * i, 0.0, -4e-4 * i], [0.016, 0.0, -0.32])
         x = model.top_positions[:, 0] + layer.u[model.top_dofs[:, 0]]
         assert layer.contact_node_count == np.count_nonzero(layer.normal > 0) > 0
         assert layer.contact_width == contact_width(x, layer.normal > 0) > 0
-        assert abs(layer.elastic_energy - model.elastic_energy(layer.u)) <= 1e-12 * model.elastic_energy(layer.u)
+        magnitude = 0.5 * float(np.abs(layer.u) @ (abs(k) @ np.abs(layer.u)))
+        assert abs(layer.elastic_energy - model.elastic_energy(layer.u)) <= roundings * np.finfo(float).eps * magnitude
         assert layer.max_deformation == max(-layer.u[model.top_dofs[:, 1]].min(), 0.0) > 0

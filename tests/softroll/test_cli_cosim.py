@@ -60,10 +60,17 @@ def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tm
     assert not softroll_env.exists()                     # refused before the reference ran
 
 
+def fit_round_off(h, slope: float, intercept: float) -> float:
+    """Round-off bound of a least-squares fit log(e) = slope log(h) + intercept (LAPACK, through np.polyfit): the
+    solve, and the logs' own ulps, each move it by up to cond([log h, 1]) eps |(slope, intercept)|."""
+    return 2 * np.linalg.cond(np.vander(np.log(h), 2)) * np.finfo(float).eps * np.hypot(slope, intercept)
+
+
 def test_observed_order_is_the_log_log_slope_of_the_valid_points():
     h = np.array([4e-3, 2e-3, 1e-3, 5e-4])
-    assert observed_order(h, 3.0 * h**1.5) == pytest.approx(1.5, abs=1e-12)
-    assert observed_order(np.append(h, 2.5e-4), np.append(2.0 * h, np.nan)) == pytest.approx(1.0, abs=1e-12)
+    assert observed_order(h, 3.0 * h**1.5) == pytest.approx(1.5, abs=fit_round_off(h, 1.5, np.log(3.0)))
+    assert observed_order(np.append(h, 2.5e-4), np.append(2.0 * h, np.nan)) == pytest.approx(
+        1.0, abs=fit_round_off(h, 1.0, np.log(2.0)))
     assert np.isnan(observed_order([1e-3, 5e-4], [1e-5, 0.0]))
 
 

@@ -64,7 +64,9 @@ def test_short_cosimulation_matches_the_reference(fmu_dir, reference):
     assert isinstance(stats, CosimStats) and result.algorithm == stats.algorithm == "jacobi"
     assert stats.rejected_steps == 0
     assert stats.macro_steps == result.steps == len(stats.step_sizes) == len(result.series["t"]) - 1
-    assert np.sum(stats.step_sizes) == pytest.approx(SHORT.stop_time, abs=1e-12)
+    # n positive terms, each rounded from its nanoseconds: at most n eps of their sum
+    sum_round_off = len(stats.step_sizes) * np.finfo(float).eps * SHORT.stop_time
+    assert np.sum(stats.step_sizes) == pytest.approx(SHORT.stop_time, abs=sum_round_off)
     assert {0.3652, 0.5665} <= set(result.series["t"])           # the master landed on the snapshot times
     assert [b.name for b in stats.bonds] == ["contact_x", "contact_y", "contact_rz", "actuator"]
     nodes = result.series["contact_nodes"]                       # an Integer FMU output, recorded every step
@@ -107,8 +109,10 @@ def test_libcosim_fixed_step_reproduces_the_reference_and_the_master(fmu_dir, re
     errors = compare(lib, reference)
     assert errors["x_rel"] <= 0.02 and errors["sinkage_rel"] <= 0.02, errors
     ours = run_cosim(RollConfig(stop_time=0.8, snapshot_times=()), "jacobi", 1e-3, fmu_dir=fmu_dir)
+    # the same calls with the same numbers on the same FMUs: the same bits (were they an ulp apart somewhere, the
+    # layer's Newton solves could part them up to their tolerance, far above any round-off bound)
     for name in ("x", "y", "theta", "F_c", "F_y"):
-        np.testing.assert_allclose(ours.series[name], lib.series[name], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_array_equal(ours.series[name], lib.series[name], err_msg=name)
 
 
 def test_disc_velocity_straight_onto_the_layer_nodes_is_refused(fmu_dir, fmus):
