@@ -11,7 +11,9 @@ declares power bonds, one per vector component, named by the connection's ``powe
 by the group name when both ends share it, else ``simA.groupA-simB.groupB`` (``[i]`` appended for vector
 ports). Two ``<VariableConnection>`` with the same ``powerBond`` attribute also form a bond (effort and flow
 told apart by their units). A missing or malformed attribute or value is a SystemDefinitionError naming the
-file, the element and the attribute.
+file, the element and the attribute; so are experiment values out of range (``<StartTime>`` or ``<EndTime>``
+not finite, the end not after the start, ``<BaseStepSize>`` not > 0 and finite), variable groups nested deeper
+than MAX_GROUP_DEPTH, and an initial value that its FMU's variable does not take (``System.check_parameter``).
 """
 from __future__ import annotations
 
@@ -23,16 +25,19 @@ from typing import Mapping, Sequence
 from xml.etree import ElementTree
 from xml.etree.ElementTree import Element, SubElement
 
-from .ssp import (_attribute, _child, _children, _describe, _in_file, _local, _number, _parse, _resolve, _typed,
-                  _value, xml_bytes)
+from .ssp import (_attribute, _child, _children, _describe, _experiment, _in_file, _local, _number, _parse,
+                  _resolve, _typed, _value, xml_bytes)
 from .system import Connection, DefaultExperiment, System, SystemDefinitionError, VariableRef, bond_role
 
-__all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "GroupConnection", "VariableGroup", "port", "read_osp",
+__all__ = ["EFFORT_GROUPS", "FLOW_GROUPS", "MAX_GROUP_DEPTH", "GroupConnection", "VariableGroup", "port", "read_osp",
            "read_osp_model_description", "write_osp", "write_osp_model_description"]
 
 _log = logging.getLogger("cosim.osp")
 EFFORT_GROUPS = frozenset({"Force", "Torque", "Voltage", "Pressure"})
 FLOW_GROUPS = frozenset({"LinearVelocity", "AngularVelocity", "Current", "VolumeFlowRate"})
+#: the deepest nesting of variable groups read (a port nests two levels): deeper is refused as it is read, so
+#: that the recursive walks of the groups (find, pairing, writing) stay far from Python's recursion limit
+MAX_GROUP_DEPTH = 64
 OSP_MD_NS = "https://open-simulation-platform.com/OspModelDescription/1.0.0"
 OSP_SS_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 #: OSP-IS port and quasi-port types: (effort group, flow or displacement group, name suffixes)
@@ -74,13 +79,17 @@ def port(kind: str, name: str, effort: Sequence[str], flow: Sequence[str]) -> Va
                                              VariableGroup(flow_type, f"{name}_{flow_suffix}", list(flow))])
 
 
-def _group(element, where) -> VariableGroup:
+def _group(element, where, depth: int = 1) -> VariableGroup:
+    """The variable group of ``element`` (at nesting ``depth``) of the file ``where``."""
+    if depth > MAX_GROUP_DEPTH:
+        raise SystemDefinitionError(f"{where}: variable groups nested deeper than {MAX_GROUP_DEPTH} levels "
+                                    f"(at {_describe(element)})")
     group = VariableGroup(_local(element.tag), _attribute(element, "name", where))
     for child in element:
         if _local(child.tag) == "Variable":
             group.variables.append(child.get("ref") or child.get("name") or _attribute(child, "ref", where))
         elif isinstance(child.tag, str):
-            group.groups.append(_group(child, where))
+            group.groups.append(_group(child, where, depth + 1))
     return group
 
 
@@ -201,7 +210,8 @@ def _read_osp(config: Path) -> System:
         except ValueError:
             raise SystemDefinitionError(f"{config}: <{tag}> {element.text.strip()!r} is not a number") from None
 
-    system.experiment = DefaultExperiment(number("StartTime") or 0.0, number("EndTime"), number("BaseStepSize"))
+    system.experiment = _experiment(config, number("StartTime") or 0.0, number("EndTime"), number("BaseStepSize"),
+                                    ("<StartTime>", "<EndTime>", "<BaseStepSize>"))
     algorithm = _child(root, "Algorithm")
     if algorithm is not None:
         _log.info("%s requests algorithm %r; the master's configuration decides", config, algorithm.text)
@@ -219,6 +229,8 @@ def _read_osp(config: Path) -> System:
         if step is not None and system.experiment.step_size is not None and step != system.experiment.step_size:
             _log.warning("simulator '%s': own stepSize (decimation) is ignored; all use the master's step", name)
         system.add_component(name, _resolve(base, source), values)
+        for variable, value in values.items():
+            system.check_parameter(name, variable, value)
 
     connections = _child(root, "Connections")
     bonded: dict[str, list[Connection]] = {}

@@ -18,7 +18,11 @@ annotation on the ``ssd:System``::
     </ssc:Annotation>
 
 Namespaces are matched by local name, so files with or without namespace prefixes are read alike. A
-missing or malformed attribute is a SystemDefinitionError naming the file, the element and the attribute.
+missing or malformed attribute is a SystemDefinitionError naming the file, the element and the attribute; so
+is a default experiment out of range (a start or stop time not finite, a stop not after the start, a step not
+> 0 and finite). Each bound parameter value is checked against its FMU's variable as it is read
+(``System.check_parameter``: a known, settable variable of the value's type), the error naming the file, the
+``.ssv`` source and the parameter.
 An archive is extracted only if none of its members leaves the extraction folder (``..``, absolute paths)
 and their total size is at most ``max_bytes`` (MAX_EXTRACT_BYTES by default).
 The writer binds each component's parameter values on the component itself (``resources/<name>.ssv``):
@@ -27,6 +31,7 @@ that is where libcosim, ecos and fmpy look for them.
 from __future__ import annotations
 
 import logging
+import math
 import shutil
 import tempfile
 import weakref
@@ -93,6 +98,21 @@ def _number(element, name: str, where, default: float | None = None) -> float | 
     except ValueError:
         raise SystemDefinitionError(f"{where}: {_describe(element)} attribute '{name}' = {text!r} is not a "
                                     f"number") from None
+
+
+def _experiment(where, start: float, stop: float | None, step: float | None,
+                names: tuple[str, str, str]) -> DefaultExperiment:
+    """The DefaultExperiment of ``start``, ``stop`` and ``step`` [s] read from the file ``where`` (``names``:
+    their elements or attributes there): the start finite, the stop finite and after it, the step > 0 and finite;
+    otherwise a SystemDefinitionError naming the file and the element."""
+    if not math.isfinite(start):
+        raise SystemDefinitionError(f"{where}: {names[0]} = {start!r} s must be finite")
+    if stop is not None and not (math.isfinite(stop) and stop > start):
+        raise SystemDefinitionError(f"{where}: {names[1]} = {stop!r} s must be finite and after the start time "
+                                    f"{start:g} s")
+    if step is not None and not (math.isfinite(step) and step > 0):
+        raise SystemDefinitionError(f"{where}: {names[2]} = {step!r} s must be > 0 s and finite")
+    return DefaultExperiment(start, stop, step)
 
 
 @contextmanager
@@ -167,21 +187,34 @@ def read_ssv(path: str | Path) -> dict[str, ParameterValue]:
     return _parameter_set(root, path)
 
 
-def _bindings(element, base: Path, where="?") -> dict[str, ParameterValue]:
-    values: dict[str, ParameterValue] = {}
+def _bindings(element, base: Path, where="?") -> dict[str, tuple[ParameterValue, str]]:
+    """The parameter values bound on ``element`` of the file ``where``: name -> (value, where it is bound: the
+    file and the ``.ssv`` source as written there, or the file for an inline parameter set)."""
+    values: dict[str, tuple[ParameterValue, str]] = {}
     for binding in _children(_child(element, "ParameterBindings"), "ParameterBinding"):
         if _child(binding, "ParameterMapping") is not None:
             raise SystemDefinitionError(f"{where}: ssd:ParameterMapping is not supported")
         prefix = binding.get("prefix", "")
         source = binding.get("source")
         if source:
-            found = read_ssv(_resolve(base, source))
+            found, origin = read_ssv(_resolve(base, source)), f"{where}: {source}"
         else:
             inline = _child(binding, "ParameterValues")
             found = _parameter_set(_child(inline, "ParameterSet"), where) if inline is not None else {}
+            origin = str(where)
         for name, value in found.items():
-            values[name[len(prefix):] if prefix and name.startswith(prefix) else name] = value
+            values[name[len(prefix):] if prefix and name.startswith(prefix) else name] = value, origin
     return values
+
+
+def _check_bound(system: System, instance: str, bound: Mapping[str, tuple[ParameterValue, str]]) -> None:
+    """Check the values bound on component ``instance`` against its FMU's variables as they are read
+    (``System.check_parameter``), the error prefixed by where each is bound."""
+    for name, (value, origin) in bound.items():
+        try:
+            system.check_parameter(instance, name, value)
+        except SystemDefinitionError as exc:
+            raise SystemDefinitionError(f"{origin}: {exc}") from None
 
 
 def _extract(path: Path, base: Path, max_bytes: int) -> None:
@@ -257,9 +290,11 @@ def _read_ssd(ssd: Path, base: Path, label: str | None = None) -> System:
     if experiment is not None:
         fixed = [f for a in _children(_child(experiment, "Annotations"), "Annotation")
                  for alg in _children(a, "Algorithm") for f in _children(alg, "FixedStepAlgorithm")]
-        system.experiment = DefaultExperiment(_number(experiment, "startTime", where, 0.0),
-                                              _number(experiment, "stopTime", where),
-                                              _number(fixed[0], "baseStepSize", where) if fixed else None)
+        at, step_at = _describe(experiment), _describe(fixed[0]) if fixed else ""
+        names = (f"{at} attribute 'startTime'", f"{at} attribute 'stopTime'", f"{step_at} attribute 'baseStepSize'")
+        system.experiment = _experiment(where, _number(experiment, "startTime", where, 0.0),
+                                        _number(experiment, "stopTime", where),
+                                        _number(fixed[0], "baseStepSize", where) if fixed else None, names)
 
     kinds: dict[tuple[str, str], str] = {}
     for element in _children(_child(xml_system, "Elements"), "Component"):
@@ -267,17 +302,20 @@ def _read_ssd(ssd: Path, base: Path, label: str | None = None) -> System:
         kind = element.get("type", "application/x-fmu-sharedlibrary")
         if kind != "application/x-fmu-sharedlibrary":
             raise SystemDefinitionError(f"{where}: component '{name}': type {kind!r} is not supported (FMUs only)")
-        system.add_component(name, _resolve(base, source), _bindings(element, base, where))
+        bound = _bindings(element, base, where)
+        system.add_component(name, _resolve(base, source), {k: value for k, (value, _) in bound.items()})
+        _check_bound(system, name, bound)
         for connector in _children(_child(element, "Connectors"), "Connector"):
             kinds[(name, _attribute(connector, "name", where))] = connector.get("kind", "")
     if _children(_child(xml_system, "Elements"), "System"):
         raise SystemDefinitionError(f"{where}: nested ssd:System elements are not supported")
 
-    for name, value in _bindings(xml_system, base, where).items():  # system level: "component.variable"
+    for name, (value, origin) in _bindings(xml_system, base, where).items():  # system level: "component.variable"
         instance, _, variable = name.partition(".")
         if instance not in system.components or not variable:
-            raise SystemDefinitionError(f"{where}: system parameter '{name}' does not name 'component.variable'")
+            raise SystemDefinitionError(f"{origin}: system parameter '{name}' does not name 'component.variable'")
         system.set_parameter(instance, variable, value)
+        _check_bound(system, instance, {variable: (value, origin)})
 
     for c in _children(_child(xml_system, "Connections"), "Connection"):
         start = (c.get("startElement"), _attribute(c, "startConnector", where))

@@ -8,11 +8,13 @@ product is the power exchanged [W].
 from __future__ import annotations
 
 import logging
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Union
 
 import fmpy
+import numpy as np
 from fmpy.model_description import ModelDescription, ModelVariable
 
 from .fmu import variable_unit
@@ -28,10 +30,14 @@ __all__ = [
     "UnitMismatchError",
     "VariableRef",
     "bond_role",
+    "value_type",
 ]
 
 _log = logging.getLogger("cosim.system")
 ParameterValue = Union[float, int, bool, str]
+#: the FMI types of the values a variable of each type takes (a Real takes an Integer too: exactly)
+_TAKES = {"Real": ("Real", "Integer"), "Integer": ("Integer",), "Enumeration": ("Integer",),
+          "Boolean": ("Boolean",), "String": ("String",)}
 
 #: FMU file -> ((inode, size, mtime [ns]) when it was read, its model description): each FMU of a process that
 #: runs many co-simulations is parsed (17 ms for the SoftLayer's 620 variables) once, until the file changes
@@ -46,6 +52,21 @@ def _read_model_description(path: Path) -> ModelDescription:
     if cached is None or cached[0] != version:
         cached = _PARSED[key] = version, fmpy.read_model_description(str(path))
     return cached[1]
+
+
+def value_type(value) -> str | None:
+    """The FMI type of a parameter value: Boolean, Integer, Real or String (None for anything else)."""
+    if isinstance(value, (bool, np.bool_)):
+        return "Boolean"
+    if isinstance(value, numbers.Integral):
+        return "Integer"
+    if isinstance(value, numbers.Real):
+        return "Real"
+    return "String" if isinstance(value, str) else None
+
+
+def _a(kind: str) -> str:
+    return f"{'an' if kind[:1] in ('A', 'E', 'I', 'O', 'U') else 'a'} {kind}"
 
 
 class SystemDefinitionError(ValueError):
@@ -304,7 +325,8 @@ class System:
 
         Raises
         ------
-        SystemDefinitionError — unknown component/variable, bad parameter, no components
+        SystemDefinitionError — unknown component/variable, a parameter that cannot be set or a value of
+            another type than its variable's (:meth:`check_parameter`), no components
         CausalityError — connection not output->input, input fed twice, non-Real connection, bond not
             between two components in opposite directions, or a bond with derivative causality (both sides
             impose flow, or both impose effort)
@@ -324,14 +346,28 @@ class System:
             fed[c.target] = c
 
     def _check_parameters(self, component: Component) -> None:
-        for name in component.parameters:
-            v = self.variable(VariableRef(component.name, name))
-            settable = v.causality in ("parameter", "input") or v.initial in ("exact", "approx")
-            if v.variability == "constant" or not settable:
-                raise SystemDefinitionError(
-                    f"parameter {component.name}.{name} cannot be set (causality={v.causality}, "
-                    f"variability={v.variability}); settable are non-constant parameters, inputs and "
-                    f"variables with initial=exact/approx")
+        for name, value in component.parameters.items():
+            self.check_parameter(component.name, name, value)
+
+    def check_parameter(self, instance: str, name: str, value: ParameterValue) -> None:
+        """Refuse ``value`` for the parameter ``name`` of component ``instance`` unless its FMU has a settable
+        variable of that name that takes the value's type (a Real takes an Integer too): a one-line
+        SystemDefinitionError naming the parameter, and the type found and the type expected."""
+        what = f"parameter '{name}' of component '{instance}'"
+        md = self.model_description(instance)
+        try:
+            v = self.variable(VariableRef(instance, name))
+        except SystemDefinitionError:
+            raise SystemDefinitionError(f"{what}: {md.modelName} has no variable '{name}'") from None
+        settable = v.causality in ("parameter", "input") or v.initial in ("exact", "approx")
+        if v.variability == "constant" or not settable:
+            raise SystemDefinitionError(
+                f"{what} cannot be set (causality={v.causality}, variability={v.variability}); settable are "
+                f"non-constant parameters, inputs and variables with initial=exact/approx")
+        found = value_type(value)
+        if found not in _TAKES.get(v.type, ()):
+            raise SystemDefinitionError(f"{what} = {value!r} is {_a(found or type(value).__name__)}; "
+                                        f"{md.modelName}'s variable is {_a(v.type)}")
 
     def _check_connection(self, c: Connection, units: bool = True) -> None:
         src, dst = self.variable(c.source), self.variable(c.target)

@@ -32,7 +32,7 @@ from .validity import MAX_INDENTATION, IndentationError, LayerEdgeWarning, check
     over_layer
 
 __all__ = ["MAX_INDENTATION", "MAX_SUBSTEPS", "Bdf2Coefficients", "IndentationError", "LayerIntegrator",
-           "LayerStepper", "check_indentation"]
+           "LayerStepper", "check_indentation", "substeps"]
 
 #: most internal BDF2 steps one ``LayerStepper.step`` may take: a step needing more is refused before any is
 #: taken. At the default 1.25 ms substep that is a 12.5 s communication step, far beyond any co-simulation
@@ -339,6 +339,18 @@ def _count(ratio: float) -> str:
     return f"{math.ceil(ratio - 1e-9):d}" if ratio < 1e15 else f"about {ratio:.3g}"
 
 
+def substeps(dt: float, max_substep: float, names: tuple[str, str] = ("dt", "max_substep")) -> int:
+    """Internal BDF2 steps of a step of dt [s] in steps of at most max_substep [s]: ceil(dt / max_substep);
+    ValueError beyond MAX_SUBSTEPS, naming dt and max_substep as ``names`` (a caller's checks before a run)."""
+    ratio = dt / max_substep
+    if not ratio - 1e-9 <= MAX_SUBSTEPS:
+        step, largest = names
+        raise ValueError(
+            f"{step} = {dt!r} s needs {_count(ratio)} internal steps of at most {largest} = {max_substep:g} s, "
+            f"more than the {MAX_SUBSTEPS} a step may take: {step} must be <= {MAX_SUBSTEPS * max_substep:g} s")
+    return max(1, int(math.ceil(ratio - 1e-9)))
+
+
 _ADMIT = 1          # softlayer._kernel.advance's status: a candidate is not in the compliance pool
 _NONE = np.zeros(0)  # an array argument of softlayer._kernel.advance that is not used
 
@@ -452,12 +464,7 @@ class LayerStepper:
 
     def substeps(self, dt: float) -> int:
         """Internal BDF2 steps of a step of dt [s]: ceil(dt / max_substep); ValueError beyond MAX_SUBSTEPS."""
-        ratio = dt / self.max_substep
-        if not ratio - 1e-9 <= MAX_SUBSTEPS:
-            raise ValueError(
-                f"dt = {dt!r} s needs {_count(ratio)} internal steps of at most max_substep = {self.max_substep:g} s, "
-                f"more than the {MAX_SUBSTEPS} a step may take: dt must be <= {MAX_SUBSTEPS * self.max_substep:g} s")
-        return max(1, int(math.ceil(ratio - 1e-9)))
+        return substeps(dt, self.max_substep)
 
     def _check_over_layer(self, pose) -> None:
         """State once, as a LayerEdgeWarning, that the disc centre has left the layer's x range."""

@@ -122,9 +122,11 @@ def energy_tolerance(step: float) -> float:
     return ENERGY_TOLERANCE * (step / COSIM_STEP["energy"]) ** 2
 
 
-def algorithm_for(name: str, step: float | None = None, tolerance: float | None = None) -> AlgorithmConfig:
+def algorithm_for(name: str, step: float | None = None, tolerance: float | None = None,
+                  config: RollConfig | None = None) -> AlgorithmConfig:
     """Master config of algorithm ``name`` (a key of ``cosim.ALGORITHMS``) for Case 2 at macro step ``step``
-    [s] (default ``COSIM_STEP[name]``).
+    [s] (default ``COSIM_STEP[name]``). With the case ``config``, its step counts are checked as well
+    (:meth:`RollConfig.check_cosim_steps`: macro steps and the layer's internal steps; ValueError).
 
     For ``energy``, ``step`` is the nominal step: the first step, and the largest is ENERGY_MAX_STEPS times
     it; the steps are quantized and no shorter than 1e-5 s. ``tolerance`` is its absolute [J] and relative
@@ -138,6 +140,13 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
     step = COSIM_STEP[name] if step is None else step
     if not step > 0:
         raise ValueError(f"step must be > 0 s, got {step}")
+    algo = _algorithm(name, step, tolerance)
+    if config is not None:
+        config.check_cosim_steps(algo.step_size, getattr(algo, "max_step_size", None))
+    return algo
+
+
+def _algorithm(name: str, step: float, tolerance: float | None) -> AlgorithmConfig:
     config_type = ALGORITHMS[name][0]
     if config_type is EnergyConfig:
         tol = energy_tolerance(step) if tolerance is None else tolerance
@@ -169,7 +178,8 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     With ``watch`` (the default) the run is watched by :class:`CaseWatch` and by the master's energy watch on
     the power bonds (BOND_CREATED_FRACTION): a run that diverges raises ``cosim.DivergenceError`` (a
     RuntimeError) with a one-line cause; the layer FMU refuses a disc pose beyond its small-strain range
-    (``cosim.FmuCallError`` naming its ``IndentationError``).
+    (``cosim.FmuCallError`` naming its ``IndentationError``). A run of more macro steps, or internal steps of
+    the layer, than ``scenarios.MAX_STEPS`` is refused before any work (ValueError, :func:`algorithm_for`).
 
     Returns a RollResult (engine ``"cosim"``) with the columns of :mod:`softroll.series` at the start and at
     the end of every accepted macro step, the snapshots at ``config.snapshot_times`` from the layer's surface
@@ -184,7 +194,7 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     Jacobi-coupled vertical contact mode loses its damping). Gauss-Seidel (layer, disc, controller) feeds
     the controller x_k+1 and has neither error.
     """
-    algo = algorithm_for(algorithm, step, tolerance)
+    algo = algorithm_for(algorithm, step, tolerance, config)       # the step counts too, before any work
     fmu_dir = ensure_fmus(fmu_dir, nx=config.layer.nx)
     system = case2_system(fmu_dir, config)
     surface = _surface_variables(_n_top(system))

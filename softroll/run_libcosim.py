@@ -17,7 +17,10 @@ from .run_cosim import fmu_series
 from .scenarios import RollConfig
 from .series import fmu_variables
 
-__all__ = ["run_libcosim"]
+__all__ = ["ECCO_MAX_STEP", "ECCO_MIN_STEP", "run_libcosim"]
+
+#: ECCO's step range [s]: its steps lie in [min(step, ECCO_MIN_STEP), max(step, ECCO_MAX_STEP)]
+ECCO_MIN_STEP, ECCO_MAX_STEP = 1e-5, 1e-2
 
 
 def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorithm: str = "fixedStep",
@@ -28,21 +31,30 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
     with BaseStepSize = ``step`` [s] (:func:`softroll.fmus.write_osp_file`). ``ecco``: the system (simulators,
     initial values, connections and the four power bonds) is read from that file by :func:`cosim.read_osp` and
     set up through libcosimpy's API with ECCO (initial step ``step``, abs/rel ``tolerance``, steps in
-    [1e-5 s, 10 ms], libcosim's default gains), because the OSP parser of libcosimpy 0.0.6 accepts only one
-    power bond per file (its bond-count check runs inside the loop over the bonds). The series hold every
-    communication point; no snapshots (libcosim does not land on the snapshot times); ``cosim`` holds the
-    macro steps and their sizes.
+    [ECCO_MIN_STEP, ECCO_MAX_STEP], libcosim's default gains), because the OSP parser of libcosimpy 0.0.6
+    accepts only one power bond per file (its bond-count check runs inside the loop over the bonds). The series
+    hold every communication point; no snapshots (libcosim does not land on the snapshot times); ``cosim``
+    holds the macro steps and their sizes.
 
     libcosim runs the whole experiment at once, so its result is checked afterwards: the first communication
     point whose disc pose lies outside what the layer model covers (``softlayer.validity.pose_cause``: not
     finite, off the layer, flown off) raises ``cosim.DivergenceError`` (without a partial result).
-    """
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
+    A run of more steps than ``scenarios.MAX_STEPS`` (ECCO: at its smallest step, for which the samples are
+    held), or of more internal steps of the layer, is refused before any work (ValueError).
+    """
     if algorithm not in ("fixedStep", "ecco"):
         raise ValueError(f"algorithm must be 'fixedStep' or 'ecco', got {algorithm!r}")
     if not step > 0:
         raise ValueError(f"step must be > 0 s, got {step}")
+    if algorithm == "fixedStep":
+        smallest = step
+        config.check_cosim_steps(step)
+    else:
+        smallest = min(step, ECCO_MIN_STEP)
+        config.check_cosim_steps(smallest, max(step, ECCO_MAX_STEP), name=f"min(step, {ECCO_MIN_STEP:g} s)")
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
     log_output_level(CosimLogLevel.WARNING)
     fmu_dir = ensure_fmus(fmu_dir, nx=config.layer.nx)
     with tempfile.TemporaryDirectory(prefix="softroll_osp_") as folder:
@@ -53,7 +65,6 @@ def run_libcosim(config: RollConfig = RollConfig(), step: float = 1e-3, algorith
             index = {info.name.decode(): info.index for info in execution.slave_infos()}
         else:
             execution, index = _ecco_execution(read_osp(path), step, tolerance)
-        smallest = step if algorithm == "fixedStep" else min(step, 1e-5)
         data, wall = _run_execution(execution, index, config.stop_time, int(config.stop_time / smallest) + 16)
         del execution
     series = fmu_series(config, data.pop("t"), data)
@@ -86,8 +97,8 @@ def _ecco_execution(system: System, step: float, tolerance: float):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    params = EccoParams(safety_factor=0.8, step_size=step, min_step_size=min(step, 1e-5),
-                        max_step_size=max(step, 1e-2), min_change_rate=0.2, max_change_rate=1.5,
+    params = EccoParams(safety_factor=0.8, step_size=step, min_step_size=min(step, ECCO_MIN_STEP),
+                        max_step_size=max(step, ECCO_MAX_STEP), min_change_rate=0.2, max_change_rate=1.5,
                         abs_tolerance=tolerance, rel_tolerance=tolerance, p_gain=0.2, i_gain=0.15)
     ecco = CosimAlgorithm.create_ecco_algorithm(params)
     execution = CosimExecution.from_algorithm(ecco)

@@ -9,6 +9,7 @@ start values and the SSP/OSP parameter sets all read it from here.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -17,14 +18,17 @@ import numpy as np
 from controller import PDGains, RestToRestTrajectory, TrajectoryController
 from disc import STANDARD_GRAVITY, DiscParameters
 from softlayer import ContactParameters, LayerParameters
+from softlayer.dynamics import substeps
 from softlayer.paper_data import FIG7_TIMES_S
 from softlayer.parameters import check_range
 
 __all__ = ["CONVERGENCE_STEPS", "CONVERGENCE_STOP_TIME", "COSIM_STEP", "DEFAULT_ALGORITHM", "DISC_RADIUS", "ENERGY_MAX_STEPS", "ENERGY_TOLERANCE",
-           "FMU_STEP", "ITERATIVE_TOLERANCE", "MAX_STEPS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config"]
+           "FMU_STEP", "ITERATIVE_TOLERANCE", "MAX_STEPS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config",
+           "check_step_count"]
 
-#: most time steps a run may take (1e7 steps is about three hours of the reference)
-MAX_STEPS = 1e7
+#: most time steps a run may take, on every engine: the reference's steps, the co-simulation's macro steps and
+#: the layer FMU's internal steps (1e7 steps is about three hours of the reference)
+MAX_STEPS = 10_000_000
 #: disc radius R [m]: the paper gives none; the layer's width b is fitted to Table I for this R
 DISC_RADIUS = 0.05
 #: default co-simulation algorithm of Case 2, and the macro step [s] of each algorithm (nominal step for
@@ -47,6 +51,18 @@ CONVERGENCE_STOP_TIME = 1.2
 #: recommended communication step [s], in the FMUs' DefaultExperiment and the system files: the step at
 #: which a plain fixed-step Jacobi master (libcosim's, fmpy's) meets the accuracy targets of Case 2
 FMU_STEP = COSIM_STEP["jacobi"]
+
+
+def check_step_count(span: float, step: float, span_name: str = "stop_time", step_name: str = "step",
+                     steps: str = "steps") -> None:
+    """Refuse a run of ``span`` [s] in ``steps`` of ``step`` [s] that takes more than MAX_STEPS of them: a
+    one-line ValueError naming both (as ``span_name`` and ``step_name``), their values and the allowed range.
+    The one step-count check of every engine, made before any work."""
+    count = span / step
+    if not count <= MAX_STEPS * (1 + 1e-12):
+        raise ValueError(f"{span_name} = {span:g} s in {steps} of {step_name} = {step:g} s is {count:.4g} {steps}, "
+                         f"more than the {MAX_STEPS:g} a run may take: {step_name} must be >= "
+                         f"{span / MAX_STEPS:.4g} s (or {span_name} <= {MAX_STEPS * step:.4g} s)")
 
 
 def _disc(mass: float) -> DiscParameters:
@@ -94,13 +110,31 @@ class RollConfig:
         check_range("x0 + travel", self.x0 + self.travel, "m", gt=0, lt=length)
         check_range("stop_time", self.stop_time, "s", gt=0)
         check_range("step", self.step, "s", gt=0, le=self.stop_time)
-        check_range("stop_time / step (the number of steps)", self.stop_time / self.step, "", le=MAX_STEPS)
+        check_step_count(self.stop_time, self.step)
         check_range("frame_interval", self.frame_interval, "s", ge=0)
         for t in self.snapshot_times:
             check_range("snapshot time", t, "s", ge=0)
         # Fig. 7 times after the stop time are dropped, so a short run keeps the defaults
         object.__setattr__(self, "snapshot_times", tuple(t for t in self.snapshot_times if t <= self.stop_time))
         self.controller()          # validates the trajectory and the gains
+
+    def check_cosim_steps(self, step: float, largest: float | None = None, name: str = "step") -> None:
+        """Refuse a co-simulation of this case in macro steps of ``step`` [s] (up to ``largest`` [s], default
+        ``step``; ``name``: the macro step in messages) that takes too many steps, before any work: more than
+        MAX_STEPS macro steps, or more internal steps of the SoftLayer FMU (which splits a macro step h into
+        ceil(h / self.step)) than MAX_SUBSTEPS in one macro step or MAX_STEPS in all (one-line ValueError)."""
+        check_step_count(self.stop_time, step, step_name=name, steps="macro steps")
+        names = ("the macro step", "the layer's step")
+        substeps(step if largest is None else max(step, largest), self.step, names)
+        k = substeps(step, self.step, names)
+        n_macro = math.ceil(self.stop_time / step - 1e-9)
+        if k > 1 and n_macro * k > MAX_STEPS:
+            most = max(1, MAX_STEPS // n_macro)          # internal steps a macro step may take
+            raise ValueError(
+                f"stop_time = {self.stop_time:g} s in macro steps of {name} = {step:g} s, each split into {k} internal "
+                f"steps of the layer of at most its step = {self.step:g} s (RollConfig.step, the FMU's "
+                f"solver.max_step), is {n_macro * k:.4g} internal steps, more than the {MAX_STEPS:g} a run may take: "
+                f"the layer's step must be >= {step / most:.4g} s (or stop_time <= {MAX_STEPS / k * step:.4g} s)")
 
     def trajectory(self) -> RestToRestTrajectory:
         return RestToRestTrajectory(self.x0, self.travel, self.duration, self.t_start)
@@ -140,7 +174,7 @@ class SettleConfig:
         check_range("weight", self.weight, "N", gt=0)
         check_range("duration", self.duration, "s", gt=0)
         check_range("step", self.step, "s", gt=0, le=self.duration)
-        check_range("duration / step (the number of steps)", self.duration / self.step, "", le=MAX_STEPS)
+        check_step_count(self.duration, self.step, "duration")
         check_range("radius", self.radius, "m", gt=0)
         check_range("gravity", self.gravity, "m/s2", gt=0)
         if self.x is not None:
