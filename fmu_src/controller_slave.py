@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import controller
 from controller import PDGains, RestToRestTrajectory, TrajectoryController
-from fmu_src.fmi_support import SoftrollSlave, Var
+from fmu_src import SoftrollSlave, Var
 
 TRAJECTORY_META = {
     "start": ("m", "position before the move, x_d(t <= t_start)"),

@@ -15,7 +15,7 @@ import numpy as np
 
 import disc
 from disc import DiscParameters, DiscState, kinetic_energy, momenta, step
-from fmu_src.fmi_support import SoftrollSlave, Var
+from fmu_src import SoftrollSlave, Var
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from pythonfmu.enums import Fmi2Status
 
 import softlayer
 import softlayer.kernel
-from fmu_src.fmi_support import ParameterError, Refused, SoftrollSlave, Var
+from fmu_src import ParameterError, Refused, SoftrollSlave, Var
 from softlayer.contact import ContactState
 from softlayer.dynamics import LayerStepper
 from softlayer.mesh import QuadMesh

@@ -15,11 +15,11 @@ Writes into a folder (default :func:`default_fmu_dir`):
 * ``build_manifest.json``: content hashes; only what changed is rebuilt.
 
 Unique-name scheme: the FMUs share one interpreter in a host, so each FMU bundles only its own component
-package (``disc``, ``controller`` or ``softlayer``), its slave script and its own copy of
-``fmu_src/fmi_support.py`` staged as ``<package>_fmi_support.py``, the slave's one import line
-``from fmu_src.fmi_support import ...`` being rewritten to it. pythonfmu itself is bundled identically in
-all three. Each FMU is built in a fresh interpreter (``python -m pythonfmu build``) so that building
-leaves no slave module cached in the caller's ``sys.modules``.
+package (``disc``, ``controller`` or ``softlayer``), its slave script and its own copy of the FMI support
+(the fmu_src modules of :data:`SUPPORT_MODULES`, the same bytes in all three) staged as the package
+``<package>_fmi_support``, the slave's one import line ``from fmu_src import ...`` being rewritten to it.
+pythonfmu itself is bundled identically in all three. Each FMU is built in a fresh interpreter
+(``python -m pythonfmu build``) so that building leaves no slave module cached in the caller's ``sys.modules``.
 """
 from __future__ import annotations
 
@@ -48,12 +48,14 @@ from .fmu_docs import documentation_html
 from .fmus import FMUS, OSP_FILE, SSP_FILE, FmuSpec, fmu_by_model, start_values, write_system_files
 from .scenarios import FMU_STEP, RollConfig
 
-__all__ = ["BuildError", "MANIFEST", "START_VALUES", "build_all", "built_hashes", "default_fmu_dir", "ensure_fmus",
-           "is_stale", "main", "source_hashes"]
+__all__ = ["BuildError", "MANIFEST", "START_VALUES", "SUPPORT_MODULES", "build_all", "built_hashes", "default_fmu_dir",
+           "ensure_fmus", "is_stale", "main", "source_hashes"]
 
 MANIFEST = "build_manifest.json"
 START_VALUES = "start_values.json"
 PYTHONFMU_FLAGS = ("--handle-state", "--serialize-state")   # canGetAndSetFMUstate, canSerializeFMUstate
+#: The FMI support every FMU bundles as a package of its own name: fmu_src's package module and the modules it imports
+SUPPORT_MODULES = ("__init__.py", "variables.py", "state_format.py", "state_machine.py")
 _REPO = Path(__file__).resolve().parents[1]
 Log = Optional[Callable[[str], None]]
 
@@ -80,7 +82,7 @@ def _staged_files(spec: FmuSpec, config: RollConfig) -> dict[str, bytes]:
     are those of ``config``."""
     src = _package_dir("fmu_src")
     script = (src / spec.script).read_text(encoding="utf-8")
-    line = "from fmu_src.fmi_support import "
+    line = "from fmu_src import "
     if script.count(line) != 1:
         raise BuildError(f"{spec.script} must import the helpers with exactly one line '{line}...'")
     script = script.replace(line, f"from {spec.support_module} import ")
@@ -88,8 +90,8 @@ def _staged_files(spec: FmuSpec, config: RollConfig) -> dict[str, bytes]:
         raise BuildError(f"{spec.script} still refers to fmu_src after staging; only '{line}...' is rewritten")
     starts = json.dumps({"experiment": {"start_time": 0.0, "stop_time": config.stop_time, "step_size": FMU_STEP},
                          "values": start_values(config, spec.instance)}, indent=1, sort_keys=True)
-    files = {spec.script: script.encode(), f"{spec.support_module}.py": (src / "fmi_support.py").read_bytes(),
-             START_VALUES: starts.encode()}
+    files = {spec.script: script.encode(), START_VALUES: starts.encode(),
+             **{f"{spec.support_module}/{name}": (src / name).read_bytes() for name in SUPPORT_MODULES}}
     package = _package_dir(spec.package)
     for path in sorted(package.rglob("*")):
         if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":
@@ -137,7 +139,7 @@ def _build_one(spec: FmuSpec, files: dict[str, bytes], out_dir: Path) -> Path:
         for name, data in files.items():
             (stage / name).parent.mkdir(parents=True, exist_ok=True)
             (stage / name).write_bytes(data)
-        project = [str(stage / f"{spec.support_module}.py"), str(stage / START_VALUES), str(stage / spec.package)]
+        project = [str(stage / spec.support_module), str(stage / START_VALUES), str(stage / spec.package)]
         cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(stage / spec.script), "-d", str(dest),
                *PYTHONFMU_FLAGS, *project]
         run = subprocess.run(cmd, cwd=stage, capture_output=True, text=True)

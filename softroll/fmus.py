@@ -53,7 +53,8 @@ class FmuSpec:
 
     @property
     def support_module(self) -> str:
-        """Name under which this FMU bundles its copy of ``fmi_support``: unique to the FMU."""
+        """Name of the package under which this FMU bundles its copy of the FMI support (``fmu_src``'s
+        ``variables``, ``state_format``, ``state_machine``): unique to the FMU."""
         return f"{self.package}_fmi_support"
 
 

@@ -12,7 +12,8 @@ import pytest
 
 from controller import TrajectoryController
 from fmu_src.controller_slave import Controller
-from fmu_src.fmi_support import STEP_FAILED, FmuState, Refused
+from fmu_src.state_format import FmuState
+from fmu_src.state_machine import STEP_FAILED, Refused
 from fmu_src.softlayer_slave import SoftLayer
 from softlayer.dynamics import LayerStepper
 

@@ -48,9 +48,9 @@ def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):
     folders, bases = set(), set()
     for spec in FMUS:
         slave_module, support = sys.modules[spec.script[:-3]], sys.modules[spec.support_module]
-        assert Path(slave_module.__file__).parent == Path(support.__file__).parent
+        assert Path(slave_module.__file__).parent == Path(support.__file__).parent.parent
         base = getattr(slave_module, spec.model).__mro__[1]
-        assert base.__module__ == spec.support_module and base is support.SoftrollSlave
+        assert base.__module__ == f"{spec.support_module}.state_machine" and base is support.SoftrollSlave
         folders.add(Path(support.__file__).parent)
         bases.add(base)
     assert len(folders) == len(bases) == 3

@@ -19,7 +19,7 @@ MODELS = ("Disc", "Controller", "SoftLayer")
 STEP = {"Disc": 0.01, "Controller": 0.01, "SoftLayer": 1e-4}        # [s]
 OTHER = {"Disc": "Controller", "Controller": "Disc", "SoftLayer": "Disc"}
 
-# The child re-implements the documented format (fmi_support's docstring) to craft states.
+# The child re-implements the documented format (fmu_src/state_format.py's docstring) to craft states.
 CHILD = r"""
 import builtins, os, pickle, random, struct, zlib
 folder, other_folder, marker, dt = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])

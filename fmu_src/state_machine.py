@@ -1,10 +1,5 @@
-"""Support helpers for softroll's pythonfmu slaves (pythonfmu 0.7.0, FMI 2.0 co-simulation).
-
-The slaves are thin adapters: they declare their variables with the helpers below and call the physics
-from short ``initialize`` / ``advance`` hooks. This module knows no physics and imports nothing from
-softroll, because ``build_fmu.py`` bundles a copy of it into every FMU under a name unique to that FMU
-(``disc_fmi_support``, ``controller_fmi_support``, ``softlayer_fmi_support``): the three FMUs share one
-interpreter in a host and must never bundle different code under one module name.
+"""The FMI 2.0 co-simulation state machine of softroll's slaves: ``SoftrollSlave`` (pythonfmu 0.7.0), its
+states (``PHASES``) and ``Refused``.
 
 What the FMU's binary, softroll's native loader (``fmu_src/native/softroll_fmi2.c``), makes of the Python
 calls:
@@ -44,83 +39,39 @@ any callback raises (``Refused`` or any other exception)    fmi2Error; the loade
   a set of a parameter or of an input they depend on); one that is not finite is an error of that read,
   never a value returned with fmi2OK. The other outputs are checked after every step.
 * ``fmi2Reset`` re-creates the slave object (its ``__init__``): every value returns to its default.
+* FMU state (``fmi2GetFMUstate`` keeps the ``FmuState`` that ``_get_fmu_state`` returns; serialised as in
+  ``state_format``): the variables (the lazy outputs computed first, as a read gives them; once restored,
+  computed again from the restored model), the time, the state machine and the model's own state
+  (``get_model_state``: named numeric arrays), all copied, so one saved state can be restored any number of
+  times. ``_set_fmu_state`` refuses a state of another build (the GUID of modelDescription.xml), another
+  interface (a hash of the variable list) or with array shapes or value types this instance does not have;
+  the instance is left as it was.
 
-FMU state (``fmi2GetFMUstate`` keeps the ``FmuState`` object that ``_get_fmu_state`` returns): the
-variables (the lazy outputs computed first, as a read gives them; once restored, computed again from the
-restored model), the time, the state machine and the model's own state (``get_model_state``: named numeric
-arrays), all copied, so one saved state can be restored any number of times. Serialised (``_fmu_state_to_bytes``),
-it is softroll's own format, read without pickle and without constructing any object named in it::
-
-    fixed header  "<8sHHIQ": magic b"\\x89SRSTATE", format version (1), 0, CRC-32 of the rest, JSON length
-    JSON          UTF-8 object: model, guid, interface, phase, time, start, stop [s], setup, cause,
-                  parameters (FMI name -> bool / int / float), arrays ([name, dtype, shape], dtype "<f8",
-                  "<i8" or "|b1"; names inputs.<k>, outputs.<k>, model.<field>)
-    data          the arrays' bytes, C order, in the order listed
-
-``_fmu_state_from_bytes`` refuses a wrong magic, version, length, checksum, model or array layout;
-``_set_fmu_state`` refuses a state of another build (the GUID of modelDescription.xml), another interface
-(a hash of the variable list) or with array shapes or value types this instance does not have; the
-instance is left as it was.
-
-Other additions: pythonfmu's ``Real`` has no unit and its writer no ``<UnitDefinitions>``; ``UnitReal``
-and ``SoftrollSlave.to_xml`` add both, and the output dependencies on inputs (``Var.depends``). Start
-values: the builder writes ``resources/start_values.json`` (the default experiment and the start value of
-every parameter and input, from softroll's scenarios); the slave declares them. Slave objects hold no
-reference cycle, so the loader's release in fmi2FreeInstance frees their memory at once.
+Slave objects hold no reference cycle, so the loader's release in fmi2FreeInstance frees their memory at once.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
 import hashlib
-import json
 import math
 import re
-import struct
 import traceback
 import warnings
-import weakref
-import zlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 import numpy as np
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["START_VALUES", "UNITS", "FmuState", "UnitReal", "Var", "ParameterError", "ParameterGroup", "Refused",
-           "SoftrollSlave"]
+from .state_format import FmuState, state_from_bytes, state_to_bytes
+from .variables import (START_VALUES, ParameterError, ParameterGroup, UnitReal, Var, _describe, _Ports, _unused,
+                        add_units_and_structure, load_start_values)
 
-#: Exponents of the SI base units (FMI 2.0 ``<BaseUnit>``) of every unit softroll writes.
-UNITS: dict[str, dict[str, int]] = {
-    "1": {},
-    "s": {"s": 1},
-    "1/s": {"s": -1},
-    "kg": {"kg": 1},
-    "m": {"m": 1},
-    "m/s": {"m": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "rad": {"rad": 1},
-    "rad/s": {"rad": 1, "s": -1},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N/m": {"kg": 1, "s": -2},
-    "N.s/m": {"kg": 1, "s": -1},
-    "N/m3": {"kg": 1, "m": -2, "s": -2},
-    "N.s/m3": {"kg": 1, "m": -2, "s": -1},
-    "kg.m/s": {"kg": 1, "m": 1, "s": -1},
-    "kg.m2": {"kg": 1, "m": 2},
-    "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
-    "kg/m3": {"kg": 1, "m": -3},
-    "J": {"kg": 1, "m": 2, "s": -2},
-    "W": {"kg": 1, "m": 2, "s": -3},
-    "Pa": {"kg": 1, "m": -1, "s": -2},
-}
-
-#: File in the FMU's resources with the default experiment and the start values, written by the builder.
-START_VALUES = "start_values.json"
+__all__ = ["ERROR", "INITIALIZATION", "INSTANTIATED", "PHASES", "STEP_COMPLETE", "STEP_FAILED", "TERMINATED",
+           "Refused", "SoftrollSlave"]
 
 # States of the FMI 2.0 co-simulation state machine, as named in the messages.
 INSTANTIATED, INITIALIZATION, STEP_COMPLETE = "instantiated", "initialization mode", "step complete"
@@ -129,177 +80,9 @@ PHASES = (INSTANTIATED, INITIALIZATION, STEP_COMPLETE, STEP_FAILED, TERMINATED, 
 INITIALIZED = (STEP_COMPLETE, STEP_FAILED, TERMINATED)      # the model exists (built at exit-initialisation)
 _INPUT_PHASES = (INSTANTIATED, INITIALIZATION, STEP_COMPLETE)  # where inputs may be set
 
-#: Serialised FMU state: magic bytes, format version, header layout and the array types it may hold.
-STATE_MAGIC = b"\x89SRSTATE"
-STATE_VERSION = 1
-_FIXED = struct.Struct("<8sHHIQ")       # magic, version, reserved (0), CRC-32 of the rest, JSON length
-_DTYPES = {"<f8": np.dtype("<f8"), "<i8": np.dtype("<i8"), "|b1": np.dtype("|b1")}
-_MAX_DIMS = 4
-_SMALL = 32                             # port arrays up to this length are checked for finiteness in Python
-
-
-def load_start_values(resources: Optional[str]) -> tuple[DefaultExperiment, dict[str, Any]]:
-    """(default experiment, start value by FMI variable name) from ``resources/start_values.json``."""
-    path = Path(resources or "") / START_VALUES
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        experiment = DefaultExperiment(**data["experiment"])
-        values = dict(data["values"])
-    except (OSError, ValueError, TypeError, KeyError) as exc:
-        raise RuntimeError(f"cannot read the FMU's start values from {path}: {exc}") from exc
-    return experiment, values
-
-
-def _describe(text: str, unit: str) -> str:
-    """Variable description ending with its unit in brackets, e.g. ``"disc mass [kg]"``."""
-    return f"{text} [{unit}]"
-
-
-def _unused(*_: Any) -> Any:
-    """Getter and setter of every variable: SoftrollSlave reads and writes them in ``get_*`` / ``set_*``
-    (a closure over the slave here would be a reference cycle)."""
-    raise RuntimeError("softroll slaves access their variables through get_* / set_*")
-
-
-class UnitReal(Real):
-    """A pythonfmu ``Real`` that also writes ``unit="..."``; ``unit`` must be a key of ``UNITS``."""
-
-    def __init__(self, name: str, unit: str, **kwargs: Any):
-        if unit not in UNITS:
-            raise ValueError(f"unit of {name} must be one of {sorted(UNITS)}, got {unit!r}")
-        super().__init__(name, **kwargs)
-        self.unit = unit
-
-    def to_xml(self) -> Element:
-        node = super().to_xml()
-        real = node.find("Real")
-        real.set("unit", self.unit)
-        if self.start is not None:          # pythonfmu writes 16 digits; repr round-trips exactly
-            real.set("start", repr(float(self.start)))
-        return node
-
-
-@dataclass(frozen=True)
-class Var:
-    """One scalar input or output: FMI name, unit (key of ``UNITS``) and description without the unit.
-
-    ``depends`` names the inputs an output depends on directly (direct feedthrough); ``()`` means none
-    (a state output), ``None`` leaves the dependencies unknown. Ignored for inputs.
-    """
-
-    name: str
-    unit: str
-    text: str
-    depends: Optional[tuple[str, ...]] = ()
-
-
-class ParameterError(ValueError):
-    """A parameter value outside its allowed range; the message names the FMI variable and the range."""
-
 
 class Refused(Exception):
     """An FMI call refused (fmi2Error, the message says why); it changed nothing."""
-
-
-class ParameterGroup:
-    """The fields of one frozen parameter dataclass ``cls``, published as FMI parameters ``<prefix><field>``.
-
-    ``values`` holds the current values: the start values (``start[<prefix><field>]``, else the field's
-    default), then what is set through FMI before initialisation; ``kinds`` the Python type of each field
-    (bool, int or float, from its start value: Boolean, Integer or Real). ``build()`` constructs the
-    dataclass, whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name
-    of the offending field.
-    """
-
-    def __init__(self, cls: type, prefix: str, start: Mapping[str, Any]):
-        self.cls = cls
-        self.prefix = prefix
-        self.values: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
-            if self.fmi_name(f.name) in start:
-                self.values[f.name] = start[self.fmi_name(f.name)]
-            elif f.default is not dataclasses.MISSING:
-                self.values[f.name] = f.default
-            else:
-                raise ValueError(f"parameter {self.fmi_name(f.name)} has no start value in {START_VALUES} "
-                                 f"and {cls.__name__}.{f.name} no default")
-        self.kinds: dict[str, type] = {k: bool if isinstance(v, bool) else int if isinstance(v, int) else float
-                                       for k, v in self.values.items()}
-
-    def fmi_name(self, field: str) -> str:
-        """FMI variable name of a dataclass field."""
-        return self.prefix + field
-
-    def allowed(self, field: str) -> str:
-        """The allowed values of ``field`` in words, as the dataclass's own check states them (it is probed
-        with NaN); "any finite number" where it checks nothing else."""
-        probe = {**self.values, field: float("nan")}
-        try:
-            self.cls(**probe)
-        except (ValueError, TypeError) as exc:
-            message = str(exc)
-            start = message.find(" must be ")
-            if start >= 0:
-                return message[start + len(" must be "):].split(", got", 1)[0]
-        return "true or false" if isinstance(self.values[field], bool) else "any finite number"
-
-    def build(self) -> Any:
-        """The validated dataclass instance; ``ParameterError`` naming the FMI variable otherwise."""
-        for field, value in self.values.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ParameterError(f"{self.fmi_name(field)} must be a finite number, got {value!r}")
-        try:
-            return self.cls(**self.values)
-        except (ValueError, TypeError) as exc:
-            message = str(exc)
-            for field in self.values:
-                if message.startswith(field + " "):
-                    message = self.prefix + message
-                    break
-            raise ParameterError(message) from exc
-
-
-class _Ports:
-    """A numpy array whose elements are bound to FMI variables (inputs or outputs).
-
-    Outputs with a ``refresh`` (a weak reference to a bound method, or None) are lazy: ``refresh`` recomputes
-    the array when a variable of it is read while ``stale``; ``feedthrough``: an output depends on an input
-    (``Var.depends`` not empty, or unknown), so a set of an input makes the array stale.
-    """
-
-    def __init__(self, specs: Sequence[Var], values: np.ndarray, refresh: Optional[Callable[[], None]]):
-        self.specs = tuple(specs)
-        self.values = values
-        self.refresh = None if refresh is None else (
-            weakref.WeakMethod(refresh) if hasattr(refresh, "__self__") else lambda: refresh)
-        self.feedthrough = any(spec.depends is None or spec.depends for spec in self.specs)
-        self.stale = refresh is not None
-        self._checked = values.dtype.kind == "f"           # an integer is always finite
-        self._small = len(values) <= _SMALL
-
-    def finite(self) -> bool:
-        """Whether every element is finite (a few: checked in Python, quicker than numpy's ufunc call)."""
-        if not self._checked:
-            return True
-        if self._small:
-            return all(map(math.isfinite, self.values.tolist()))
-        return bool(np.isfinite(self.values).all())
-
-    def non_finite(self) -> list[str]:
-        """``name = value`` of each element that is not finite."""
-        if self.finite():
-            return []
-        return [f"{self.specs[i].name} = {float(self.values[i])!r}" for i in np.flatnonzero(~np.isfinite(self.values))]
-
-
-@dataclass(frozen=True, eq=False)
-class FmuState:
-    """A saved FMU state: ``header`` (JSON values: identity, state machine, times, parameters by FMI name)
-    and named numeric ``arrays`` (``inputs.<k>``, ``outputs.<k>``, ``model.<field>``), never shared with the
-    instance."""
-
-    header: Mapping[str, Any]
-    arrays: Mapping[str, np.ndarray]
 
 
 def _model_guid(resources: Optional[str]) -> Optional[str]:
@@ -806,116 +589,25 @@ class SoftrollSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state: FmuState) -> bytes:
-        """``state`` in softroll's serialised format (see the module docstring)."""
+        """``state`` in softroll's serialised format (``state_format``)."""
         if not isinstance(state, FmuState):
             raise Refused("fmi2SerializeFMUstate refused: not a state returned by fmi2GetFMUstate of this FMU")
-        specs, chunks = [], []
-        for name, array in state.arrays.items():
-            dtype = {"f": _DTYPES["<f8"], "i": _DTYPES["<i8"], "b": _DTYPES["|b1"]}[array.dtype.kind]
-            specs.append([name, dtype.str, list(array.shape)])
-            chunks.append(np.ascontiguousarray(array, dtype=dtype).tobytes())
-        head = json.dumps({**state.header, "arrays": specs}, separators=(",", ":")).encode("utf-8")
-        body = head + b"".join(chunks)
-        return _FIXED.pack(STATE_MAGIC, STATE_VERSION, 0, zlib.crc32(body), len(head)) + body
+        return state_to_bytes(state)
 
     @classmethod
     def _fmu_state_from_bytes(cls, data: bytes) -> FmuState:
         """Parse a serialised state of this model; Refused with the reason for anything else. Only JSON
         values and raw arrays of the listed dtypes are read: nothing in the bytes can run code."""
         try:
-            return _parse_state(bytes(data), cls.__name__)
+            return state_from_bytes(bytes(data), cls.__name__)
         except (ValueError, TypeError, KeyError, RecursionError) as exc:
             raise Refused(f"fmi2DeSerializeFMUstate refused: {exc}") from None
 
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Mapping[str, str] = {}) -> Element:  # noqa: B006 - pythonfmu signature
         """pythonfmu's modelDescription plus ``<UnitDefinitions>``, the output ``dependencies`` and
-        ``<InitialUnknowns>``.
-
-        Every output is ``initial="calculated"`` (its value at initialisation follows from the parameters and,
-        with direct feedthrough, the inputs), so it has no start value; as an initial unknown it depends on
-        every parameter and on the inputs it depends on directly (``Var.depends``; all inputs if unknown).
-        """
-        root = super().to_xml(dict(model_options))
-        units = sorted({v.unit for v in self.vars.values() if isinstance(v, UnitReal)})
-        if units:
-            definitions = Element("UnitDefinitions")
-            for name in units:
-                unit = SubElement(definitions, "Unit", name=name)
-                if UNITS[name]:
-                    SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
-            root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
-        index = {v.name: vr + 1 for vr, v in self.vars.items()}  # ModelVariables are written in vr order
-        parameters = [index[v.name] for v in self.vars.values() if v.causality == Fmi2Causality.parameter]
-        inputs = [v.name for v in self.vars.values() if v.causality == Fmi2Causality.input]
-        structure = root.find("ModelStructure")
-        outputs = structure.find("Outputs")
-        initial = SubElement(structure, "InitialUnknowns") if outputs is not None else None
-        for unknown in [] if outputs is None else list(outputs):
-            depends = self._depends.get(self.vars[int(unknown.get("index")) - 1].name)
-            if depends is not None:
-                unknown.set("dependencies", " ".join(str(index[name]) for name in depends))
-            on_inputs = inputs if depends is None else depends
-            SubElement(initial, "Unknown", index=unknown.get("index"),
-                       dependencies=" ".join(str(i) for i in sorted(parameters + [index[n] for n in on_inputs])))
-        return root
-
-
-_HEADER_TYPES = {"model": (str,), "guid": (str, type(None)), "interface": (str,), "phase": (str,),
-                 "time": (float, int), "start": (float, int), "stop": (float, int, type(None)),
-                 "cause": (str, type(None)), "setup": (bool,), "parameters": (dict,), "arrays": (list,)}
-
-
-def _parse_state(data: bytes, model: str) -> FmuState:
-    """The FmuState in ``data`` (see the module docstring); ValueError naming what is wrong."""
-    if len(data) < _FIXED.size:
-        raise ValueError(f"truncated: {len(data)} bytes, a state has at least {_FIXED.size}")
-    magic, version, _, crc, head_size = _FIXED.unpack_from(data)
-    if magic != STATE_MAGIC:
-        raise ValueError("not a softroll FMU state (wrong magic bytes)")
-    if version != STATE_VERSION:
-        raise ValueError(f"state format version {version}, this FMU reads version {STATE_VERSION}")
-    if head_size > len(data) - _FIXED.size:
-        raise ValueError(f"truncated: {len(data)} bytes, the header alone needs {_FIXED.size + head_size}")
-    try:
-        header = json.loads(data[_FIXED.size:_FIXED.size + head_size].decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"corrupt header: {exc}") from None
-    if not isinstance(header, dict) or set(header) != set(_HEADER_TYPES):
-        raise ValueError("corrupt header: not the fields of a softroll FMU state")
-    for key, types in _HEADER_TYPES.items():
-        if type(header[key]) not in types:
-            raise ValueError(f"corrupt header: {key} is {type(header[key]).__name__}")
-    if header["model"] != model:
-        raise ValueError(f"a state of model {header['model']!r}, this FMU is {model!r}")
-    for key in ("time", "start", "stop"):
-        if header[key] is not None:
-            header[key] = float(header[key])
-    layout, offset = [], _FIXED.size + head_size
-    for spec in header.pop("arrays"):
-        if not (isinstance(spec, list) and len(spec) == 3 and isinstance(spec[0], str) and spec[1] in _DTYPES
-                and isinstance(spec[2], list) and len(spec[2]) <= _MAX_DIMS
-                and all(type(n) is int and n >= 0 for n in spec[2])):
-            raise ValueError(f"corrupt array description {str(spec)[:80]}")
-        dtype, shape = _DTYPES[spec[1]], tuple(spec[2])
-        size = math.prod(shape) * dtype.itemsize
-        layout.append((spec[0], dtype, shape, offset))
-        offset += size
-    if offset != len(data):
-        raise ValueError(f"{'truncated' if offset > len(data) else 'trailing bytes'}: {len(data)} bytes, the "
-                         f"state declares {offset}")
-    if zlib.crc32(memoryview(data)[_FIXED.size:]) != crc:
-        raise ValueError("corrupt: checksum mismatch")
-    arrays: dict[str, np.ndarray] = {}
-    for name, dtype, shape, start in layout:
-        count = math.prod(shape)
-        raw = np.frombuffer(data, np.uint8, count * dtype.itemsize, start)
-        if dtype.kind == "b" and raw.size and raw.max() > 1:
-            raise ValueError(f"array {name}: booleans must be 0 or 1")
-        if name in arrays:
-            raise ValueError(f"array {name} listed twice")
-        arrays[name] = np.frombuffer(data, dtype, count, start).reshape(shape).copy()
-    return FmuState(header, arrays)
+        ``<InitialUnknowns>`` (``add_units_and_structure``)."""
+        return add_units_and_structure(super().to_xml(dict(model_options)), self.vars, self._depends)
 
 
 def _cause(exc: BaseException) -> str:
