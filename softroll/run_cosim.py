@@ -47,7 +47,7 @@ POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
 #: (the layer's strain energy at the start, the disc's kinetic energy at the trajectory's peak speed and the
 #: largest |work| of the controller and gravity so far). The converged runs of every algorithm create at most
 #: 1.5 % of it (energy at a 10 ms nominal step; 0.3 % at the default steps), the diverging ones pass 100 %
-#: (Jacobi from 2 ms, Gauss-Seidel from 10 ms, energy from 20 ms, whose layer dissipates 5 J)
+#: (in Case 2 Jacobi from about 1.75 ms, Gauss-Seidel from 5 ms, energy from 20 ms, whose layer dissipates 5 J)
 CREATED_ENERGY_FRACTION = 0.1
 #: the master's energy watch on each power bond (``Experiment.max_created_energy``): the energy a bond's
 #: coupling may create, as a fraction of the energy it carried, beyond BOND_CREATED_FLOOR x the disc's weight x
