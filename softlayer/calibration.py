@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from .model import LayerModel
 from .paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
@@ -70,6 +69,8 @@ def calibrate_width(radius: float, layer: LayerParameters = LayerParameters(),
             return float(np.sum((model_mm(b_sqrt_r / np.sqrt(radius)) - paper) ** 2))
         except ModelRangeError:          # too narrow a layer: beyond the model's range, worse than any fit
             return _OUT_OF_RANGE
+
+    from scipy.optimize import minimize_scalar      # here: scipy.optimize costs every CLI start about 0.4 s
 
     best = minimize_scalar(cost, bounds=bounds_b_sqrt_r, method="bounded", options={"xatol": 1e-7})
     width = best.x / np.sqrt(radius)

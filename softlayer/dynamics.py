@@ -28,10 +28,10 @@ from .interface import (NO_DISC_LAW, DiscUnknowns, InterfaceSolution, SurfaceSol
 from .model import CondensedOperator, LayerModel
 from .parameters import ContactParameters, LayerParameters, check_range
 from .statics import contact_width, solve_static
-from .validity import MAX_INDENTATION, IndentationError, LayerEdgeWarning, check_indentation, off_layer_message, \
+from .validity import MAX_INDENTATION, ExcessiveIndentationError, LayerEdgeWarning, check_indentation, off_layer_message, \
     over_layer
 
-__all__ = ["MAX_INDENTATION", "MAX_SUBSTEPS", "Bdf2Coefficients", "IndentationError", "LayerIntegrator",
+__all__ = ["MAX_INDENTATION", "MAX_SUBSTEPS", "Bdf2Coefficients", "ExcessiveIndentationError", "LayerIntegrator",
            "LayerStepper", "check_indentation", "substeps"]
 
 #: most internal BDF2 steps one ``LayerStepper.step`` may take: a step needing more is refused before any is
@@ -432,7 +432,7 @@ class LayerStepper:
         step, so that the increments add up to the disc's whole motion (without it every step drops a slip
         of order a dt^2 at each contact node and the sticking nodes' springs drift); the contact geometry
         is the extrapolated one.
-        A pose that indents the layer beyond MAX_INDENTATION of its thickness raises IndentationError (naming the
+        A pose that indents the layer beyond MAX_INDENTATION of its thickness raises ExcessiveIndentationError (naming the
         vertical contact force of the last step, the load the layer carried); a step
         needing more than MAX_SUBSTEPS internal steps raises ValueError, before any is taken."""
         check_range("dt", dt, "s", gt=0)

@@ -58,7 +58,7 @@ def solve_static(model: LayerModel, contact: ContactParameters, radius: float, x
                  load_steps: int = 8, margin: float = 5e-4) -> StaticSolution:
     """Equilibrium of a disc of radius [m] at horizontal position x [m] under weight [N] (>= 0).
 
-    Raises ``softlayer.validity.IndentationError`` (a ``ModelRangeError``, a ValueError) naming the weight
+    Raises ``softlayer.validity.ExcessiveIndentationError`` (a ``ModelRangeError``, a ValueError) naming the weight
     where it sinks the disc beyond MAX_INDENTATION of the layer's thickness."""
     p = model.params
     check_range("radius", radius, "m", gt=0)

@@ -5,7 +5,7 @@ a disc against the same limits.
 * **Indentation** (the small-strain limit): the disc may indent the undeformed surface by at most
   ``MAX_INDENTATION`` of the layer's thickness H. The layer is linear (small strain); Table I's largest load,
   98.1 N, indents 12 % of it (0.6 mm of 5 mm). Beyond the limit the layer refuses the pose
-  (:class:`IndentationError`), and a static solve names the load that sank the disc that far. The
+  (:class:`ExcessiveIndentationError`), and a static solve names the load that sank the disc that far. The
   indentation is that of the disc's lowest point over the layer, so it counts the layer's deformation and
   the penalty springs' penetration together.
 * **Over the layer**: the disc centre's x within [0, length]. A disc beyond an end is outside the scenario:
@@ -23,9 +23,9 @@ from typing import Callable
 
 from .parameters import LayerParameters
 
-__all__ = ["FLY_OFF_CLEARANCE", "MAX_INDENTATION", "IndentationError", "LayerEdgeWarning", "ModelRangeError",
-           "check_indentation", "check_sinkage", "clearance", "fly_off_message", "indentation", "off_layer_message",
-           "over_layer", "pose_cause"]
+__all__ = ["FLY_OFF_CLEARANCE", "MAX_INDENTATION", "ExcessiveIndentationError", "LayerEdgeWarning",
+           "ModelRangeError", "check_indentation", "check_sinkage", "clearance", "fly_off_message", "indentation",
+           "off_layer_message", "over_layer", "pose_cause"]
 
 #: deepest indentation of the undeformed surface by the disc that the layer accepts, as a fraction of its
 #: thickness. The model is linear (small strain); Table I's largest load, 98.1 N, indents 12 % of it.
@@ -39,8 +39,9 @@ class ModelRangeError(ValueError):
     """A state beyond the range of validity of the layer model: a modelling error, not a solver failure."""
 
 
-class IndentationError(ModelRangeError):  # noqa: A001 - the name the layer's users know (softlayer.dynamics)
+class ExcessiveIndentationError(ModelRangeError):
     """The disc pose indents the layer beyond the range of the small-strain model: a modelling error."""
+
 
 
 class LayerEdgeWarning(UserWarning):
@@ -71,25 +72,26 @@ def _range_text(layer: LayerParameters) -> str:
 def check_indentation(layer: LayerParameters, radius: float, pose,
                       load: str | Callable[[], str] | None = None) -> float:
     """Indentation [m] (:func:`indentation`) of the layer by a disc of ``radius`` [m] at ``pose``; raises
-    IndentationError beyond MAX_INDENTATION of the thickness H. ``load`` (e.g. ``"a weight of 98.1 N"``, or a
-    function returning it, called only then) is named in the message where given."""
+    ExcessiveIndentationError beyond MAX_INDENTATION of the thickness H. ``load`` (e.g. ``"a weight of
+    98.1 N"``, or a function returning it, called only then) is named in the message where given."""
     depth = indentation(layer, radius, pose)
     if not depth <= _limit(layer):            # NaN counts as beyond
         load = load() if callable(load) else load
         by = f"{load}: " if load else ""
-        raise IndentationError(
+        raise ExcessiveIndentationError(
             f"{by}disc pose x = {float(pose[0]):.6g} m, y = {float(pose[1]):.6g} m indents the layer surface by "
             f"{depth * 1e3:.4g} mm, {_range_text(layer)}")
     return depth
 
 
 def check_sinkage(layer: LayerParameters, sinkage: float, load: float, reached: float | None = None) -> None:
-    """Static check: the disc's sinkage (H + R) - y [m] under a vertical ``load`` [N]; raises IndentationError
-    (a ModelRangeError) naming the load beyond MAX_INDENTATION of the thickness. ``reached`` [N] is the part
-    of the load at which the sinkage was found, where the load is applied in increments."""
+    """Static check: the disc's sinkage (H + R) - y [m] under a vertical ``load`` [N]; raises
+    ExcessiveIndentationError (a ModelRangeError) naming the load beyond MAX_INDENTATION of the thickness.
+    ``reached`` [N] is the part of the load at which the sinkage was found, where the load is applied in
+    increments."""
     if not sinkage <= _limit(layer):
         at = f" already at {reached:.4g} N of it" if reached is not None and reached < load else ""
-        raise IndentationError(
+        raise ExcessiveIndentationError(
             f"a load of {load:.6g} N sinks the disc {sinkage * 1e3:.4g} mm into the layer{at}, {_range_text(layer)}; "
             f"the largest load within that range is about {_largest_load(layer, sinkage, reached or load):.3g} N")
 

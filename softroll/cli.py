@@ -38,10 +38,21 @@ _ENERGY_TOL = f"{ENERGY_TOLERANCE:g} (step / {COSIM_STEP['energy'] * 1e3:g} ms)^
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with a usage error in one line (exit 2)."""
+    """argparse with a usage error in one line (exit 2), under the prefix of the subcommand it concerns."""
+
+    commands: dict = {}             #: subcommand -> its parser (build_parser fills it in)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but an unrecognized argument is refused by the subcommand's parser (``softroll demo:
+        error: ...``): argparse leaves the subcommand's extras to the top-level parser."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            parser = self.commands.get(getattr(parsed, "command", None), self)
+            parser.error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
 
 
 def _finite_float(text: str) -> float:
@@ -52,6 +63,14 @@ def _finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    """An option's float value: a finite number > 0, else an error that argparse prefixes with the option."""
+    value = _finite_float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
     return value
 
 
@@ -92,8 +111,21 @@ def _parse_overrides(items: list[str]) -> dict[str, dict]:
     return out
 
 
+def _check_friction(contact: dict) -> None:
+    """``--set`` may not make the kinetic friction coefficient exceed the static one, its bound: the error
+    names both (the values ContactParameters checks one by one are left to it)."""
+    given = {name: name in contact for name in ("mu_static", "mu_kinetic")}
+    mu_s, mu_k = (contact.get(name, getattr(ContactParameters, name)) for name in ("mu_static", "mu_kinetic"))
+    if (given["mu_static"] or given["mu_kinetic"]) and 0 <= mu_s < mu_k:
+        typed = ", ".join(f"--set {name}={contact[name]:g}" for name in ("mu_kinetic", "mu_static") if given[name])
+        default = "" if given["mu_kinetic"] else " (its default)"
+        raise ValueError(f"{typed}: mu_kinetic must be <= mu_static = {mu_s:.6g} (kinetic friction cannot exceed "
+                         f"static friction), got mu_kinetic = {mu_k:.6g}{default}")
+
+
 def _parameters(args) -> tuple[LayerParameters, ContactParameters]:
     overrides = _parse_overrides(args.set or [])
+    _check_friction(overrides["contact"])
     layer = replace(LayerParameters(), **overrides["layer"])
     if getattr(args, "width", None) is not None:
         layer = replace(layer, width=args.width)
@@ -134,6 +166,36 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+class _Files:
+    """A tqdm bar on stderr over the files a command writes, naming the one being written: the report of a
+    :class:`softroll.output.Tally` (its weighted steps); silent with --quiet."""
+
+    def __init__(self, args, label: str = "writing"):
+        self.quiet, self.label, self.bar, self.name = getattr(args, "quiet", False), label, None, None
+
+    def __call__(self, done: float, total: float, name: str) -> None:
+        _checkpoint()
+        if self.quiet:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.label, file=sys.stderr, mininterval=0.1,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}{postfix}]")
+        if name != self.name:
+            self.name = name
+            self.bar.set_postfix_str(name, refresh=False)
+            self.bar.update(done - self.bar.n)
+            self.bar.refresh()                  # the new file's name at once
+        else:
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _say(args, text: str) -> None:
@@ -201,10 +263,25 @@ def cmd_settle(args) -> int:
     return 0
 
 
+def _check_roll_options(args, layer: LayerParameters) -> None:
+    """The trajectory options that RollConfig checks as fields, checked here as typed: the end of the move
+    (``--x0`` + ``--travel``) on the layer, and the move starting before ``--stop-time`` (else the disc never
+    moves). Values are printed to 6 significant digits."""
+    end = args.x0 + args.travel
+    if 0 < args.x0 < layer.length and not 0 < end < layer.length:
+        raise ValueError(f"--x0 {args.x0:.6g} m + --travel {args.travel:.6g} m = {end:.6g} m: the end of the move "
+                         f"must lie on the layer, > 0 and < {layer.length:.6g} m (its length)")
+    if args.t_start >= args.stop_time > 0:
+        raise ValueError(f"--t-start {args.t_start:.6g} s is not before --stop-time {args.stop_time:.6g} s: the move "
+                         f"({args.t_start:.6g} s to {args.t_start + args.move_time:.6g} s) would begin after the run "
+                         f"ends, and the disc would never move")
+
+
 def _roll_config(args) -> RollConfig:
     from disc import DiscParameters
 
     layer, contact = _parameters(args)
+    _check_roll_options(args, layer)
     return RollConfig(layer=layer, contact=contact, disc=DiscParameters(mass=args.mass, radius=args.radius),
                       x0=args.x0, travel=args.travel, duration=args.move_time, t_start=args.t_start,
                       stop_time=args.stop_time, kp=args.kp, kd=args.kd,
@@ -223,28 +300,36 @@ def _energy_text(energy: dict) -> str:
 
 def cmd_roll(args) -> int:
     from .compare import format_error
-    from .output import roll_summary, write_roll_outputs
+    from .output import Tally, roll_outputs_weight, roll_summary, write_roll_outputs
+    from .report import COMPARISON_WEIGHT
 
     config = _roll_config(args)
     out = Path(args.out)
+    files = _Files(args)
+    tally = Tally(roll_outputs_weight(config, not args.no_animation)
+                  + (COMPARISON_WEIGHT if args.engine == "cosim" else 0), files)
     progress = _Progress(args, config.stop_time, f"roll ({args.engine})")
     try:
-        if args.engine == "reference":
-            from .run_reference import run_reference
+        try:
+            if args.engine == "reference":
+                from .run_reference import run_reference
 
-            result = run_reference(config, progress)
-            extra_json = {}
-        else:
-            from .report import run_cosim_against_reference
+                result = run_reference(config, progress)
+                extra_json = {}
+            else:
+                from .report import run_cosim_against_reference
 
+                progress.close()
+                result, _, extra_json = run_cosim_against_reference(
+                    config, args.algorithm, args.step, args.tolerance, out,
+                    lambda total, label: _Progress(args, total, label), stale=(args.json,), tally=tally)
+        finally:
             progress.close()
-            result, _, extra_json = run_cosim_against_reference(
-                config, args.algorithm, args.step, args.tolerance, out,
-                lambda total, label: _Progress(args, total, label), stale=(args.json,))
+        _discard_summary(args)
+        paths = write_roll_outputs(result, out, prefix=f"roll_{args.engine}", animate=not args.no_animation,
+                                   tally=tally)
     finally:
-        progress.close()
-    _discard_summary(args)
-    paths = write_roll_outputs(result, out, prefix=f"roll_{args.engine}", animate=not args.no_animation)
+        files.close()
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(extra_json)
     f = summary["final"]
@@ -275,7 +360,11 @@ def cmd_demo(args) -> int:
 
     log = (lambda *a, **k: None) if args.json == "-" else print
     _discard_summary(args)
-    result = run_demo(Path(args.out), lambda total, label: _Progress(args, total, label), log=log)
+    files = _Files(args, "writing the report")
+    try:
+        result = run_demo(Path(args.out), lambda total, label: _Progress(args, total, label), log=log, files=files)
+    finally:
+        files.close()
     s = result["case2"]
     err = s["vs_reference"]
     _say(args, f"\nCase 2 co-simulation ({s['algorithm']}, macro step {s['macro_step_s']*1e3:.3f} ms): "
@@ -306,6 +395,60 @@ def _numbers(text: str | None, option: str) -> tuple[float, ...] | None:
     return tuple(values)
 
 
+#: the line that explains the iterative algorithm's warning, printed once after the first one
+COUPLING_NOTE = ("note: where the coupling has not converged in the allowed iterations, the iterative algorithm "
+                 "accepts the step as it stands (the warning is given once per run); the run goes on, and its row's "
+                 "errors against the reference show what that costs")
+
+
+class _NoteOnce(logging.Handler):
+    """Prints ``note`` (one line on stderr) once, after the first log warning that starts with ``prefix`` (the
+    session's handler, added before this one, has printed the warning itself)."""
+
+    def __init__(self, prefix: str, note: str):
+        super().__init__(logging.WARNING)
+        self.prefix, self.note, self.done = prefix, note, False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not self.done and record.getMessage().startswith(self.prefix):
+            self.done = True
+            _write_line(self.note)
+
+
+class _Runs:
+    """A tqdm bar on stderr over the runs of a study, ``(done, total, failed)`` [runs], with the simulated time of
+    the run under way (:meth:`sim`); none where ``label`` is None (--quiet)."""
+
+    def __init__(self, label: str | None):
+        self.label, self.bar, self.failed, self.shown = label, None, 0, 0.0
+
+    def __call__(self, done: int, total: int, failed: int) -> None:
+        _checkpoint()
+        if self.label is None:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.label, file=sys.stderr,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n}/{total} runs [{elapsed}<{remaining}"
+                                       "{postfix}]")
+        self.failed = failed
+        self.bar.set_postfix_str(f"{failed} failed" if failed else "", refresh=False)
+        self.bar.update(done - self.bar.n)
+
+    def sim(self, t: float, total: float) -> None:
+        """The run under way is at ``t`` of ``total`` [s simulated] (shown at most every 0.5 s of wall time)."""
+        _checkpoint()
+        if self.bar is not None and time.monotonic() - self.shown >= 0.5:
+            self.shown = time.monotonic()
+            failed = f"{self.failed} failed, " if self.failed else ""
+            self.bar.set_postfix_str(f"{failed}this run at {t:.3f}/{total:.3f} s sim")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def cmd_convergence(args) -> int:
     """Exit 0 when every algorithm has an observed order; 1 when one has fewer than two stable runs to fit. A
     run that fails or goes unstable is a data point of the study (marked in the table), not a failure of it."""
@@ -320,9 +463,17 @@ def cmd_convergence(args) -> int:
     steps = _numbers(args.steps, "--steps")
     quiet = args.quiet or args.json == "-"
     config = RollConfig(stop_time=CONVERGENCE_STOP_TIME if args.stop_time is None else args.stop_time)
-    study = convergence_study(config, algorithms, CONVERGENCE_STEPS if steps is None else steps,
-                              _numbers(args.tolerances, "--tolerances"), cache_dir(), log=None if quiet else print,
-                              progress=_checkpoint)
+    runs = _Runs(None if quiet else "convergence")
+    note = _NoteOnce("coupling not converged", f"softroll {args.command}: {COUPLING_NOTE}")
+    logging.getLogger().addHandler(note)
+    try:
+        study = convergence_study(config, algorithms, CONVERGENCE_STEPS if steps is None else steps,
+                                  _numbers(args.tolerances, "--tolerances"), cache_dir(),
+                                  log=None if quiet else (lambda line: _write_line(line, sys.stdout)),
+                                  progress=runs.sim, runs_progress=runs)
+    finally:
+        logging.getLogger().removeHandler(note)
+        runs.close()
     _discard_summary(args)
     paths = write_report(study, args.out)
     _say(args, markdown_table(study))
@@ -336,8 +487,9 @@ def cmd_convergence(args) -> int:
 
 
 def _study(args):
-    """The study of ``softroll sweep``: ``--study FILE``, or ``--vary`` grids on top of the fixed options."""
-    from .study import Study
+    """The study of ``softroll sweep``: ``--study FILE``, or ``--vary`` grids on top of the fixed options; its
+    cases are counted (and refused above --max-cases) and the count printed before they are built."""
+    from .study import Study, case_count, read_study_file
 
     fixed: dict = {"engine": args.engine}
     for name, value in (("algorithm", args.algorithm), ("cosim_step", args.step), ("tolerance", args.tolerance),
@@ -356,44 +508,152 @@ def _study(args):
         if not sep or not name or not values:
             raise ValueError(f"--vary expects NAME=V1,V2,..., got {item!r}")
         vary[name.strip()] = tuple(values)
+    source, name, cases = "--vary", args.name, ()
     if args.study:
         if vary:
             raise ValueError("--vary and --study exclude each other: put the grid in the study file")
-        study = Study.load(args.study)
-        return Study(study.name, study.vary, study.cases, {**fixed, **study.fixed})
-    if not vary:
+        data = read_study_file(args.study)
+        source, name, vary, cases, fixed = f"--study {args.study}", data["name"], data["vary"], data["cases"], \
+            {**fixed, **data["fixed"]}
+    elif not vary:
         raise ValueError("sweep needs --vary NAME=V1,V2,... or --study FILE")
-    return Study(args.name, vary=vary, fixed=fixed)
+    count = case_count(vary, cases)
+    if count > args.max_cases:
+        raise ValueError(f"{source}: {count:,} cases, more than the limit of {args.max_cases:,} "
+                         f"(--max-cases N raises it)")
+    _say(args, f"sweep {name}: {count:,} case{'s' if count != 1 else ''}")
+    try:
+        return Study(name, vary, cases, fixed, max_cases=args.max_cases)
+    except ValueError as exc:               # a value that is none of its parameter's type: where it was given
+        raise ValueError(f"{source}: {exc}") from None
+
+
+#: how long closing the Dask client, and the LocalCluster, may take [s]: enough for the nannies to stop a worker
+#: that is running a case (they ask it, then kill it)
+_CLOSE_TIMEOUT_S = 5.0
+
+
+def _close_quietly(*closing) -> None:
+    """Close each of ``closing`` (a Dask client or cluster, or None) with a short timeout and logging off: the
+    cases a close cancels (after Ctrl-C) and the closing workers are not news."""
+    disabled = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
+    try:
+        for item in closing:
+            if item is not None:
+                try:
+                    item.close(timeout=_CLOSE_TIMEOUT_S)
+                except Exception:           # noqa: BLE001 - the study is over: a failed close changes nothing
+                    pass
+    finally:
+        logging.disable(disabled)
+
+
+@contextmanager
+def _workers_in_a_session_of_their_own():
+    """While it lasts, multiprocessing's spawned processes (a LocalCluster's workers) start in a session of their
+    own: the terminal sends Ctrl-C to its foreground process group, and it is to reach this process alone."""
+    import multiprocessing.util
+    import subprocess
+
+    spawn = getattr(multiprocessing.util, "spawnv_passfds", None)
+    if spawn is None:
+        yield
+        return
+
+    def spawnv_passfds(path, args, passfds) -> int:
+        """multiprocessing.util.spawnv_passfds, with ``start_new_session``: the child's pid."""
+        child = subprocess.Popen(args, executable=path, pass_fds=tuple(sorted(map(int, passfds))),
+                                 restore_signals=False, start_new_session=True)
+        child.returncode = 0            # inert: multiprocessing waits for the pid itself, subprocess must not
+        return child.pid
+
+    multiprocessing.util.spawnv_passfds = spawnv_passfds
+    try:
+        yield
+    finally:
+        multiprocessing.util.spawnv_passfds = spawn
 
 
 @contextmanager
 def _dask_client(args):
-    """None with --serial; a client of the cluster at --scheduler; else a LocalCluster of --workers
-    single-threaded worker processes (default: one per core)."""
+    """None with --serial; a client of the cluster at --scheduler (refused after --connect-timeout s); else a
+    LocalCluster of --workers single-threaded worker processes (default: one per core).
+
+    The LocalCluster's workers start in a session of their own, so that Ctrl-C reaches this process alone and
+    ends the sweep in one line; they drop their log records once closing (:func:`softroll.study.dask_setup`),
+    and this process closes the client and the cluster with its logging off (:func:`_close_quietly`)."""
     if args.serial:
         yield None
         return
+    import asyncio
+
     from dask.distributed import Client, LocalCluster
 
     if args.scheduler:
-        with Client(args.scheduler, timeout="30s") as client:
+        try:
+            client = Client(args.scheduler, timeout=args.connect_timeout)
+        except (OSError, asyncio.TimeoutError) as exc:        # timed out, refused, unknown host
+            raise ConnectionError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
+                                  f"{args.connect_timeout:g} s (--connect-timeout S waits longer)") from exc
+        except (ValueError, TypeError) as exc:      # not an address
+            raise ValueError(f"--scheduler {args.scheduler}: {_one_line(exc)}") from exc
+        try:
             yield client
+        finally:
+            _close_quietly(client)
         return
     workers = args.workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
-        yield client
+    cluster = client = None
+    with _workers_in_a_session_of_their_own():
+        try:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   preload=["softroll.study"])
+            client = Client(cluster)
+            yield client
+        finally:
+            _close_quietly(client, cluster)
+
+
+#: how long --scheduler waits for the scheduler to answer: by default, and at most [s]
+CONNECT_TIMEOUT_S, MAX_CONNECT_TIMEOUT_S = 5.0, 3600.0
+
+
+def _positive_int(text: str) -> int:
+    """An option's integer value >= 1, else an error that argparse prefixes with the option."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _connect_timeout(text: str) -> float:
+    """--connect-timeout's value [s]: > 0 and at most MAX_CONNECT_TIMEOUT_S, else an error that argparse prefixes
+    with the option."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value <= MAX_CONNECT_TIMEOUT_S:
+        raise argparse.ArgumentTypeError(f"expected seconds > 0 and <= {MAX_CONNECT_TIMEOUT_S:g}, got {text!r}")
+    return value
 
 
 def cmd_sweep(args) -> int:
     """Exit 0 when every case ran; 1 when a case failed (the others complete, and the table records it)."""
-    from .study import run, study_cases
+    from .study import case_count, run
 
+    if args.serial and args.scheduler:
+        raise ValueError("--serial and --scheduler exclude each other: run here (--serial) or on the cluster at "
+                         "ADDRESS (--scheduler)")
     study = _study(args)
     if args.write_study:
         study.dump(args.write_study)
         _say(args, f"study: {args.write_study}")
-    total = len(study_cases(study))
+    total = case_count(study.vary, study.cases)
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -453,6 +713,7 @@ def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)      # --debug after the subcommand, too
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=_DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True)
+    parser.commands = sub.choices
 
     def add(name: str, help: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help, parents=[common])
@@ -498,7 +759,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      ("--stop-time", "stop_time", "s", "simulated time"),
                                      ("--kp", "kp", "N/m", "K39 = Kp"), ("--kd", "kd", "N s/m", "R40 = Kd")):
         default = _ROLL.disc.mass if name == "mass" else getattr(_ROLL, name)
-        p.add_argument(option, type=_finite_float, default=default, help=f"{text} [{unit}] (default {default:g})")
+        p.add_argument(option, type=_positive_float if name == "duration" else _finite_float, default=default,
+                       help=f"{text} [{unit}] (default {default:g})")
     p.add_argument("--out", default="out", help="folder for CSV, figures and GIF (default out/)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -536,10 +798,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance", type=_finite_float, default=None, help="as for roll (sweepable)")
     p.add_argument("--stop-time", type=_finite_float, default=None,
                    help=f"simulated time [s] (default {_ROLL.stop_time:g})")
+    from .study import MAX_CASES
+
+    p.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
+                   help=f"refuse a study of more than N cases, counted before they are built (default "
+                        f"{MAX_CASES:,})")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask cluster at ADDRESS (tcp://host:8786); default: a LocalCluster here")
+    p.add_argument("--connect-timeout", type=_connect_timeout, default=CONNECT_TIMEOUT_S, metavar="S",
+                   help=f"refuse --scheduler when no scheduler answers within S seconds (default "
+                        f"{CONNECT_TIMEOUT_S:g}, at most {MAX_CONNECT_TIMEOUT_S:g}; raise it on a slow network)")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
-    p.add_argument("--serial", action="store_true", help="no Dask: run the cases one after the other here")
+    p.add_argument("--serial", action="store_true", help="no Dask: run the cases one after the other here "
+                   "(excludes --scheduler)")
     p.add_argument("--rerun", action="store_true", help="ignore the cached cases and run every one")
     p.add_argument("--out", default="out/sweep", help="folder for the table, figures and summary (default out/sweep)")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON to FILE ('-' for stdout only)")
@@ -565,13 +836,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: run failures that are ValueErrors by their base (a model driven out of its range by a diverging run)
-_RUN_FAILURES = {"IndentationError", "ModelRangeError", "DivergenceError", "ConvergenceError", "FmuCallError"}
-_OWN_PACKAGES = {"softlayer", "softroll", "cosim", "disc", "controller"}
+_RUN_FAILURES = {"ExcessiveIndentationError", "ModelRangeError", "DivergenceError", "ConvergenceError",
+                 "FmuCallError"}
 
 
 def _is_run_failure(exc: BaseException) -> bool:
-    return isinstance(exc, RuntimeError) or any(
-        c.__name__ in _RUN_FAILURES and c.__module__.split(".")[0] in _OWN_PACKAGES for c in type(exc).__mro__)
+    from .output import own_class
+
+    return isinstance(exc, RuntimeError) or any(c.__name__ in _RUN_FAILURES and own_class(c) for c in type(exc).__mro__)
 
 
 def _one_line(text: str) -> str:
@@ -586,16 +858,22 @@ def _failure(exc: BaseException, interrupted: bool) -> tuple[int, str]:
     ======================================================================  ====  ==========================
     KeyboardInterrupt (Ctrl-C), or any exception once Ctrl-C was pressed    130   interrupted
     ConvergenceError, FmuCallError, DivergenceError, ModelRangeError,       1     failed: ...
-    softlayer's IndentationError, any RuntimeError (a failed or diverged
-    run); MemoryError; any other unexpected exception (internal error)
+    softlayer's ExcessiveIndentationError, any RuntimeError (a failed or
+    diverged run); MemoryError; any other unexpected exception (internal
+    error)
     ValueError (bad parameter, SystemDefinitionError, OutputPathError),     2     error: ...
     OverflowError (an input out of range), OSError (a path)
     ======================================================================  ====  ==========================
+
+    A failure names the class of a softroll error (``failed: DivergenceError: ...``), not that of a Python
+    exception, whose traceback ``--debug`` shows (:func:`softroll.output.error_text`).
     """
+    from .output import error_text
+
     if interrupted or isinstance(exc, KeyboardInterrupt):
         return 130, "interrupted"
     if _is_run_failure(exc):
-        return 1, f"failed: {type(exc).__name__}: {_one_line(exc)}"
+        return 1, f"failed: {error_text(exc)}"
     if isinstance(exc, OverflowError):
         detail = exc.args[-1] if exc.args else exc
         return 2, f"error: numerical overflow ({detail}): an input is out of range"
@@ -606,7 +884,7 @@ def _failure(exc: BaseException, interrupted: bool) -> tuple[int, str]:
         return 2, f"error: {where}{exc.strerror or _one_line(exc)}"
     if isinstance(exc, MemoryError):
         return 1, "failed: out of memory"
-    return 1, f"failed: internal error: {type(exc).__name__}: {_one_line(exc)} (--debug shows the traceback)"
+    return 1, f"failed: internal error: {error_text(exc)} (--debug shows the traceback)"
 
 
 def _in_fmi_call(frame) -> bool:
@@ -674,12 +952,38 @@ def _checkpoint(*_) -> None:
         _ACTIVE[-1].raise_now()
 
 
+def _write_line(text: str, file=None) -> None:
+    """One line to ``file`` (default: stderr), clearing any progress bar before and redrawing it after."""
+    from tqdm import tqdm
+
+    tqdm.write(text, file=file or sys.stderr)
+
+
+class _LineHandler(logging.Handler):
+    """A log record as one line on stderr, around the progress bars (:func:`_write_line`)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            _write_line(self.format(record))
+        except Exception:              # noqa: BLE001 - as logging.StreamHandler: a failed line is not an error
+            self.handleError(record)
+
+
+def _warning_line(message, category) -> str:
+    """A Python warning in one line: ``softroll: warning: <message>``, the category named where it is one of
+    softroll's (``LayerEdgeWarning``), not Python's own (``UserWarning``)."""
+    from .output import own_class
+
+    named = f"{category.__name__}: " if own_class(category) else ""
+    return f"softroll: warning: {named}{_one_line(message)}"
+
+
 @contextmanager
 def _session(debug: bool):
     """While a command runs: Ctrl-C handling (:class:`_Interrupts`), log warnings as one line
     ``softroll: <message>`` on stderr (the FMUs' own messages, which an FmuCallError repeats, only with
-    ``--debug``), and Python warnings as one line (in full with ``--debug``)."""
-    handler = logging.StreamHandler(sys.stderr)
+    ``--debug``), and Python warnings as one line (:func:`_warning_line`; in full with ``--debug``)."""
+    handler = _LineHandler()
     handler.setLevel(logging.WARNING)
     handler.setFormatter(logging.Formatter("softroll: %(message)s"))
     if not debug:
@@ -689,8 +993,8 @@ def _session(debug: bool):
     try:
         with warnings.catch_warnings(), _Interrupts() as interrupts:
             if not debug:
-                warnings.showwarning = lambda message, category, *a, **k: print(
-                    f"softroll: warning: {category.__name__}: {_one_line(message)}", file=sys.stderr)
+                warnings.showwarning = lambda message, category, *a, **k: _write_line(
+                    _warning_line(message, category))
             yield interrupts
     finally:
         root.removeHandler(handler)

@@ -28,7 +28,7 @@ from cosim import ALGORITHMS
 
 from .cache import cache_dir, cached_reference
 from .compare import ABSOLUTE_KEYS, ERROR_KEYS, compare
-from .output import discard, dumps, write_text
+from .output import discard, dumps, error_text, write_text
 from .run_cosim import energy_tolerance, run_cosim
 from .study import Study, case_config, config_case, fmu_dir_for
 from .study import run as run_study
@@ -37,7 +37,7 @@ from .scenarios import CONVERGENCE_STOP_TIME as STUDY_STOP_TIME
 from .scenarios import RollConfig
 
 __all__ = ["ALGORITHM_NAMES", "DEFAULT_STEPS", "STUDY_STOP_TIME", "convergence_study", "markdown_table",
-           "missing_orders", "observed_order", "write_report"]
+           "missing_orders", "observed_order", "run_line", "write_report"]
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
 Log = Optional[Callable[[str], None]]
@@ -79,7 +79,7 @@ def _run(config: RollConfig, algorithm: str, step: float, tolerance: float | Non
         result = run_cosim(config, algorithm, step, tolerance, fmu_dir=fmu_dir, progress=progress)
     except Exception as exc:                    # a diverging or failing run is a data point, not a crash
         return {**row, "macro_step_s": step, "macro_steps": 0, "rejected_steps": 0, "wall_s": float("nan"),
-                **{k: float("nan") for k in ERROR_KEYS + ABSOLUTE_KEYS}, "failed": f"{type(exc).__name__}: {exc}",
+                **{k: float("nan") for k in ERROR_KEYS + ABSOLUTE_KEYS}, "failed": error_text(exc),
                 "unstable": True}
     errors = compare(result, reference, absolute=True)
     if not all(np.isfinite(result.series[c]).all() for c in ("x", "y")):
@@ -105,11 +105,32 @@ def _pct(value, width: int, digits: int) -> str:
     return f"{value * 100:{width}.{digits}f}" if value is not None else f"{'n/a':>{width}}"
 
 
+#: printed once, with the first failed or unstable run of a study's log
+RUN_NOTE = ("note: a failed run (stopped as diverged, or a step an FMU refused) and an unstable one (sinkage or L_z "
+            "off the reference by more than 100 %) are data points of the study: each is marked in its row and "
+            "left out of the observed order")
+
+
+def run_line(row: dict) -> str:
+    """The log line of one run of the study: its macro step and errors [%], or why it failed."""
+    knob = f"h {row['step_s'] * 1e3:.3g} ms" + (f", tol {row['tolerance']:.2g}" if row["tolerance"] else "")
+    head = f"{row['algorithm']:13s} {knob:22s}"
+    if row["failed"]:
+        return f"{head} failed: {row['failed']}"
+    return (f"{head} mean h {row['macro_step_s'] * 1e3:7.4f} ms  x_rel "
+            f"{_pct(row['x_rel'], 9, 4)} %  sinkage {_pct(row['sinkage_rel'], 8, 4)} %  Lz "
+            f"{_pct(row['Lz_rel'], 8, 4)} %  wrench {_pct(row['contact_wrench_rel'], 7, 3)} % (mean "
+            f"{_pct(row['contact_wrench_mean_rel'], 7, 4)} %)  Fn "
+            f"{_pct(row['normal_force_rel'], 7, 3)} %  Ft {_pct(row['tangential_force_rel'], 7, 3)} %  wall "
+            f"{row['wall_s']:6.2f} s" + ("  unstable" if row["unstable"] else ""))
+
+
 def convergence_study(config: RollConfig = RollConfig(stop_time=STUDY_STOP_TIME),
                       algorithms: Sequence[str] = ALGORITHM_NAMES, steps: Sequence[float] = DEFAULT_STEPS,
                       tolerances: Sequence[float] | None = None,
                       cache_dir: str | Path | None = None, fmu_dir: Path | None = None, log: Log = None,
-                      progress: Optional[Callable[[float, float], None]] = None, client=None) -> dict:
+                      progress: Optional[Callable[[float, float], None]] = None, client=None,
+                      runs_progress: Optional[Callable[[int, int, int], None]] = None) -> dict:
     """Errors against the reference for each algorithm as the macro step halves.
 
     Parameters
@@ -120,8 +141,10 @@ def convergence_study(config: RollConfig = RollConfig(stop_time=STUDY_STOP_TIME)
     tolerances : the energy algorithm's tolerance at each of ``steps`` (default: energy_tolerance(step))
     cache_dir : where the reference and the runs are cached (None: the softroll cache)
     fmu_dir : the FMU folder (default :func:`softroll.build.default_fmu_dir`)
-    log : callable receiving one line per run
+    log : callable receiving one line per run (:func:`run_line`), and RUN_NOTE once, before the first failed or
+        unstable run
     progress : callable(t [s], stop_time [s]) passed to the reference and to every run (in process)
+    runs_progress : callable(done, total, failed) [runs], called as the runs are done (cached ones first)
     client : a ``dask.distributed.Client`` to run the study's runs on (None: one after the other here);
         it is a :class:`softroll.study.Study` of the algorithms and steps, run by :func:`softroll.study.run`
 
@@ -152,19 +175,20 @@ def convergence_study(config: RollConfig = RollConfig(stop_time=STUDY_STOP_TIME)
              for a in algorithms for h, tol in (zip(steps, tolerances) if a == "energy" else ((s, None) for s in steps))]
     task = ConvergenceRun(None if cache_dir is None else str(cache_dir), None if fmu_dir is None else str(fmu_dir))
 
+    noted = False
+
     def logged(_, row: dict) -> None:
+        nonlocal noted
         if log:
-            knob = f"h {row['step_s'] * 1e3:.3g} ms" + (f", tol {row['tolerance']:.2g}" if row["tolerance"] else "")
-            log(f"{row['algorithm']:13s} {knob:22s} mean h {row['macro_step_s'] * 1e3:7.4f} ms  x_rel "
-                f"{_pct(row['x_rel'], 9, 4)} %  sinkage {_pct(row['sinkage_rel'], 8, 4)} %  Lz "
-                f"{_pct(row['Lz_rel'], 8, 4)} %  wrench {_pct(row['contact_wrench_rel'], 7, 3)} % (mean "
-                f"{_pct(row['contact_wrench_mean_rel'], 7, 4)} %)  Fn "
-                f"{_pct(row['normal_force_rel'], 7, 3)} %  Ft {_pct(row['tangential_force_rel'], 7, 3)} %  wall "
-                f"{row['wall_s']:6.2f} s" + (f"  FAILED {row['failed']}" if row["failed"] else ""))
+            if (row["failed"] or row["unstable"]) and not noted:
+                log(RUN_NOTE)
+                noted = True
+            log(run_line(row))
 
     reference = task.reference(config, progress)
     table = run_study(Study("convergence", cases=cases), client, cache=None if cache_dir is None else
-                      Path(cache_dir) / "convergence", task=task, on_row=logged, run_progress=progress)
+                      Path(cache_dir) / "convergence", task=task, on_row=logged, run_progress=progress,
+                      progress=runs_progress)
     runs = [{k: v for k, v in row.items() if k not in ("error", "host") and k not in base
              and k not in ("engine", "cosim_step")} for row in table.rows]
     def fit(a, rows, key="x_rel"):
@@ -188,15 +212,23 @@ def markdown_table(study: dict) -> str:
              "|---|---:|---:|---:|" + "---:|" * len(ERROR_KEYS) + "---:|"]
     for r in study["runs"]:
         knob = f"{r['step_s'] * 1e3:g} ms" + (f", tol {r['tolerance']:.2g}" if r["tolerance"] is not None else "")
-        errs = " | ".join("n/a" if r[k] is None else f"{r[k] * 100:.4f}" if math.isfinite(r[k]) else str(r[k])
-                          for k in ERROR_KEYS)
+        errs = " | ".join("—" if r["failed"] else "n/a" if r[k] is None else f"{r[k] * 100:.4f}"
+                          if math.isfinite(r[k]) else str(r[k]) for k in ERROR_KEYS)
         note = " failed" if r["failed"] else " unstable" if r["unstable"] else ""
+        wall = "—" if r["failed"] or r["wall_s"] is None or not math.isfinite(r["wall_s"]) else f"{r['wall_s']:.2f}"
         lines.append(f"| {r['algorithm']}{note} | {knob} | {r['macro_step_s'] * 1e3:.4f} | {r['macro_steps']} | "
-                     f"{errs} | {r['wall_s']:.2f} |")
+                     f"{errs} | {wall} |")
+    failed = [r for r in study["runs"] if r["failed"]]
+    if failed or any(r["unstable"] for r in study["runs"]):
+        lines += ["", "*failed*: the run stopped (it diverged, or an FMU refused a step) and has no errors (—); "
+                  "*unstable*: sinkage or L_z off the reference by more than 100 %. Neither counts in the observed "
+                  "orders."]
+        lines += [f"- {r['algorithm']}, {r['step_s'] * 1e3:g} ms: {r['failed']}" for r in failed]
     lines.append("")
     lines.append("Observed order of x_rel in the (mean) macro step, least squares in log-log over the stable runs: "
-                 + ", ".join(f"{a} {p:.2f}" for a, p in study["order"].items()) + " (over every run: "
-                 + ", ".join(f"{a} {p:.2f}" for a, p in study["order_all_runs"].items()) + ").")
+                 + ", ".join(f"{a} {_order_text(p)}" for a, p in study["order"].items()) + " (over every run: "
+                 + ", ".join(f"{a} {_order_text(p)}" for a, p in study["order_all_runs"].items())
+                 + "; n/a: fewer than two runs to fit).")
     lines.append(f"Reference: monolithic BDF2, step {study['reference']['step_s'] * 1e3:g} ms; "
                  f"stop time {study['config']['stop_time']:g} s.")
     by_measure = study.get("order_by_measure")

@@ -1,16 +1,24 @@
 """Figures of the paper (Fig. 5, 6, 7) and of the co-simulation checks, written as PNG/GIF files.
 
 Each file is written under a temporary name and renamed (:func:`softroll.output.replacing`): an interrupted
-run never leaves a truncated PNG or a GIF of a few frames."""
+run never leaves a truncated PNG or a GIF of a few frames.
+
+The figures are drawn by Agg without pyplot (``pyplot`` is imported only where a caller asks for ``plt``), and
+laid out once (:func:`_lay_out`), so that saving draws them once. The animation draws its axes once and each
+frame's moving artists over them (blitting), and Pillow writes the frames (:func:`animate_roll`)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable, Optional
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
 
 from .output import replacing  # noqa: E402
 
@@ -18,21 +26,64 @@ __all__ = ["save_figure", "plot_fig5", "plot_settle", "plot_fig6", "plot_fig7", 
            "plot_nodal_forces", "plot_convergence"]
 
 
+#: a callable told of each frame the animation has drawn: ``progress(done, total)`` [frames]
+FrameProgress = Optional[Callable[[int, int], None]]
+
+
+def __getattr__(name: str):
+    """``plt`` (matplotlib.pyplot, on the Agg backend), imported on first use: the figures here need none."""
+    if name == "plt":
+        import matplotlib.pyplot as plt
+
+        return plt
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _figure(**kwargs) -> Figure:
+    """A figure drawn by Agg, held by nothing but its caller (no pyplot: nothing to close)."""
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _lay_out(fig) -> None:
+    """``tight_layout``, in one pass and without leaving a layout engine on the figure (which would make savefig
+    draw twice). Its second pass, for a ``rect`` of the whole figure, gives the same subplot parameters."""
+    TightLayoutEngine(rect=None).execute(fig)
+
+
 def save_figure(fig, path: Path, dpi: int) -> Path:
     """Lay out, write (through a temporary file) and close a figure; returns its path."""
     try:
-        fig.tight_layout()
+        _lay_out(fig)
         with replacing(path) as tmp:
             fig.savefig(tmp, dpi=dpi)
     finally:
-        plt.close(fig)
+        if getattr(fig.canvas, "manager", None) is not None:         # a pyplot figure (softroll.study_report)
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
     return Path(path)
+
+
+def _bars(ax, x, height, width: float, color: str, label: str) -> PolyCollection:
+    """``ax.bar(x, height, width)`` as one collection of the same rectangles (one artist instead of one per
+    bar): centred on x, from 0, with the bars' sticky base at 0."""
+    x, height = np.asarray(x, float), np.asarray(height, float)
+    left, right, base = x - width / 2, x + width / 2, np.zeros_like(x)
+    corners = np.stack([np.column_stack(c) for c in ((left, base), (left, height), (right, height), (right, base))],
+                       axis=1)
+    bars = PolyCollection(corners, facecolors=color, edgecolors="none", linewidths=0, label=label)
+    bars.sticky_edges.y.append(0.0)
+    ax.add_collection(bars)
+    return bars
 
 
 def plot_fig5(result, path: Path) -> Path:
     """Fig. 5: force against maximum deformation (a ``Table1Result``), model curve with the paper's points."""
     rows = result.rows
-    fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    fig = _figure(figsize=(5.5, 4.0))
+    ax = fig.subplots()
     ax.plot([r.model_mm for r in rows], [r.force_N for r in rows], "-", lw=2,
             label=f"softroll (n = {result.exponent:.2f})")
     ax.plot([r.paper_mm for r in rows], [r.force_N for r in rows], "o", mfc="none", label="paper, Table I")
@@ -48,7 +99,8 @@ def plot_settle(result, path: Path) -> Path:
     """Case 1 dynamics (a ``SettleResult``): the disc's sinkage and the layer's deformation against time,
     with the static solution."""
     s = result.series
-    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    fig = _figure(figsize=(6.0, 3.6))
+    ax = fig.subplots()
     sinkage = s["y"][0] - s["y"]          # released touching the undeformed layer: y[0] = H + R
     ax.plot(s["t"], sinkage * 1e3, lw=1.2, color="#7f7f7f", label="sinkage of the disc centre")
     ax.plot(s["t"], s["max_deformation"] * 1e3, lw=1.5, label="max. deformation of the layer")
@@ -63,7 +115,8 @@ def plot_settle(result, path: Path) -> Path:
 
 def plot_fig6(series: dict, path: Path, overlay: dict | None = None, labels=("softroll", "reference")) -> Path:
     """Fig. 6: (a) translational momentum p_x, p_y and (b) angular momentum L_z of the disc against time."""
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
+    ax1, ax2 = _figure(figsize=(6.5, 5.5)).subplots(2, 1, sharex=True)
+    fig = ax1.figure
     ax1.plot(series["t"], series["p_x"], lw=1.6, label=f"p_x ({labels[0]})")
     ax1.plot(series["t"], series["p_y"], lw=1.2, label=f"p_y ({labels[0]})")
     ax2.plot(series["t"], series["L_z"], lw=1.6, label=f"L_z ({labels[0]})")
@@ -92,9 +145,8 @@ def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, sca
     ax_geom.set_ylim(0, thickness * 1e3 * 1.6)
     ax_geom.set_title(f"t = {snap.t:.4f} s, x = {xc * 1e3:.1f} mm", fontsize=8)
     ax_geom.tick_params(labelsize=7)
-    ax_force.bar(x_mm, snap.Fn[sel], width=0.9 * np.min(np.diff(snap.x)) * 1e3, color="#1f77b4", label="normal")
-    ax_force.bar(x_mm, snap.Ft[sel], width=0.45 * np.min(np.diff(snap.x)) * 1e3, color="#ff7f0e",
-                 label="tangential")
+    _bars(ax_force, x_mm, snap.Fn[sel], 0.9 * np.min(np.diff(snap.x)) * 1e3, "#1f77b4", "normal")
+    _bars(ax_force, x_mm, snap.Ft[sel], 0.45 * np.min(np.diff(snap.x)) * 1e3, "#ff7f0e", "tangential")
     ax_force.axhline(0, color="k", lw=0.5)
     ax_force.tick_params(labelsize=7)
 
@@ -106,8 +158,8 @@ def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: flo
     n = len(snapshots)
     cols = min(4, n)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(2 * rows, cols, figsize=(3.2 * cols, 3.4 * rows), squeeze=False,
-                             gridspec_kw={"height_ratios": [1, 1] * rows})
+    fig = _figure(figsize=(3.2 * cols, 3.4 * rows))
+    axes = fig.subplots(2 * rows, cols, squeeze=False, gridspec_kw={"height_ratios": [1, 1] * rows})
     for i, snap in enumerate(snapshots):
         r, c = divmod(i, cols)
         _draw_snapshot(axes[2 * r, c], axes[2 * r + 1, c], snap, radius, thickness, scale, window)
@@ -124,13 +176,33 @@ def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: flo
     return save_figure(fig, path, dpi=110)
 
 
-def animate_roll(frames, radius: float, thickness: float, path: Path, scale: float = 3.0,
-                 window: float = 0.02, fps: int = 25) -> Path:
-    """An animated GIF of the roll: the deformed layer (deformation scaled by ``scale``), the disc and the
-    normal and tangential nodal forces, in a window of +-``window`` [m] that follows the disc."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+def _grab_frame(canvas):
+    """The canvas's pixels as one GIF frame: opaque RGB reduced to a palette of 256 colours by Pillow's fast
+    octree (each colour within 14 levels of 255 of the drawing, against up to 61 for the median cut that
+    Pillow's GIF writer applies by default, and eight times faster), a quarter of the memory of RGBA."""
+    from PIL import Image
 
-    fig, (ax_g, ax_f) = plt.subplots(2, 1, figsize=(5.0, 4.2), dpi=80)
+    width, height = canvas.get_width_height(physical=True)
+    image = Image.frombuffer("RGBA", (width, height), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    return image.convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE)
+
+
+def _segments(x, height) -> np.ndarray:
+    """Vertical segments from (x, 0) to (x, height): an (n, 2, 2) array for ``LineCollection.set_segments``."""
+    return np.stack([np.column_stack((x, np.zeros_like(x))), np.column_stack((x, height))], axis=1)
+
+
+def animate_roll(frames, radius: float, thickness: float, path: Path, scale: float = 3.0,
+                 window: float = 0.02, fps: int = 25, progress: FrameProgress = None) -> Path:
+    """An animated GIF of the roll: the deformed layer (deformation scaled by ``scale``), the disc and the
+    normal and tangential nodal forces, in a window of +-``window`` [m] that follows the disc, at ``fps``
+    frames per second; ``progress(done, total)`` is called after each frame [frames].
+
+    The axes, their labels and the legend are drawn once; each frame puts them back and draws the moving
+    artists over them in their stacking order (the legend too, where a frame's forces reach under it), and
+    Pillow writes the frames (:func:`_grab_frame`)."""
+    fig = _figure(figsize=(5.0, 4.2), dpi=80)
+    ax_g, ax_f = fig.subplots(2, 1)
     f_max = max(max(np.abs(f.Fn).max(), np.abs(f.Ft).max()) for f in frames) * 1.1 or 1.0
     surface, = ax_g.plot([], [], color="#1f4e79", lw=1.2)
     disc, = ax_g.plot([], [], color="#b03a2e", lw=1.2)
@@ -141,29 +213,45 @@ def animate_roll(frames, radius: float, thickness: float, path: Path, scale: flo
              ylabel=f"y [mm] (deformation ×{scale:g})")
     ax_f.set(xlim=(-window * 1e3, window * 1e3), ylim=(-0.3 * f_max, f_max), xlabel="x − x_disc [mm]",
              ylabel="nodal force [N]")
-    ax_f.axhline(0, color="k", lw=0.5)
-    ax_f.legend(fontsize=7, loc="upper right")
+    zero = ax_f.axhline(0, color="k", lw=0.5)
+    legend = ax_f.legend(fontsize=7, loc="upper right")
     title = ax_g.set_title("t = 0.00 s   x = 0.0 mm")
-    fig.tight_layout()
+    _lay_out(fig)
 
-    def draw(i):
-        snap = frames[i]
+    shots = []                                   # per frame: (x [mm], surface [mm], disc [mm], Fn, Ft, title)
+    for snap in frames:
         xc, yc = snap.pose[0], snap.pose[1]
         sel = np.abs(snap.x - xc) < window
         x_mm = (snap.x[sel] - xc) * 1e3
-        surface.set_data(x_mm, (thickness + scale * snap.uy[sel]) * 1e3)
         y_arc = yc - np.sqrt(radius**2 - arc**2)
-        disc.set_data(arc * 1e3, (thickness + scale * (y_arc - thickness)) * 1e3)
-        normal.set_segments([[(x, 0.0), (x, f)] for x, f in zip(x_mm, snap.Fn[sel])])
-        tangential.set_segments([[(x, 0.0), (x, f)] for x, f in zip(x_mm, snap.Ft[sel])])
-        title.set_text(f"t = {snap.t:.2f} s   x = {xc * 1e3:.1f} mm")
-        return surface, disc, normal, tangential, title
-
-    try:
-        with replacing(path) as tmp:
-            FuncAnimation(fig, draw, frames=len(frames), blit=False).save(tmp, writer=PillowWriter(fps=fps))
-    finally:
-        plt.close(fig)
+        shots.append((x_mm, (thickness + scale * snap.uy[sel]) * 1e3, (thickness + scale * (y_arc - thickness)) * 1e3,
+                      snap.Fn[sel], snap.Ft[sel], f"t = {snap.t:.2f} s   x = {xc * 1e3:.1f} mm"))
+    box = legend.get_window_extent(fig.canvas.get_renderer()).padded(3.0)      # [px], with the bars' half width
+    tops = ax_f.transData.transform(np.concatenate([np.column_stack((s[0], np.maximum(f, 0.0)))
+                                                    for s in shots for f in (s[3], s[4])]))
+    under = bool(np.any((tops[:, 0] >= box.x0) & (tops[:, 0] <= box.x1) & (tops[:, 1] >= box.y0)))
+    moving = [surface, disc, *ax_g.spines.values(), title, normal, tangential, zero, *ax_f.spines.values()] \
+        + ([legend] if under else [])              # in the order a full draw stacks them (by zorder)
+    for artist in moving:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()                                # the still parts, once
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for i, (x_mm, y_surface, y_disc, fn, ft, text) in enumerate(shots):
+        surface.set_data(x_mm, y_surface)
+        disc.set_data(arc * 1e3, y_disc)
+        normal.set_segments(_segments(x_mm, fn))
+        tangential.set_segments(_segments(x_mm, ft))
+        title.set_text(text)
+        canvas.restore_region(background)
+        for artist in moving:
+            fig.draw_artist(artist)
+        images.append(_grab_frame(canvas))
+        if progress is not None:
+            progress(i + 1, len(shots))
+    with replacing(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     return Path(path)
 
 
@@ -171,7 +259,8 @@ def plot_overlay(cosim: dict, reference: dict, path: Path, label: str = "co-simu
     """Co-simulation against the monolithic reference: x, sinkage, L_z and F_y, each with its error."""
     quantities = (("x", 1e3, "x [mm]"), ("sinkage", 1e3, "sinkage [mm]"), ("L_z", 1.0, "L_z [kg m²/s]"),
                   ("F_y", 1.0, "contact F_y [N]"))
-    fig, axes = plt.subplots(2, len(quantities), figsize=(13.0, 5.0), sharex=True)
+    fig = _figure(figsize=(13.0, 5.0))
+    axes = fig.subplots(2, len(quantities), sharex=True)
     t = cosim["t"]
     for j, (name, scale, label_y) in enumerate(quantities):
         ref_on = np.interp(t, reference["t"], reference[name])
@@ -200,7 +289,8 @@ def plot_nodal_forces(cosim, reference, path: Path, label: str = "co-simulation"
     ref_at = {round(s.t, 9): s for s in reference.snapshots}
     snaps = [s for s in sorted(cosim.snapshots, key=lambda s: s.t) if s.t > 0 and round(s.t, 9) in ref_at]
     n = max(len(snaps), 1)
-    fig, axes = plt.subplots(2, n, figsize=(2.4 * n + 0.6, 4.8), squeeze=False, sharey="row")
+    fig = _figure(figsize=(2.4 * n + 0.6, 4.8))
+    axes = fig.subplots(2, n, squeeze=False, sharey="row")
     for j, snap in enumerate(snaps):
         ref, row = ref_at[round(snap.t, 9)], rows[round(snap.t, 9)]
         sel = np.abs(ref.x - ref.pose[0]) < window
@@ -233,7 +323,8 @@ def plot_convergence(study: dict, path: Path) -> Path:
 
     runs = [{**r, **{k: np.nan for k in ("x_rel", "sinkage_rel") if r[k] is None}}
             for r in study["runs"] if not r["failed"]]            # None: the reference at rest, no relative error
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.2), sharex=True)
+    fig = _figure(figsize=(10.0, 4.2))
+    axes = fig.subplots(1, 2, sharex=True)
     steps_ms = sorted({round(r["macro_step_s"] * 1e3, 6) for r in runs})
     nominal_ms = sorted({round(r["step_s"] * 1e3, 6) for r in runs})
     for ax, key, title in ((axes[0], "x_rel", "x"), (axes[1], "sinkage_rel", "sinkage")):

@@ -8,7 +8,7 @@ the co-simulation it checks, because it is the one place that couples the three 
 directly, as the master couples their FMUs.
 
 The layer's range of validity (``softlayer.validity``) is checked at every step, as in the SoftLayer FMU: a
-disc that indents the layer beyond the small-strain range stops the run (``IndentationError``, naming the
+disc that indents the layer beyond the small-strain range stops the run (``ExcessiveIndentationError``, naming the
 time and the load on the disc), and a disc centre that leaves the layer's x range is stated once, as a
 ``LayerEdgeWarning``.
 """
@@ -129,7 +129,7 @@ class MonolithicReference:
         self._check_validity()
 
     def _check_validity(self) -> None:
-        """The layer's range of validity at the new pose: IndentationError beyond the small-strain range (the
+        """The layer's range of validity at the new pose: ExcessiveIndentationError beyond the small-strain range (the
         message names the time and the loads on the disc); a LayerEdgeWarning, once, off the layer's ends."""
         params = self.model.params
 

@@ -12,19 +12,41 @@ import itertools
 import json
 import math
 import os
+import re
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator, Optional
 
 import numpy as np
 
 from .results import RollResult
 from .series import COLUMNS
 
-__all__ = ["OutputPathError", "check_output_dir", "check_output_file", "discard", "dumps", "replacing",
-           "roll_summary", "to_json", "write_json", "write_roll_outputs", "write_series_csv", "write_text"]
+__all__ = ["OWN_PACKAGES", "OutputPathError", "Tally", "WEIGHTS", "check_output_dir", "check_output_file", "discard",
+           "dumps", "error_text", "own_class", "replacing", "roll_outputs_weight", "roll_summary", "to_json",
+           "write_json", "write_roll_outputs", "write_series_csv", "write_text"]
 
 _TEMP_NAMES = itertools.count()
+
+
+#: the packages whose exception and warning classes a message names: Python's own names (TypeError, UserWarning)
+#: tell a user nothing that the text does not, and are printed only with ``--debug`` (in the traceback)
+OWN_PACKAGES = ("softlayer", "softroll", "cosim", "disc", "controller", "fmu_src")
+
+
+def own_class(cls: type) -> bool:
+    """Whether the exception or warning class ``cls`` is one of softroll's own (OWN_PACKAGES)."""
+    return cls.__module__.split(".")[0] in OWN_PACKAGES
+
+
+def error_text(exc: BaseException) -> str:
+    """``exc`` in one line for a message: ``Name: text`` for a class of softroll's own (DivergenceError,
+    FmuCallError, ExcessiveIndentationError), the text alone for Python's own ("(no message)" where it has
+    none)."""
+    text = re.sub(r"\s*\n\s*", "; ", str(exc).strip())
+    if own_class(type(exc)):
+        return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return text or "(no message)"
 
 
 class OutputPathError(ValueError):
@@ -150,19 +172,67 @@ def roll_summary(result: RollResult, series_csv: str | None = None) -> dict:
     }
 
 
-def write_roll_outputs(result: RollResult, out_dir: Path, prefix: str = "roll", animate: bool = True) -> dict:
-    """CSV, Fig. 6, Fig. 7 and (optionally) the GIF into ``out_dir``; returns {kind: path}."""
+#: the work of each file a run writes, in steps of about 10 ms on a calm machine (the weights of a
+#: :class:`Tally`): the CSV, the figures, a frame of the GIF and the GIF's encoding
+WEIGHTS = {"csv": 5, "fig6": 25, "fig7": 130, "frame": 1, "gif": 25, "overlay": 60, "nodal_forces": 90,
+           "text": 1}
+
+
+class Tally:
+    """The progress of a command's files: weighted steps (:data:`WEIGHTS`) toward a total known in advance.
+    ``report(done, total, label)`` [steps] is called as each file starts (``label`` names it) and as work on it
+    is done; without ``report`` the tally only counts."""
+
+    def __init__(self, total: float, report: Optional[Callable[[float, float, str], None]] = None):
+        self.total, self.done, self.label, self.report = float(total), 0.0, "", report
+
+    def start(self, label: str) -> None:
+        """Begin the file ``label``."""
+        self.label = label
+        if self.report is not None:
+            self.report(min(self.done, self.total), self.total, label)
+
+    def add(self, steps: float) -> None:
+        """``steps`` of the current file are done."""
+        self.done += steps
+        if self.report is not None:
+            self.report(min(self.done, self.total), self.total, self.label)
+
+    def write(self, kind: str, path: Path, write: Callable[[Path], Path]) -> Path:
+        """Write the file ``path`` of ``kind`` (a key of :data:`WEIGHTS`) by ``write(path)``, counted."""
+        self.start(Path(path).name)
+        done = write(path)
+        self.add(WEIGHTS[kind])
+        return done
+
+
+def roll_outputs_weight(config, animate: bool = True) -> int:
+    """The steps of :func:`write_roll_outputs` for a run of ``config`` (a RollConfig) [steps]."""
+    frames = len(config.frame_times) if animate else 0
+    return WEIGHTS["csv"] + WEIGHTS["fig6"] + WEIGHTS["fig7"] + (frames * WEIGHTS["frame"] + WEIGHTS["gif"]
+                                                                   if frames else 0)
+
+
+def write_roll_outputs(result: RollResult, out_dir: Path, prefix: str = "roll", animate: bool = True,
+                       tally: Tally | None = None) -> dict:
+    """CSV, Fig. 6, Fig. 7 and (optionally) the GIF into ``out_dir``, each counted on ``tally`` (its total
+    :func:`roll_outputs_weight` of them); returns {kind: path}."""
     from .figures import animate_roll, plot_fig6, plot_fig7
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = result.config
-    paths = {"csv": write_series_csv(result.series, out_dir / f"{prefix}_series.csv"),
-             "fig6": plot_fig6(result.series, out_dir / f"{prefix}_fig6_momentum.png"),
-             "fig7": plot_fig7(result.snapshots, cfg.disc.radius, cfg.layer.thickness,
-                               out_dir / f"{prefix}_fig7_snapshots.png")}
+    tally = tally or Tally(roll_outputs_weight(cfg, animate))
+    paths = {"csv": tally.write("csv", out_dir / f"{prefix}_series.csv",
+                                lambda path: write_series_csv(result.series, path)),
+             "fig6": tally.write("fig6", out_dir / f"{prefix}_fig6_momentum.png",
+                                 lambda path: plot_fig6(result.series, path)),
+             "fig7": tally.write("fig7", out_dir / f"{prefix}_fig7_snapshots.png",
+                                 lambda path: plot_fig7(result.snapshots, cfg.disc.radius, cfg.layer.thickness, path))}
     if animate and result.frames:
-        paths["gif"] = animate_roll(result.frames, cfg.disc.radius, cfg.layer.thickness, out_dir / f"{prefix}.gif")
+        frame = lambda done, total: tally.add(WEIGHTS["frame"])      # noqa: E731
+        paths["gif"] = tally.write("gif", out_dir / f"{prefix}.gif", lambda path: animate_roll(
+            result.frames, cfg.disc.radius, cfg.layer.thickness, path, progress=frame))
     return paths
 
 

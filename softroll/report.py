@@ -14,26 +14,33 @@ from .build import ensure_fmus
 from .cache import cache_dir, cached_reference
 from .compare import compare, format_error
 from .figures import plot_fig5, plot_nodal_forces, plot_overlay
-from .output import discard, dumps, roll_summary, to_json, write_roll_outputs, write_text
+from .output import WEIGHTS, Tally, discard, dumps, roll_outputs_weight, roll_summary, to_json, write_roll_outputs, \
+    write_text
 from .results import Table1Result
 from .run_cosim import algorithm_for, run_cosim
 from .scenarios import DEFAULT_ALGORITHM, RollConfig
 from .table1 import format_table1, run_table1
 
-__all__ = ["run_cosim_against_reference", "run_demo"]
+__all__ = ["COMPARISON_WEIGHT", "run_cosim_against_reference", "run_demo"]
 
 ProgressFactory = Callable[[float, str], Callable]
+#: told of the files as they are written: ``files(done, total, label)`` [steps of :class:`softroll.output.Tally`]
+FilesProgress = Optional[Callable[[float, float, str], None]]
+#: the steps of the two figures of :func:`run_cosim_against_reference`
+COMPARISON_WEIGHT = WEIGHTS["overlay"] + WEIGHTS["nodal_forces"]
 
 
 def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float, tolerance: Optional[float],
-                                out_dir: Path, progress: Optional[ProgressFactory] = None, stale=()) -> tuple:
+                                out_dir: Path, progress: Optional[ProgressFactory] = None, stale=(),
+                                tally: Tally | None = None) -> tuple:
     """Co-simulate Case 2, compare it with the (cached) reference and plot the overlay and the nodal forces at
-    the snapshot times after the start (:func:`softroll.figures.plot_nodal_forces`, where there are any); the
-    files ``stale`` (a summary that is written last) are removed before the overlay is written.
+    the snapshot times after the start (:func:`softroll.figures.plot_nodal_forces`, where there are any), each
+    counted on ``tally`` (COMPARISON_WEIGHT steps); the files ``stale`` (a summary that is written last) are
+    removed before the overlay is written.
 
     Returns (cosim RollResult, reference RollResult, the JSON keys the co-simulation adds to a roll summary).
     """
-    algorithm_for(algorithm, step, tolerance)          # bad options fail here, before the reference runs
+    algorithm_for(algorithm, step, tolerance, config)  # bad options and step counts fail here, before the reference
     bar = progress(config.stop_time, "reference") if progress else None
     reference = cached_reference(config, cache_dir(), bar)
     if bar is not None:
@@ -47,12 +54,16 @@ def run_cosim_against_reference(config: RollConfig, algorithm: str, step: float,
     errors = compare(result, reference, absolute=True)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     discard(*stale)
-    overlay = plot_overlay(result.series, reference.series, Path(out_dir) / f"roll_cosim_{algorithm}_vs_reference.png",
-                           label=f"co-simulation ({algorithm})")
+    tally = tally or Tally(COMPARISON_WEIGHT)
+    label = f"co-simulation ({algorithm})"
+    overlay = tally.write("overlay", Path(out_dir) / f"roll_cosim_{algorithm}_vs_reference.png",
+                          lambda path: plot_overlay(result.series, reference.series, path, label=label))
     nodal = None
     if any(s.t > 0 for s in result.snapshots):
-        nodal = plot_nodal_forces(result, reference, Path(out_dir) / f"roll_cosim_{algorithm}_nodal_forces_vs_reference.png",
-                                  label=f"co-simulation ({algorithm})")
+        nodal = tally.write("nodal_forces", Path(out_dir) / f"roll_cosim_{algorithm}_nodal_forces_vs_reference.png",
+                            lambda path: plot_nodal_forces(result, reference, path, label=label))
+    else:
+        tally.add(WEIGHTS["nodal_forces"])
     stats = result.cosim
     keys = {"macro_step_s": stats.macro_step_s, "macro_steps": stats.macro_steps,
             "rejected_steps": stats.rejected_steps, "bonds": to_json(stats.bonds), "vs_reference": errors,
@@ -110,8 +121,10 @@ Final x = {summary['final']['x_m']:.6f} m, theta = {summary['final']['theta_rad'
 
 
 def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorithm: str = DEFAULT_ALGORITHM,
-             step: Optional[float] = None, log: Callable[[str], None] = print) -> dict:
-    """The main job: build the FMUs if stale, Table I, Case 2 co-simulated against the reference, report."""
+             step: Optional[float] = None, log: Callable[[str], None] = print, files: FilesProgress = None) -> dict:
+    """The main job: build the FMUs if stale, Table I, Case 2 co-simulated against the reference, report.
+    ``progress`` makes the runs' bars; ``files(done, total, label)`` is told of the files written after them
+    (the comparison, the two runs' outputs and the summary)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     discard(out_dir / "summary.json", out_dir / "README.md")       # written last, when all else is there
@@ -122,16 +135,20 @@ def run_demo(out_dir: Path, progress: Optional[ProgressFactory] = None, algorith
     write_text(out_dir / "table1.json", dumps(table1) + "\n")
     log(format_table1(table1))
     config = RollConfig()
-    result, reference, keys = run_cosim_against_reference(config, algorithm, step, None, out_dir, progress)
+    tally = Tally(COMPARISON_WEIGHT + roll_outputs_weight(config) + roll_outputs_weight(config, animate=False)
+                  + 2 * WEIGHTS["text"], files)
+    result, reference, keys = run_cosim_against_reference(config, algorithm, step, None, out_dir, progress,
+                                                          tally=tally)
     keys["algorithm"] = algorithm
-    paths = write_roll_outputs(result, out_dir, prefix="roll_cosim")
-    ref_paths = write_roll_outputs(reference, out_dir, prefix="roll_reference", animate=False)
+    paths = write_roll_outputs(result, out_dir, prefix="roll_cosim", tally=tally)
+    ref_paths = write_roll_outputs(reference, out_dir, prefix="roll_reference", animate=False, tally=tally)
     figures.update({"overlay": keys["overlay_png"], "nodal_forces": keys["nodal_forces_png"], "fig6": paths["fig6"],
                     "fig7": paths["fig7"],
                     "gif": paths.get("gif"), "fig7_reference": ref_paths["fig7"]})
     summary = roll_summary(result, str(paths["csv"]))
     summary.update(keys)
     summary["demo_wall_s"] = time.perf_counter() - start
-    write_text(out_dir / "summary.json", dumps({"table1": table1, "case2": summary}) + "\n")
-    write_text(out_dir / "README.md", _markdown(table1, summary, figures))
+    tally.write("text", out_dir / "summary.json",
+                lambda path: write_text(path, dumps({"table1": table1, "case2": summary}) + "\n"))
+    tally.write("text", out_dir / "README.md", lambda path: write_text(path, _markdown(table1, summary, figures)))
     return {"table1": to_json(table1), "case2": summary, "report": str(out_dir / "README.md")}

@@ -178,7 +178,7 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     With ``watch`` (the default) the run is watched by :class:`CaseWatch` and by the master's energy watch on
     the power bonds (BOND_CREATED_FRACTION): a run that diverges raises ``cosim.DivergenceError`` (a
     RuntimeError) with a one-line cause; the layer FMU refuses a disc pose beyond its small-strain range
-    (``cosim.FmuCallError`` naming its ``IndentationError``). A run of more macro steps, or internal steps of
+    (``cosim.FmuCallError`` naming its ``ExcessiveIndentationError``). A run of more macro steps, or internal steps of
     the layer, than ``scenarios.MAX_STEPS`` is refused before any work (ValueError, :func:`algorithm_for`).
 
     Returns a RollResult (engine ``"cosim"``) with the columns of :mod:`softroll.series` at the start and at

@@ -41,7 +41,7 @@ def run_reference(config: RollConfig = RollConfig(), progress: Progress = None) 
     step.
 
     The layer's range of validity is checked at the start and at every step (``softlayer.validity``): a disc
-    weight or pose beyond the small-strain range raises ``IndentationError`` (a ``ModelRangeError``) naming
+    weight or pose beyond the small-strain range raises ``ExcessiveIndentationError`` (a ``ModelRangeError``) naming
     the load; a disc centre that leaves the layer's x range is stated once, as a ``LayerEdgeWarning``.
     """
     ref = MonolithicReference(config.layer, config.contact, config.disc, config.controller())

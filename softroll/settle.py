@@ -20,7 +20,8 @@ def run_settle(config: SettleConfig = SettleConfig(),
     ``progress(t, duration)`` is called every step.
 
     The static solution comes first: a weight that sinks the disc beyond the layer's small-strain range
-    raises ``softlayer.validity.IndentationError`` (a ValueError) naming the weight, before the dynamics."""
+    raises ``softlayer.validity.ExcessiveIndentationError`` (a ValueError) naming the weight, before the
+    dynamics."""
     ref = MonolithicReference(config.layer, config.contact, config.disc(), controller=None)
     static = solve_static(ref.model, config.contact, config.radius, config.position, config.weight)
     ref.start_touching(config.position)

@@ -22,6 +22,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import logging
 import math
 import platform
 import sys
@@ -38,25 +39,34 @@ from softlayer import ContactParameters, LayerParameters
 
 from .scenarios import DEFAULT_ALGORITHM, RollConfig
 
-__all__ = ["ENGINES", "MEASURES", "Measure", "Study", "StudyTable", "case_config", "case_key", "config_case",
-           "fmu_dir_for", "kelvin_voigt_resistance", "run", "run_case", "study_cases"]
+__all__ = ["ENGINES", "MAX_CASES", "MEASURES", "ROW_SCHEMA", "Measure", "Study", "StudyTable", "case_config",
+           "case_count", "case_key", "config_case", "fmu_dir_for", "kelvin_voigt_resistance", "run", "run_case",
+           "study_cases"]
 
 ENGINES = ("reference", "cosim")
+#: the most cases a study may have unless its ``max_cases`` says more: a larger grid is more often a slip than
+#: a plan, and only building its cases takes minutes (about 0.2 ms each) before the first one runs
+MAX_CASES = 10_000
+#: the layout of a cached row, stored beside it: a row of another schema is computed again
+ROW_SCHEMA = 1
 #: run options a case may vary besides the scenario's parameters
 RUN_OPTIONS = {"engine": str, "algorithm": str, "cosim_step": float, "tolerance": float}
 _ROLL = {f.name for f in fields(RollConfig)} - {"layer", "contact", "disc", "snapshot_times"}
 _LAYER = {f.name: f for f in fields(LayerParameters)}
 _CONTACT = {f.name: f for f in fields(ContactParameters)}
 _DISC = {"mass", "radius"}
+_log = logging.getLogger("softroll.study")
 
 
 @dataclass(frozen=True)
 class Measure:
-    """One column of a study's table: ``name``, SI ``unit`` and ``description``."""
+    """One column of a study's table: ``name``, SI ``unit`` and ``description``; ``cosim``: only in the rows of
+    co-simulated cases."""
 
     name: str
     unit: str
     description: str
+    cosim: bool = False
 
 
 MEASURES = (
@@ -72,19 +82,30 @@ MEASURES = (
     Measure("peak_p_x", "kg.m/s", "largest linear momentum of the disc along x"),
     Measure("max_tracking_error", "m", "largest |x_d - x|"),
     Measure("energy_residual", "J", "residual of the energy account at the stop time"),
-    Measure("x_rel", "1", "cosim: max |x - x_ref| / X_T against the monolithic reference"),
-    Measure("sinkage_rel", "1", "cosim: max |s - s_ref| / mean s_ref against the reference"),
-    Measure("Lz_rel", "1", "cosim: max |L_z - L_z,ref| / max |L_z,ref| against the reference"),
-    Measure("macro_steps", "1", "cosim: accepted macro steps"),
+    Measure("x_rel", "1", "cosim: max |x - x_ref| / X_T against the monolithic reference", cosim=True),
+    Measure("sinkage_rel", "1", "cosim: max |s - s_ref| / mean s_ref against the reference", cosim=True),
+    Measure("Lz_rel", "1", "cosim: max |L_z - L_z,ref| / max |L_z,ref| against the reference", cosim=True),
+    Measure("macro_steps", "1", "cosim: accepted macro steps", cosim=True),
     Measure("wall_s", "s", "wall time of the case's run (of the run that filled the cache, for a cached reference)"),
 )
 
 
 # ---------------------------------------------------------------------------------------------- cases
-def _parse(name: str, value):
-    """A case value with the type its parameter has."""
+def _parse(name: str, value, where: str = ""):
+    """A case value with the type its parameter has; a value that is none names the parameter and ``where`` it
+    stands (``vary.mass[1]``, ``cases[0].nx``)."""
+    try:
+        return _typed(name, value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where or name}: {exc}") from None
+
+
+def _typed(name: str, value):
     if name in RUN_OPTIONS:
-        return RUN_OPTIONS[name](value)
+        kind = RUN_OPTIONS[name]
+        if kind is float:
+            return _number(name, value)
+        return kind(value)
     kind = type(_LAYER[name].default) if name in _LAYER else type(_CONTACT[name].default) if name in _CONTACT \
         else float
     if kind is bool:
@@ -97,8 +118,18 @@ def _parse(name: str, value):
     if kind is int:
         if isinstance(value, float) and not value.is_integer():
             raise ValueError(f"{name} must be an integer, got {value!r}")
-        return int(value)
-    number = float(value)
+        try:
+            return int(value)
+        except ValueError:
+            raise ValueError(f"{name} must be an integer, got {value!r}") from None
+    return _number(name, value)
+
+
+def _number(name: str, value) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
     if not math.isfinite(number):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     return number
@@ -110,6 +141,47 @@ def _check_name(name: str) -> None:
         raise ValueError(f"study parameter must be one of {', '.join(sorted(known))}; got {name!r}")
 
 
+def case_count(vary: Mapping[str, Sequence] | None = None, cases: Sequence | None = None) -> int:
+    """The number of cases of a grid ``vary`` (the product of its lengths) or a list ``cases``, without
+    building them."""
+    return math.prod(len(v) for v in vary.values()) if vary else len(cases or ())
+
+
+def _table(value, where: str) -> Mapping:
+    """``value`` where it is a table of parameter -> value, each a number, text or boolean."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where} must be a table of parameter = value, got {value!r:.60}")
+    for name, item in value.items():
+        if not isinstance(item, (str, int, float, bool)):
+            raise ValueError(f"{where}.{name} must be a number, text or true/false, got {item!r:.60}")
+    return value
+
+
+def _study_fields(data) -> dict:
+    """The fields of a study's JSON / TOML form, their shapes checked: name, vary, cases, fixed."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"the top level must be a table (name, vary or cases, fixed), got {data!r:.60}")
+    unknown = set(data) - {"name", "vary", "cases", "fixed"}
+    if unknown:
+        raise ValueError(f"the keys must be name, vary, cases and fixed; got {', '.join(sorted(unknown))}")
+    vary = data.get("vary", {})
+    if not isinstance(vary, Mapping):
+        raise ValueError(f"vary must be a table of parameter = [values], got {vary!r:.60}")
+    for name, values in vary.items():
+        if not isinstance(values, (list, tuple)):
+            raise ValueError(f"vary.{name} must be a list of values, got {values!r:.60}")
+        for i, value in enumerate(values):
+            if not isinstance(value, (str, int, float, bool)):
+                raise ValueError(f"vary.{name}[{i}] must be a number, text or true/false, got {value!r:.60}")
+    cases = data.get("cases", ())
+    if not isinstance(cases, (list, tuple)):
+        raise ValueError(f"cases must be a list of tables of parameter = value, got {cases!r:.60}")
+    for i, case in enumerate(cases):
+        _table(case, f"cases[{i}]")
+    return {"name": str(data.get("name", "study")), "vary": {k: tuple(v) for k, v in vary.items()},
+            "cases": tuple(dict(c) for c in cases), "fixed": dict(_table(data.get("fixed", {}), "fixed"))}
+
+
 @dataclass(frozen=True)
 class Study:
     """A study of Case 2: ``vary`` (parameter -> values, every combination is a case) or ``cases`` (a list
@@ -118,13 +190,15 @@ class Study:
     Parameters are RollConfig fields (``x0``, ``travel``, ``duration``, ``t_start``, ``stop_time``, ``kp``,
     ``kd``, ``step``, ``frame_interval``), the disc's ``mass`` and ``radius``, any layer or contact parameter
     (``nx``, ``mu_static``, ``rayleigh_beta``, ...) and the run options ``engine`` (reference or cosim),
-    ``algorithm``, ``cosim_step`` [s] and ``tolerance``.
+    ``algorithm``, ``cosim_step`` [s] and ``tolerance``. A study of more than ``max_cases`` cases (default
+    :data:`MAX_CASES`) is refused before they are built.
     """
 
     name: str = "study"
     vary: Mapping[str, Sequence] = field(default_factory=dict)
     cases: Sequence[Mapping[str, object]] = ()
     fixed: Mapping[str, object] = field(default_factory=dict)
+    max_cases: int = field(default=MAX_CASES, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if bool(self.vary) == bool(self.cases):
@@ -132,40 +206,35 @@ class Study:
         for name, values in self.vary.items():
             if isinstance(values, (str, bytes)) or not len(values):
                 raise ValueError(f"vary {name} needs a non-empty list of values, got {values!r}")
+        for i, case in enumerate(self.cases):
+            if not isinstance(case, Mapping):
+                raise ValueError(f"cases[{i}] must be a table of parameter = value, got {case!r:.60}")
+        count = case_count(self.vary, self.cases)
+        if count > self.max_cases:
+            raise ValueError(f"the study has {count:,} cases, more than max_cases = {self.max_cases:,}")
         for name in [*self.vary, *self.fixed, *(k for c in self.cases for k in c)]:
             _check_name(name)
         # the values with their parameters' types (a study from the command line or a file holds text)
-        object.__setattr__(self, "vary", {k: tuple(_parse(k, v) for v in vs) for k, vs in self.vary.items()})
-        object.__setattr__(self, "fixed", {k: _parse(k, v) for k, v in self.fixed.items()})
-        object.__setattr__(self, "cases", tuple({k: _parse(k, v) for k, v in c.items()} for c in self.cases))
+        object.__setattr__(self, "vary", {k: tuple(_parse(k, v, f"vary.{k}[{i}]") for i, v in enumerate(vs))
+                                          for k, vs in self.vary.items()})
+        object.__setattr__(self, "fixed", {k: _parse(k, v, f"fixed.{k}") for k, v in self.fixed.items()})
+        object.__setattr__(self, "cases", tuple({k: _parse(k, v, f"cases[{i}].{k}") for k, v in c.items()}
+                                                for i, c in enumerate(self.cases)))
         study_cases(self)           # every case must make a valid configuration
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> "Study":
+    def from_dict(cls, data: Mapping, max_cases: int = MAX_CASES) -> "Study":
         """A study from its JSON / TOML form: ``{"name", "vary" | "cases", "fixed"}``."""
-        unknown = set(data) - {"name", "vary", "cases", "fixed"}
-        if unknown:
-            raise ValueError(f"study file keys must be name, vary, cases and fixed; got {', '.join(sorted(unknown))}")
-        return cls(name=str(data.get("name", "study")), vary={k: tuple(v) for k, v in data.get("vary", {}).items()},
-                   cases=tuple(dict(c) for c in data.get("cases", ())), fixed=dict(data.get("fixed", {})))
+        return cls(**_study_fields(data), max_cases=max_cases)
 
     @classmethod
-    def load(cls, path: str | Path) -> "Study":
-        """A study from a ``.toml`` or ``.json`` file."""
-        path = Path(path)
+    def load(cls, path: str | Path, max_cases: int = MAX_CASES) -> "Study":
+        """A study from a ``.toml`` or ``.json`` file (:func:`read_study_file`)."""
+        data = read_study_file(path)
         try:
-            if path.suffix == ".toml":
-                try:
-                    import tomllib
-                except ImportError:          # Python 3.10
-                    import tomli as tomllib
-
-                data = tomllib.loads(path.read_text(encoding="utf-8"))
-            else:
-                data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"cannot read the study file {path}: {exc}") from exc
-        return cls.from_dict(data)
+            return cls.from_dict(data, max_cases)
+        except ValueError as exc:
+            raise ValueError(f"study file {path}: {exc}") from exc
 
     def dump(self, path: str | Path) -> Path:
         """Write the study as ``.toml`` or ``.json`` (by the suffix); :meth:`load` reads it back."""
@@ -202,6 +271,28 @@ class Study:
         return tuple(dict.fromkeys(k for c in self.cases for k in c))
 
 
+def read_study_file(path: str | Path) -> dict:
+    """The fields of a ``.toml`` or ``.json`` study file (name, vary, cases, fixed), their shapes checked; a
+    ValueError names the file, and the entry (``cases[1]``, ``vary.mass``) where one is wrong."""
+    path = Path(path)
+    try:
+        if path.suffix == ".toml":
+            try:
+                import tomllib
+            except ImportError:          # Python 3.10
+                import tomli as tomllib
+
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        else:
+            data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read the study file {path}: {exc}") from exc
+    try:
+        return _study_fields(data)
+    except ValueError as exc:
+        raise ValueError(f"study file {path}: {exc}") from None
+
+
 def study_cases(study: Study) -> list[dict[str, object]]:
     """Every case of ``study`` as parameter -> value (fixed values included), in a stable order."""
     if study.vary:
@@ -233,7 +324,7 @@ def case_config(case: Mapping[str, object]) -> tuple[RollConfig, dict]:
     if options["engine"] == "cosim":
         from .run_cosim import algorithm_for
 
-        algorithm_for(options["algorithm"], options["cosim_step"], options["tolerance"])
+        algorithm_for(options["algorithm"], options["cosim_step"], options["tolerance"], config)   # step counts too
     return config, options
 
 
@@ -407,18 +498,56 @@ def _cache_folder(cache: Path | None) -> Path:
     return Path(cache) if cache is not None else cache_dir() / "study"
 
 
-def _load_row(path: Path) -> dict | None:
+def _row_problem(document, case: Mapping[str, object]) -> str | None:
+    """Why a cached ``document`` cannot be the row of ``case`` (None where it can): it must be of
+    :data:`ROW_SCHEMA`, hold the case's values and an error (None or its text) and, where the case ran, every
+    measure of its engine as a number."""
+    if not isinstance(document, dict) or document.get("schema") != ROW_SCHEMA \
+            or not isinstance(document.get("row"), dict):
+        return f"is not a study row of schema {ROW_SCHEMA}"
+    row = document["row"]
+    error = row.get("error", False)
+    if error is not None and not (isinstance(error, str) and error):
+        return "has no error field (None or a message)"
+    if any(k not in row or row[k] != v for k, v in case.items()):
+        return "is of another case"
+    if error is None:
+        cosim = case.get("engine", "reference") == "cosim"
+        missing = [m.name for m in MEASURES if (cosim or not m.cosim) and not (
+            isinstance(row.get(m.name), (int, float)) and not isinstance(row.get(m.name), bool))]
+        if missing:
+            more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+            return f"lacks the measure{'s' if len(missing) > 1 else ''} {', '.join(missing[:3])}{more}"
+    return None
+
+
+def _load_row(path: Path, case: Mapping[str, object]) -> dict | None:
+    """The cached row of ``case`` at ``path``; None where there is none, or (said in one line) where it is
+    damaged or not a row of this schema and case: the case runs again."""
     try:
-        row = json.loads(path.read_text(encoding="utf-8"))
-        return row if isinstance(row, dict) and "error" in row else None
-    except (OSError, ValueError):
-        return None                       # missing or damaged: the case runs again
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        problem = f"cannot be read ({exc.strerror or exc})"
+    else:
+        try:
+            document = json.loads(text)
+        except ValueError as exc:
+            problem = f"is damaged ({exc})"
+        else:
+            problem = _row_problem(document, case)
+            if problem is None:
+                return document["row"]
+    _log.warning("study cache row %s %s; recomputing the case", path, problem)
+    return None
 
 
 def _store_row(path: Path, row: dict) -> None:
     from .output import write_text
 
-    write_text(path, json.dumps(row, allow_nan=True))      # the cache keeps NaN: it is read back by Python
+    # the cache keeps NaN: it is read back by Python
+    write_text(path, json.dumps({"schema": ROW_SCHEMA, "row": row}, allow_nan=True))
 
 
 def run(study: Study, client=None, cache: str | Path | None = None,
@@ -429,8 +558,10 @@ def run(study: Study, client=None, cache: str | Path | None = None,
     Dask tasks on ``client`` (a ``dask.distributed.Client``).
 
     ``cache`` is the folder of the per-case rows (default ``<softroll cache>/study``); ``cached=False``
-    reruns every case. ``task(case, fmu_hashes, progress=None) -> row`` computes one row (default
-    :func:`run_case`; a module-level function, so that Dask can send it; its name is part of the cache key).
+    reruns every case. A cached row is reused only where it is of :data:`ROW_SCHEMA` and holds its case's
+    values and every measure of its engine (or its error); else a warning says why and the case runs again.
+    ``task(case, fmu_hashes, progress=None) -> row`` computes one row (default :func:`run_case`; a module-level
+    function, so that Dask can send it; its name is part of the cache key).
     ``progress(done, total, failed)`` is called after each case, ``on_row(index, row)`` with each new row,
     and ``run_progress(t, stop_time)`` inside each run of an in-process study. Returns the table, rows in the
     study's order."""
@@ -439,7 +570,8 @@ def run(study: Study, client=None, cache: str | Path | None = None,
     version = _code_version() + getattr(task, "__qualname__", type(task).__qualname__)
     folder = _cache_folder(cache)
     keys = [case_key(c, version) for c in cases]
-    rows: list[dict | None] = [(_load_row(folder / f"{k}.json") if cached else None) for k in keys]
+    rows: list[dict | None] = [(_load_row(folder / f"{k}.json", c) if cached else None)
+                               for k, c in zip(keys, cases)]
     missing = [i for i, r in enumerate(rows) if r is None]
     fmu_hashes = _client_fmu_hashes(cases, missing)
     failed = sum(1 for r in rows if r is not None and r["error"])
@@ -481,3 +613,21 @@ def _client_fmu_hashes(cases: Iterable[dict], missing: Sequence[int]) -> dict[in
     from .build import source_hashes
 
     return {nx: source_hashes(nx) for nx in meshes}
+
+
+# ---------------------------------------------------------------------------------------------- Dask workers
+def dask_setup(worker) -> None:
+    """Dask's preload hook, run in each worker of ``softroll sweep``'s LocalCluster (``preload=["softroll.study"]``):
+    the worker's log records are dropped once it is closing, so that a sweep stopped by Ctrl-C ends in its one
+    line, not in the warnings of the cases it cancels."""
+    from distributed.core import Status
+
+    closing = {Status.closing, Status.closing_gracefully, Status.closed, Status.failed}
+
+    def running(record: logging.LogRecord) -> bool:
+        return worker.status not in closing
+
+    loggers = [logging.getLogger(), *(v for v in logging.Logger.manager.loggerDict.values()
+                                      if isinstance(v, logging.Logger))]
+    for handler in {h for logger in loggers for h in logger.handlers}:
+        handler.addFilter(running)

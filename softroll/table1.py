@@ -16,7 +16,8 @@ __all__ = ["format_table1", "run_table1"]
 
 def run_table1(config: Table1Config = Table1Config()) -> Table1Result:
     """Table I with the disc at the centre of the layer. A layer (or radius) under which a Table I load sinks
-    the disc beyond the small-strain range raises ``softlayer.validity.IndentationError`` naming the load."""
+    the disc beyond the small-strain range raises ``softlayer.validity.ExcessiveIndentationError`` naming the
+    load."""
     start = time.perf_counter()
     layer, contact = config.layer, config.contact
     sols = table1_deformations(layer, contact, config.radius, TABLE1_FORCE_N[1:])

@@ -125,7 +125,7 @@ def test_bad_input_exits_2_in_one_line_before_anything_is_computed(name, bad_inp
     work, before, run = runs[name]
     argv, pattern = BAD_INPUT[name]
     line = one_line(run, 2, pattern)
-    assert line.startswith(f"softroll{'' if name == 'unknown-option' else ' ' + argv[0]}: error: ")
+    assert line.startswith(f"softroll {argv[0]}: error: ")                 # an unknown option too: its subcommand
     assert tree(work) == before and not (work / "new").exists() and not (work / "s.json").exists()
     assert not cache.exists()                                        # no reference ran
 
@@ -138,7 +138,7 @@ def test_debug_shows_the_traceback(work):
 
 def test_a_diverged_run_exits_1_in_one_line_and_writes_no_summary(work):
     # Jacobi at 4 ms is unstable (README): the co-simulation is stopped (DivergenceError) or the layer FMU
-    # refuses the step (FmuCallError wrapping softlayer's IndentationError)
+    # refuses the step (FmuCallError wrapping softlayer's ExcessiveIndentationError)
     (work / "out").mkdir()
     (work / "out" / "s.json").write_text("{}\n")                 # an old summary: kept, the run did not finish
     run = softroll("roll", "--algorithm", "jacobi", "--step", "4e-3", "--stop-time", "0.3", "--no-animation",
@@ -226,28 +226,39 @@ def test_ctrl_c_during_a_co_simulation_exits_130_and_frees_the_fmus(work, softro
     assert not list(temp.glob("cosim_*")), list(temp.iterdir())
 
 
-def test_an_interrupt_while_writing_leaves_no_summary_and_no_partial_file(work, softroll_env, monkeypatch):
-    # in-process: the GIF writer is interrupted after 2 frames, as a Ctrl-C while writing would
-    from matplotlib.animation import PillowWriter
+@pytest.mark.parametrize("when", ["frames", "encoding"])
+def test_an_interrupt_while_writing_leaves_no_summary_and_no_partial_file(when, work, softroll_env, monkeypatch):
+    # in-process, as a Ctrl-C while writing would: the GIF's frames are interrupted after 2 ("frames"), or Pillow
+    # is interrupted once it has written the start of the GIF file ("encoding")
+    from PIL import Image
 
+    import softroll.figures
     from softroll.cli import main
 
     out = work / "out"
     out.mkdir()
     (out / "s.json").write_text('{"old": true}\n')
     (out / "roll_reference.gif").write_bytes(b"GIF89a old")
-    frames, grab = [], PillowWriter.grab_frame
+    frames, grab, save = [], softroll.figures._grab_frame, Image.Image.save
 
-    def grab_frame(self, **kwargs):
+    def grab_frame(canvas):
         frames.append(1)
-        if len(frames) > 2:
+        if when == "frames" and len(frames) > 2:
             raise KeyboardInterrupt
-        grab(self, **kwargs)
+        return grab(canvas)
 
-    monkeypatch.setattr(PillowWriter, "grab_frame", grab_frame)
+    def save_image(self, fp, *args, **kwargs):
+        if kwargs.get("format") != "GIF":                   # the PNG figures
+            return save(self, fp, *args, **kwargs)
+        Path(fp).write_bytes(b"GIF89a partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(softroll.figures, "_grab_frame", grab_frame)
+    monkeypatch.setattr(Image.Image, "save", save_image)
     assert main(["roll", "--engine", "reference", "--stop-time", "0.2", "--quiet", "--out", str(out),
                  "--json", str(out / "s.json")]) == 130
     assert not (out / "s.json").exists()                            # the old summary does not claim the new files
-    assert (out / "roll_reference.gif").read_bytes() == b"GIF89a old"  # the old GIF, not 2 frames of a new one
+    assert (out / "roll_reference.gif").read_bytes() == b"GIF89a old"  # the old GIF, not part of a new one
     assert not [p.name for p in out.iterdir() if ".part" in p.name]
+    assert len(frames) == (3 if when == "frames" else 6)            # interrupted while drawing, or after all 6
     assert np.loadtxt(out / "roll_reference_series.csv", delimiter=",", skiprows=1).shape[0] == 161

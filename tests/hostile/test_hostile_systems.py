@@ -106,12 +106,18 @@ def test_the_layers_internal_steps_are_counted_too(engine, monkeypatch):
 
 @pytest.mark.slow
 def test_the_cli_refuses_1e8_macro_steps_in_one_line(softroll_env, tmp_path):
-    # (the reference of the comparison still runs first: softroll.report checks the algorithm without the case)
     run = softroll("roll", "--engine", "cosim", "--step", "1e-9", "--stop-time", "0.1", "--no-animation", "--quiet",
                    "--out", "new", cwd=tmp_path)
     one_line(run, 2, r"^softroll roll: error: stop_time = 0.1 s in macro steps of step = 1e-09 s is 1e\+08 macro "
                      r"steps, more than the 1e\+07 a run may take: step must be >= 1e-08 s")
     assert not (tmp_path / "new").exists()
+    assert not any(softroll_env.rglob("*.npz")), "the reference ran before the refusal"
+
+
+def test_a_study_case_of_1e8_macro_steps_is_refused_when_it_is_read():
+    from softroll.study import case_config
+    with pytest.raises(ValueError, match=r"is 1e\+08 macro steps, more than the 1e\+07 a run may take"):
+        case_config({"engine": "cosim", "cosim_step": 1e-9, "stop_time": 0.1})
 
 
 # -------------------------------------------------------------------------------- OSP and SSD experiments

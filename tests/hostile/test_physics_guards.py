@@ -21,7 +21,7 @@ from cosim import DivergenceError, EnergyConfig, Experiment, FmuCallError, FmuIn
 from disc import DiscParameters
 from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
 from softlayer.dynamics import MAX_SUBSTEPS, LayerStepper
-from softlayer.validity import (MAX_INDENTATION, IndentationError, LayerEdgeWarning, ModelRangeError, clearance,
+from softlayer.validity import (MAX_INDENTATION, ExcessiveIndentationError, LayerEdgeWarning, ModelRangeError, clearance,
                                 indentation)
 from softroll.cli import main
 from softroll.monolithic import MonolithicReference
@@ -38,7 +38,7 @@ LIMIT = MAX_INDENTATION * H
 
 # -- the small-strain range: statics and settle ----------------------------------------------------------
 def test_the_static_solver_refuses_a_load_beyond_the_small_strain_range_and_names_it():
-    with pytest.raises(IndentationError) as caught:
+    with pytest.raises(ExcessiveIndentationError) as caught:
         solve_static(LayerModel(LAYER), CONTACT, R, LAYER.length / 2, 1e4)
     error = caught.value
     assert isinstance(error, ModelRangeError) and isinstance(error, ValueError)
@@ -53,7 +53,7 @@ def test_table1_stays_within_the_range_and_is_unchanged():
     assert [round(r.model_mm, 4) for r in table.rows][-1] < LIMIT * 1e3      # 98.1 N: 0.61 mm of 1.25 mm
     # a load just past the range is refused: about 283 N
     solve_static(LayerModel(LAYER), CONTACT, R, LAYER.length / 2, 250.0)
-    with pytest.raises(IndentationError, match="a load of 300 N sinks the disc 1.301 mm into the layer"):
+    with pytest.raises(ExcessiveIndentationError, match="a load of 300 N sinks the disc 1.301 mm into the layer"):
         solve_static(LayerModel(LAYER), CONTACT, R, LAYER.length / 2, 300.0)
 
 
@@ -68,14 +68,14 @@ def test_settle_weight_1e4_exits_nonzero_with_the_load_named(tmp_path, capsys):
     code = main(["settle", "--weight", "1e4", "--quiet", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert code == 1, err                                 # the CLI: a model driven out of its range fails the run
-    assert len(err.splitlines()) == 1 and "IndentationError: a load of 10000 N sinks the disc" in err
+    assert len(err.splitlines()) == 1 and "ExcessiveIndentationError: a load of 10000 N sinks the disc" in err
 
 
 def test_the_reference_refuses_a_pose_beyond_the_range_and_names_the_load():
     ref = MonolithicReference(LAYER, CONTACT, DiscParameters(mass=5.0, radius=R))
     ref.start_touching(0.125)
     ref.q[1] -= 2 * LIMIT                                 # as if a step had driven the disc that deep
-    with pytest.raises(IndentationError, match=r"^at t = 0.001 s, the disc of weight 49.05 N: disc pose "):
+    with pytest.raises(ExcessiveIndentationError, match=r"^at t = 0.001 s, the disc of weight 49.05 N: disc pose "):
         ref.step(1e-3)
 
 

@@ -6,7 +6,7 @@ import pytest
 
 import softlayer.dynamics as dynamics
 from softlayer import LayerParameters
-from softlayer.validity import (FLY_OFF_CLEARANCE, MAX_INDENTATION, IndentationError, ModelRangeError,
+from softlayer.validity import (FLY_OFF_CLEARANCE, MAX_INDENTATION, ExcessiveIndentationError, ModelRangeError,
                                 check_indentation, check_sinkage, fly_off_message, over_layer, pose_cause)
 
 LAYER = LayerParameters()
@@ -15,25 +15,25 @@ R, H = 0.05, LAYER.thickness
 
 def test_the_dynamics_module_re_exports_the_same_limit_and_error():
     assert dynamics.MAX_INDENTATION is MAX_INDENTATION == 0.25
-    assert dynamics.IndentationError is IndentationError and dynamics.check_indentation is check_indentation
-    assert issubclass(IndentationError, ModelRangeError) and issubclass(ModelRangeError, ValueError)
+    assert dynamics.ExcessiveIndentationError is ExcessiveIndentationError and dynamics.check_indentation is check_indentation
+    assert issubclass(ExcessiveIndentationError, ModelRangeError) and issubclass(ModelRangeError, ValueError)
 
 
 def test_check_indentation_message_and_load():
     assert check_indentation(LAYER, R, (0.1, H + R - 1e-3, 0.0)) == pytest.approx(1e-3)
-    with pytest.raises(IndentationError, match=r"^disc pose x = 0 m, y = 0 m indents the layer surface by 55 mm, "
+    with pytest.raises(ExcessiveIndentationError, match=r"^disc pose x = 0 m, y = 0 m indents the layer surface by 55 mm, "
                                                r"beyond 25% of its 5 mm thickness \(1.25 mm\), the range of the "
                                                r"small-strain model$"):
         check_indentation(LAYER, R, (0.0, 0.0, 0.0))
-    with pytest.raises(IndentationError, match=r"^at t = 1 s, a weight of 500 N: disc pose"):
+    with pytest.raises(ExcessiveIndentationError, match=r"^at t = 1 s, a weight of 500 N: disc pose"):
         check_indentation(LAYER, R, (0.1, H + R - 2e-3, 0.0), load="at t = 1 s, a weight of 500 N")
-    with pytest.raises(IndentationError):
+    with pytest.raises(ExcessiveIndentationError):
         check_indentation(LAYER, R, (0.1, math.nan, 0.0))
 
 
 def test_check_sinkage_names_the_load_and_estimates_the_largest_within_range():
     check_sinkage(LAYER, MAX_INDENTATION * H, 280.0)                     # at the limit: accepted
-    with pytest.raises(IndentationError, match=r"^a load of 400 N sinks the disc 1.5 mm into the layer already at "
+    with pytest.raises(ExcessiveIndentationError, match=r"^a load of 400 N sinks the disc 1.5 mm into the layer already at "
                                                r"300 N of it, .* about 228 N$"):
         check_sinkage(LAYER, 1.5e-3, 400.0, reached=300.0)
 

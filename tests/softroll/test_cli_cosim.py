@@ -120,7 +120,7 @@ def test_convergence_command_writes_plot_table_and_json(tmp_path, capsys):
 def test_convergence_exits_1_when_an_algorithm_has_no_stable_runs_to_fit(tmp_path, capsys):
     # Jacobi goes unstable from 2 ms on (README): the study reports the runs, and draws them, but has no order.
     # A diverging run is stopped (cosim's DivergenceError, or the layer FMU refuses the step past the
-    # small-strain range: FmuCallError of softlayer's IndentationError) or left unstable: a data point either way
+    # small-strain range: FmuCallError of softlayer's ExcessiveIndentationError) or left unstable: a data point either way
     target = tmp_path / "study.json"
     assert main(["convergence", "--algorithms", "jacobi", "--steps", "4e-3,3e-3", "--stop-time", "0.3",
                  "--out", str(tmp_path), "--json", str(target), "--quiet"]) == 1

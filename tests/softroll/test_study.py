@@ -164,3 +164,21 @@ def test_a_sweep_through_scheduler_on_a_real_cluster_equals_the_serial_study(clu
     assert len(rows) == 4 and all(r["error"] is None for r in rows)
     assert [{k: v for k, v in r.items() if k not in WHERE} for r in rows] == _results(serial)
     assert (out / "cluster.csv").is_file() and (out / "cluster.md").is_file()
+
+
+def test_a_study_is_counted_before_it_is_built_and_its_file_checked_entry_by_entry(tmp_path):
+    from softroll.study import MAX_CASES, case_count
+
+    grid = {"mass": tuple(range(1, 1001)), "duration": tuple(range(1, 1001))}
+    assert case_count(grid) == 10**6 and case_count(cases=({"mass": 2.0},)) == 1
+    with pytest.raises(ValueError, match=f"the study has 1,000,000 cases, more than max_cases = {MAX_CASES:,}"):
+        Study("big", vary=grid)                                  # at once: none of them is built
+    with pytest.raises(ValueError, match="more than max_cases = 3"):
+        Study("small", vary={"mass": (2.0, 3.0), "duration": (0.5, 1.0)}, max_cases=3)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"name": "x", "cases": [{"mass": 5.0}, 7]}))
+    with pytest.raises(ValueError, match=r"study file .*bad\.json: cases\[1\] must be a table of parameter = value, "
+                                         r"got 7"):
+        Study.load(path)
+    with pytest.raises(ValueError, match=r"cases\[0\] must be a table"):
+        Study("x", cases=(7,))
