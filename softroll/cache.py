@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import error_text
 from .results import EnergyAccount, RollResult, Snapshot
 from .run_reference import run_reference
 from .scenarios import RollConfig
@@ -111,8 +112,7 @@ def cached_reference(config: RollConfig, cache_dir: str | Path, progress=None) -
         try:
             return _load(config, path)
         except Exception as exc:              # noqa: BLE001 - whatever a damaged file raises, it is recomputed
-            _log.warning("cache file %s is damaged (%s: %s); recomputing the reference", path,
-                         type(exc).__name__, exc)
+            _log.warning("cache file %s is damaged (%s); recomputing the reference", path, error_text(exc))
             with contextlib.suppress(OSError):
                 path.unlink(missing_ok=True)
     result = run_reference(config, progress)

@@ -37,6 +37,7 @@ import numpy as np
 from disc import DiscParameters
 from softlayer import ContactParameters, LayerParameters
 
+from .output import error_text
 from .scenarios import DEFAULT_ALGORITHM, RollConfig
 
 __all__ = ["ENGINES", "MAX_CASES", "MEASURES", "ROW_SCHEMA", "Measure", "Study", "StudyTable", "case_config",
@@ -449,7 +450,7 @@ def run_case(case: Mapping[str, object], fmu_hashes: Mapping[int, Mapping[str, s
     except Exception as exc:  # noqa: BLE001 - a failing case is a result of the study, not its end
         frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
         where = f" ({Path(frame.filename).name}:{frame.lineno})" if frame else ""
-        row["error"] = " ".join(f"{type(exc).__name__}: {exc}{where}".split())      # one line
+        row["error"] = " ".join(f"{error_text(exc)}{where}".split())      # one line
     return row
 
 

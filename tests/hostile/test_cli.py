@@ -184,6 +184,7 @@ def test_a_truncated_cache_file_is_recomputed_with_one_line(work, softroll_env):
     run = softroll("roll", *SHORT, "--out", "out", "--json", "s.json", cwd=work)
     assert run.returncode == 0, run.stderr
     one_line(run, 0, rf"^softroll: cache file {re.escape(str(entry))} is damaged \(.+\); recomputing the reference$")
+    assert not re.search(r"\b(BadZipFile|EOFError|ValueError|KeyError|OSError|error):", run.stderr), run.stderr
     assert _strict_json((work / "s.json").read_text())["reference"]["cached"] is False
     assert cached_reference(config, softroll_env).cached                  # repaired: loads again
 
