@@ -649,6 +649,9 @@ def cmd_sweep(args) -> int:
     if args.serial and args.scheduler:
         raise ValueError("--serial and --scheduler exclude each other: run here (--serial) or on the cluster at "
                          "ADDRESS (--scheduler)")
+    if args.workers is not None and (args.serial or args.scheduler):
+        raise ValueError(f"--workers sizes the local cluster; it has none with "
+                         f"{'--serial' if args.serial else '--scheduler'}")
     study = _study(args)
     if args.write_study:
         study.dump(args.write_study)
@@ -808,7 +811,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-timeout", type=_connect_timeout, default=CONNECT_TIMEOUT_S, metavar="S",
                    help=f"refuse --scheduler when no scheduler answers within S seconds (default "
                         f"{CONNECT_TIMEOUT_S:g}, at most {MAX_CONNECT_TIMEOUT_S:g}; raise it on a slow network)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="LocalCluster worker processes, >= 1 (default: one per core; not with --serial or --scheduler)")
     p.add_argument("--serial", action="store_true", help="no Dask: run the cases one after the other here "
                    "(excludes --scheduler)")
     p.add_argument("--rerun", action="store_true", help="ignore the cached cases and run every one")

@@ -134,6 +134,21 @@ def test_serial_and_scheduler_together_are_refused(softroll_env, tmp_path, capsy
     assert not (tmp_path / "out").exists() and not (softroll_env / "study").exists()
 
 
+@pytest.mark.parametrize("where", [["--serial"], ["--scheduler", "tcp://127.0.0.1:1"]])
+def test_workers_without_a_local_cluster_are_refused(softroll_env, tmp_path, capsys, where):
+    code, out, lines = sweep(capsys, "--vary", "mass=2", *SHORT, "--workers", "2", *where,
+                             "--out", str(tmp_path / "out"))
+    assert code == 2 and lines == [f"softroll sweep: error: --workers sizes the local cluster; it has none with "
+                                   f"{where[0]}"], lines
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "two"])
+def test_workers_must_be_a_positive_integer(softroll_env, tmp_path, capsys, bad):
+    code, out, lines = sweep(capsys, "--vary", "mass=2", *SHORT, "--workers", bad, "--out", str(tmp_path / "out"))
+    assert code == 2 and re.search(rf"argument --workers: expected an integer >= 1, got '{bad}'", lines[0]), lines
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
