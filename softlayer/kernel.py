@@ -31,6 +31,24 @@ from .interface_types import (NO_DISC_LAW, ConvergenceError, DiscUnknowns, Inter
 
 __all__ = ["NAME", "REASON", "KernelContact", "compiled", "evaluate", "newton", "solve_interface"]
 
+def _import_failure(exc: ImportError, folder: Path = Path(__file__).parent) -> str:
+    """Why ``softlayer._kernel`` does not import from ``folder``, for the fallback's warning: no build at all,
+    builds for another interpreter only (named by their file names), or the loader's own error."""
+    import importlib.machinery
+    import sys
+
+    builds = sorted(p.name for p in folder.glob("_kernel*") if p.suffix in (".so", ".pyd"))
+    loadable = [name for name in builds if any(name == "_kernel" + suffix
+                                               for suffix in importlib.machinery.EXTENSION_SUFFIXES)]
+    this = "CPython %d.%d" % sys.version_info[:2]
+    if not builds:
+        return "softlayer._kernel is not built (no C compiler at install time?); reinstall with one (pip install .)"
+    if not loadable:
+        return (f"softlayer._kernel is built only for another Python ({', '.join(builds)}), not for {this}; "
+                "reinstall softroll for this interpreter")
+    return f"softlayer._kernel ({', '.join(loadable)}) does not load in {this}: {exc}"
+
+
 compiled = None
 _CHOICE = os.environ.get("SOFTLAYER_KERNEL", "").strip().lower()
 if _CHOICE not in ("", "compiled", "numpy"):
@@ -43,7 +61,7 @@ else:
         from . import _kernel as compiled
         REASON = ""
     except ImportError as exc:          # not built (no C compiler at install time) or built for another Python
-        REASON = f"softlayer._kernel is not built ({exc}); reinstall with a C compiler (pip install -e .)"
+        REASON = _import_failure(exc)
     else:
         # a kernel built from another _kernel.c (sources updated, the extension not rebuilt) may read its arguments
         # otherwise than this code passes them: it does not run

@@ -278,10 +278,7 @@ def read_study_file(path: str | Path) -> dict:
     path = Path(path)
     try:
         if path.suffix == ".toml":
-            try:
-                import tomllib
-            except ImportError:          # Python 3.10
-                import tomli as tomllib
+            import tomllib
 
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         else:

@@ -9,6 +9,7 @@ import ctypes
 import inspect
 import logging
 import sys
+import tomllib
 import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -26,10 +27,6 @@ from pythonfmu.builder import FmuBuilder
 from pythonfmu.enums import Fmi2Status
 
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10 (tomli is a dependency there)
-    import tomli as tomllib
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / "docs" / "third-party-api.md"
