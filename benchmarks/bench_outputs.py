@@ -7,7 +7,7 @@ Measures, each in a fresh child process (as a user's run), best and median of ``
   phases         one process that runs the command's steps one after the other and times each: start-up
                  (importing the CLI, the reference and the figures), the simulation (``run_reference``), the
                  CSV, Fig. 6, Fig. 7 and the GIF (51 frames)
-``--tree DIR`` times, beside today's code and interleaved with it, the code of another source tree (an older
+``--tree DIR`` times, beside this tree's code and interleaved with it, the code of another source tree (an older
 commit exported with ``git archive REV | tar -x -C DIR``, plus the compiled ``softlayer/_kernel*.so``), so that
 the machine's load falls alike on both.
 
@@ -97,10 +97,10 @@ def _row(label: str, values: list[float], width: int = 26) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="runs of each measure (default 5)")
-    parser.add_argument("--tree", type=Path, help="another source tree to time beside today's (e.g. an older commit)")
+    parser.add_argument("--tree", type=Path, help="another source tree to time beside this one (e.g. an older commit)")
     parser.add_argument("--json", help="write the figures to this file")
     args = parser.parse_args(argv)
-    trees = {"today": ROOT} | ({"--tree": args.tree.resolve()} if args.tree else {})
+    trees = {"this tree": ROOT} | ({"--tree": args.tree.resolve()} if args.tree else {})
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; {args.repeats} runs of each, interleaved")
     figures: dict = {code: {"command": [], "no-animation": [], **{p: [] for p in PHASES}} for code in trees}
     with tempfile.TemporaryDirectory(prefix="bench_outputs_") as tmp:
@@ -121,10 +121,10 @@ def main(argv=None) -> int:
         label = {"command": "whole command", "no-animation": "  with --no-animation"}.get(measure, f"  {measure}")
         print(f"{label:<26}" + "".join(f"{min(figures[c][measure]):14.3f}{statistics.median(figures[c][measure]):9.3f}"
                                        for c in trees))
-    today = figures["today"]
-    print(f"--no-animation saves {min(today['command']) - min(today['no-animation']):.2f} s (best against best; the "
-          f"GIF phase alone: best {min(today['gif']):.2f} s)")
-    best = min(today["command"])
+    this = figures["this tree"]
+    print(f"--no-animation saves {min(this['command']) - min(this['no-animation']):.2f} s (best against best; the "
+          f"GIF phase alone: best {min(this['gif']):.2f} s)")
+    best = min(this["command"])
     met = best <= TARGET_S
     print(f"target: the whole command in <= {TARGET_S:g} s on a calm machine: best {best:.2f} s, "
           f"{'met' if met else 'NOT met'}")

@@ -52,10 +52,12 @@ def _lay_out(fig) -> None:
     TightLayoutEngine(rect=None).execute(fig)
 
 
-def save_figure(fig, path: Path, dpi: int) -> Path:
-    """Lay out, write (through a temporary file) and close a figure; returns its path."""
+def save_figure(fig, path: Path, dpi: int, lay_out: bool = True) -> Path:
+    """Lay out (unless the figure is laid out already: ``lay_out=False``), write (through a temporary file) and
+    close a figure; returns its path."""
     try:
-        _lay_out(fig)
+        if lay_out:
+            _lay_out(fig)
         with replacing(path) as tmp:
             fig.savefig(tmp, dpi=dpi)
     finally:
@@ -151,6 +153,23 @@ def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, sca
     ax_force.tick_params(labelsize=7)
 
 
+#: Fig. 7's margins [in] (left, right, top, bottom), the space between its columns (of an axes' width) and
+#: between its rows of axes [in], within a snapshot's pair and between pairs: what tight_layout finds for its
+#: labels, fixed, since laying out its 16 axes costs as much as drawing them
+FIG7_MARGINS_IN, FIG7_WSPACE, FIG7_GAPS_IN = (0.48, 0.15, 0.61, 0.52), 0.11, (0.35, 0.69)
+
+
+def _fig7_layout(fig, rows: int) -> None:
+    """Subplot parameters of Fig. 7's 2 ``rows`` rows of axes from FIG7_MARGINS_IN and FIG7_GAPS_IN (the
+    uniform gap between rows is the larger one where there are several pairs)."""
+    width, height = fig.get_size_inches()
+    left, right, top, bottom = FIG7_MARGINS_IN
+    gap = FIG7_GAPS_IN[rows > 1]
+    axes_height = (height - top - bottom - gap * (2 * rows - 1)) / (2 * rows)
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height,
+                        wspace=FIG7_WSPACE, hspace=gap / axes_height)
+
+
 def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: float = 3.0,
               window: float = 0.02) -> Path:
     """Fig. 7: snapshots of the deformed layer (deformation scaled by ``scale``), the disc and the normal and
@@ -173,7 +192,8 @@ def plot_fig7(snapshots, radius: float, thickness: float, path: Path, scale: flo
         axes[2 * r + 1, c].axis("off")
     axes[1, 0].legend(fontsize=7)
     fig.suptitle(f"Fig. 7: layer deformation (scaled ×{scale:g}), disc and nodal forces", fontsize=10)
-    return save_figure(fig, path, dpi=110)
+    _fig7_layout(fig, rows)
+    return save_figure(fig, path, dpi=110, lay_out=False)
 
 
 def _grab_frame(canvas):
