@@ -58,13 +58,14 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def trajectory_round_off():
-    """``bound(travel, duration, order=0, start=0.0)``: how far d^order x_d / dt^order of a rest-to-rest move
+    """``bound(travel, duration, order=0, start=0.0)``: how far d^order x_d / dt^order (order 0 to 3) of a rest-to-rest move
     (``controller.trajectory``) may lie from the closed form ``start + travel (35 u^4 - 84 u^5 + 70 u^6 - 20 u^7)``
     through round-off, anywhere on the move [m/s^order]. Its coefficients c come from an 8x8 LAPACK solve (LU with
     partial pivoting: backward stable, |dA| <= 3n u |L||U|, u = eps / 2), so its value at tau errs by at most
     3n u |v(tau)^T A^-1| |L||U| |c| (the value's componentwise condition: at most 2.8e3 for s and 7.8e3 for s', where
     np.linalg.cond(A) = 4.8e4 bounds the coefficients themselves); Horner and the closed form add at most 2(n - 1) u
-    times the sum of the terms' magnitudes each, and the offset ``start`` two ulps."""
+    times the sum of the terms' magnitudes each, and the offset ``start`` two ulps. The higher derivatives' factors
+    follow in the same way."""
     import math
 
     import numpy as np
@@ -78,7 +79,7 @@ def trajectory_round_off():
     lu_c = np.abs(p @ l) @ np.abs(u) @ np.abs(c)
     taus = np.linspace(0.0, 1.0, 1001)
     factor = {}
-    for order in (0, 1):
+    for order in range(4):
         v = np.array([[math.perm(k, order) * t ** (k - order) if k >= order else 0.0 for k in range(n)] for t in taus])
         solve = 3 * n * (eps / 2) * (np.abs(v @ np.linalg.inv(a)) @ lu_c)
         evaluation = 2 * 2 * (n - 1) * (eps / 2) * (np.abs(v) @ np.abs(c))

@@ -33,13 +33,10 @@ def solve_bound() -> float:
     return np.linalg.cond(rows) * np.finfo(float).eps * np.linalg.norm(textbook_s())
 
 
-def round_off(traj: RestToRestTrajectory, order: int = 0) -> float:
-    """The bound of the error in d^order x / dt^order over the move [m/s^order]: for tau in [0, 1],
-    |d^j tau^k / dtau^j| <= k!/(k-j)!, so the coefficients' errors add up to at most the 2-norm of those factors
-    times their bound; the evaluation adds a few ulps of the values."""
-    factors = [math.perm(k, order) for k in range(8)]
-    evaluation = 8 * np.finfo(float).eps * (abs(traj.start) + abs(traj.travel)) * 140 ** order
-    return (np.linalg.norm(factors) * solve_bound() * abs(traj.travel) + evaluation) / traj.duration ** order
+@pytest.fixture
+def round_off(trajectory_round_off):
+    """``round_off(traj, order=0)``: conftest's trajectory_round_off for the move ``traj`` [m/s^order]."""
+    return lambda traj, order=0: trajectory_round_off(traj.travel, traj.duration, order, traj.start)
 
 
 def tau_of(traj: RestToRestTrajectory, t):
@@ -55,7 +52,7 @@ def test_textbook_closed_form_is_35_84_70_20():
 
 
 @pytest.mark.parametrize("traj", CASES)
-def test_agrees_with_closed_form(traj):
+def test_agrees_with_closed_form(traj, round_off):
     t = traj.t_start + traj.duration * np.linspace(0.0, 1.0, 101)
     tau = tau_of(traj, t)
     expected = traj.start + traj.travel * (35 * tau**4 - 84 * tau**5 + 70 * tau**6 - 20 * tau**7)
@@ -79,7 +76,7 @@ def test_coefficients_scale_to_physical_time(traj):
 
 
 @pytest.mark.parametrize("traj", CASES)
-def test_end_conditions(traj):
+def test_end_conditions(traj, round_off):
     t0, t1 = traj.t_start, traj.t_start + traj.duration
     assert traj.position(t0) == pytest.approx(traj.start, abs=round_off(traj))
     assert traj.position(t1) == pytest.approx(traj.start + traj.travel, abs=round_off(traj))
@@ -118,7 +115,7 @@ def test_monotonic_in_direction_of_travel(traj):
 
 
 @pytest.mark.parametrize("traj", CASES)
-def test_symmetry_about_midpoint(traj):
+def test_symmetry_about_midpoint(traj, round_off):
     t_mid = traj.t_start + 0.5 * traj.duration
     assert traj.position(t_mid) == pytest.approx(traj.start + 0.5 * traj.travel, abs=round_off(traj))
     d = traj.duration * np.linspace(0.0, 0.5, 21)
