@@ -20,7 +20,7 @@ DIGEST = hashlib.sha256((Path(__file__).resolve().parent / SOURCE).read_bytes())
 #: the stable ABI of CPython 3.11, whose limited API has the buffer protocol: one build serves 3.11 and later
 LIMITED_API = "0x030B0000"
 
-setup(ext_modules=[Extension("softlayer._kernel", [SOURCE], optional=os.environ.get("SOFTLAYER_KERNEL_REQUIRED") != "1",
+setup(ext_modules=[Extension("softroll.softlayer._kernel", [SOURCE], optional=os.environ.get("SOFTLAYER_KERNEL_REQUIRED") != "1",
                              extra_compile_args=["-O2", "-std=c11"], py_limited_api=True,
                              define_macros=[("SOFTLAYER_KERNEL_SOURCE", f'"{DIGEST}"'), ("Py_LIMITED_API", LIMITED_API)])],
       options={"bdist_wheel": {"py_limited_api": "cp311"}})

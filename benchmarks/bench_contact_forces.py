@@ -40,11 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
-from disc import DiscState, momenta
-from disc import step as disc_step
-from softlayer.contact import node_gains
-from softlayer.dynamics import LayerStepper
-from softlayer.interface import DiscUnknowns
+from softroll.disc import DiscState, momenta
+from softroll.disc import step as disc_step
+from softroll.softlayer.contact import node_gains
+from softroll.softlayer.dynamics import LayerStepper
+from softroll.softlayer.interface import DiscUnknowns
 from softroll.build import ensure_fmus
 from softroll.compare import compare, nodal_force_errors
 from softroll.convergence import observed_order

@@ -24,7 +24,7 @@ from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 
-from cosim.fmu import fmi2_functions
+from softroll.cosim.fmu import fmi2_functions
 
 WARMUP = 20         # cycles (or 1/20 of the steps) run before the first reading
 

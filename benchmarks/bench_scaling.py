@@ -92,7 +92,7 @@ def _rolling(config, pose0):
 def _fmu_worker(config, fmu_dir: Path, steps: int) -> dict:
     """The fmu engine's run: set-up time, the wall of each macro step [s] and the contact nodes at the end."""
     import numpy as np
-    from cosim.fmu import FmuInstance
+    from softroll.cosim.fmu import FmuInstance
     start = time.perf_counter()
     layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "layer")
     try:
@@ -126,7 +126,7 @@ def run_worker(engine: str, nx: int, steps: int, fmu_dir: Path | None = None) ->
     """One (engine, nx): set-up time, ms/step, solver statistics (None for the fmu engine) and the peak memory of
     this process; the fmu engine runs the SoftLayer FMU in ``fmu_dir``, built for this nx."""
     import numpy as np
-    from softlayer.dynamics import LayerStepper
+    from softroll.softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
     base = _rss_mb()
     config = _case(nx)
@@ -273,7 +273,7 @@ def _order(values, nx_values):
 
 def refinement(nx_values, stop_time: float, log) -> list[dict]:
     import numpy as np
-    from softlayer import ContactParameters, LayerModel, solve_static
+    from softroll.softlayer import ContactParameters, LayerModel, solve_static
     from softroll.run_reference import run_reference
     log(f"\n(2) refinement: Table I at 49.05 N and 98.1 N (statics, disc at the layer centre), Case 2 "
         f"({stop_time:g} s, the monolithic reference)")

@@ -136,7 +136,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     for name in THREAD_VARS:
         os.environ.setdefault(name, "1")
-    from softlayer import kernel
+    from softroll.softlayer import kernel
     print(f"contact kernel: {kernel.NAME}" + (f" ({kernel.REASON})" if kernel.REASON else ""))
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     for engine in ("reference", "cosim"):

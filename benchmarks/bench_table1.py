@@ -2,7 +2,7 @@
 import time
 
 from softroll.table1 import run_table1
-from softlayer import LayerParameters
+from softroll.softlayer import LayerParameters
 
 
 def main() -> None:

@@ -38,9 +38,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.integrate import BDF, solve_ivp
 
-from softlayer import (ContactModes, ContactState, DiscMotion, LayerModel, NodeMotion, evaluate_contact,
+from softroll.softlayer import (ContactModes, ContactState, DiscMotion, LayerModel, NodeMotion, evaluate_contact,
                        solve_static)
-from softlayer.contact import node_gains
+from softroll.softlayer.contact import node_gains
 from softroll.scenarios import RollConfig
 
 __all__ = ["IvpRollModel", "IvpResult", "MassMatrixBDF", "integrate"]

@@ -11,18 +11,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..schema import parameter, validate
 from .trajectory import RestToRestTrajectory
 
 
-def _finite(name: str, value: object, unit: str, *, nonnegative: bool = False) -> float:
-    """Return ``value`` as float; raise ValueError unless finite (and >= 0 if ``nonnegative``)."""
-    bound = " >= 0" if nonnegative else ""
+def _finite(name: str, value: object, unit: str) -> float:
+    """Return ``value`` (an input of the law, not a parameter) as float; ValueError unless finite."""
     try:
         number = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}") from None
-    if not math.isfinite(number) or (nonnegative and number < 0.0):
-        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}")
+        raise ValueError(f"{name} must be a finite number {unit}, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be a finite number {unit}, got {value!r}")
     return number
 
 
@@ -38,12 +38,11 @@ class PDGains:
         Derivative gain, resistance of ``R: R40`` [N s/m]; finite, >= 0.
     """
 
-    kp: float
-    kd: float
+    kp: float = parameter(unit="N/m", ge=0, doc="proportional gain, stiffness of C: K39")
+    kd: float = parameter(unit="N.s/m", ge=0, doc="derivative gain, resistance of R: R40")
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "kp", _finite("kp", self.kp, "N/m", nonnegative=True))
-        object.__setattr__(self, "kd", _finite("kd", self.kd, "N s/m", nonnegative=True))
+        validate(self)
 
 
 @dataclass(frozen=True)

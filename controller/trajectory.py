@@ -22,6 +22,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import polynomial as P
 
+from ..schema import parameter, validate
+
 _ORDER = 7  # polynomial degree; 8 coefficients for 8 end conditions
 _N_DERIV = 4  # s, s', s'', s''' prescribed at each end
 
@@ -47,18 +49,6 @@ def _unit_coefficients() -> tuple[float, ...]:
     return tuple(np.linalg.solve(np.array(rows), np.array(rhs)))
 
 
-def _finite(name: str, value: float, unit: str, *, positive: bool = False) -> float:
-    """Return ``value`` as float; raise ValueError unless finite (and > 0 if ``positive``)."""
-    bound = " > 0" if positive else ""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}") from None
-    if not math.isfinite(number) or (positive and number <= 0.0):
-        raise ValueError(f"{name} must be a finite number{bound} {unit}, got {value!r}")
-    return number
-
-
 @dataclass(frozen=True)
 class RestToRestTrajectory:
     """7th-order rest-to-rest desired displacement, eqs. (12)-(14).
@@ -75,18 +65,13 @@ class RestToRestTrajectory:
         Time at which the move begins [s]; finite.
     """
 
-    start: float
-    travel: float
-    duration: float
-    t_start: float = 0.0
+    start: float = parameter(unit="m", doc="position before the move, x_d(t <= t_start)")
+    travel: float = parameter(unit="m", doc="signed distance X_T of the move")
+    duration: float = parameter(unit="s", gt=0, doc="duration T of the move")
+    t_start: float = parameter(0.0, unit="s", doc="time at which the move begins")
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _finite("start", self.start, "m"))
-        object.__setattr__(self, "travel", _finite("travel", self.travel, "m"))
-        object.__setattr__(
-            self, "duration", _finite("duration", self.duration, "s", positive=True)
-        )
-        object.__setattr__(self, "t_start", _finite("t_start", self.t_start, "s"))
+        validate(self)
 
     @property
     def coefficients(self) -> np.ndarray:

@@ -9,23 +9,12 @@ for a uniform disc about its centre of mass. ``gravity`` sizes the weight effort
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from ..schema import parameter, validate
 
 #: standard gravitational acceleration g [m/s2]
 STANDARD_GRAVITY = 9.81
-
-
-def _check(name: str, value: float, unit: str, *, strict: bool) -> float:
-    """Return ``value`` as float; raise ValueError unless finite and > 0 (strict) or >= 0."""
-    bound = "> 0" if strict else ">= 0"
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number {bound} {unit}, got {value!r}") from None
-    if not math.isfinite(number) or number < 0.0 or (strict and number == 0.0):
-        raise ValueError(f"{name} must be a finite number {bound} {unit}, got {value!r}")
-    return number
 
 
 @dataclass(frozen=True)
@@ -42,14 +31,14 @@ class DiscParameters:
         Gravitational acceleration g, acting along -y [m/s2]; must be >= 0.
     """
 
-    mass: float
-    radius: float
-    gravity: float = STANDARD_GRAVITY
+    mass: float = parameter(unit="kg", gt=0, doc="disc mass m, the translational inertia I: m",
+                            source="choice: 49.05 N in Case 2")
+    radius: float = parameter(unit="m", gt=0, doc="disc radius R", source="choice (the paper gives none)")
+    gravity: float = parameter(STANDARD_GRAVITY, unit="m/s2", ge=0, doc="gravitational acceleration g, along -y",
+                               source="standard gravity")
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mass", _check("mass", self.mass, "kg", strict=True))
-        object.__setattr__(self, "radius", _check("radius", self.radius, "m", strict=True))
-        object.__setattr__(self, "gravity", _check("gravity", self.gravity, "m/s2", strict=False))
+        validate(self)
 
     @property
     def inertia(self) -> float:

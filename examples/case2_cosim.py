@@ -1,7 +1,7 @@
 """Case 2 with the library API: the three FMUs co-simulated by the master, checked against the monolithic
 reference of the same physics.
 
-Run: ``python examples/case2_cosim.py`` (builds the FMUs into dist/fmu first if they are stale).
+Run: ``python examples/case2_cosim.py`` (builds the FMUs into softroll's user cache folder first if they are stale).
 """
 from softroll import RollConfig, compare, run_cosim, run_reference
 

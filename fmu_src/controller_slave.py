@@ -10,20 +10,10 @@ Parameters: ``trajectory.{start, travel, duration, t_start}`` and the gains ``kp
 """
 from __future__ import annotations
 
-import controller
-from controller import PDGains, RestToRestTrajectory, TrajectoryController
-from fmu_src import SoftrollSlave, Var
+from softroll import controller
+from softroll.controller import PDGains, RestToRestTrajectory, TrajectoryController
+from softroll.fmu_src import SoftrollSlave, Var
 
-TRAJECTORY_META = {
-    "start": ("m", "position before the move, x_d(t <= t_start)"),
-    "travel": ("m", "signed distance X_T of the move"),
-    "duration": ("s", "duration T of the move"),
-    "t_start": ("s", "time at which the move begins"),
-}
-GAINS_META = {
-    "kp": ("N/m", "proportional gain, stiffness of C: K39"),
-    "kd": ("N.s/m", "derivative gain, resistance of R: R40"),
-}
 INPUTS = (
     Var("actuator.x", "m", "measured x of the disc centre"),
     Var("actuator.v", "m/s", "measured velocity of the disc centre along x (flow in)"),
@@ -45,8 +35,8 @@ class Controller(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(controller)
-        self.trajectory_group = self.add_parameters(RestToRestTrajectory, prefix="trajectory.", meta=TRAJECTORY_META)
-        self.gains_group = self.add_parameters(PDGains, meta=GAINS_META)
+        self.trajectory_group = self.add_parameters(RestToRestTrajectory, prefix="trajectory.")
+        self.gains_group = self.add_parameters(PDGains)
         self.measured = self.add_inputs(INPUTS)
         self.law = TrajectoryController(self.trajectory_group.build(), self.gains_group.build())
         self.out = self.add_outputs(OUTPUTS, refresh=self._evaluate)

@@ -13,36 +13,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import disc
-from disc import DiscParameters, DiscState, kinetic_energy, momenta, step
-from fmu_src import SoftrollSlave, Var
+from softroll import disc
+from softroll.disc import DiscParameters, DiscState, kinetic_energy, momenta, step
+from softroll.fmu_src import SoftrollSlave, Var
+from softroll.schema import parameter, validate
 
 
 @dataclass(frozen=True)
 class InitialState:
     """Initial pose (x0 [m], y0 [m], theta0 [rad]) and twist (v_x0, v_y0 [m/s], omega0 [rad/s]) of the disc."""
 
-    x0: float
-    y0: float
-    theta0: float
-    v_x0: float
-    v_y0: float
-    omega0: float
+    x0: float = parameter(unit="m", doc="initial x of the disc centre")
+    y0: float = parameter(unit="m", doc="initial y of the disc centre")
+    theta0: float = parameter(unit="rad", doc="initial rotation angle, counter-clockwise")
+    v_x0: float = parameter(unit="m/s", doc="initial velocity of the centre along x")
+    v_y0: float = parameter(unit="m/s", doc="initial velocity of the centre along y")
+    omega0: float = parameter(unit="rad/s", doc="initial angular velocity, counter-clockwise")
 
-
-DISC_META = {
-    "mass": ("kg", "disc mass m"),
-    "radius": ("m", "disc radius R"),
-    "gravity": ("m/s2", "gravitational acceleration g along -y"),
-}
-INITIAL_META = {
-    "x0": ("m", "initial x of the disc centre"),
-    "y0": ("m", "initial y of the disc centre"),
-    "theta0": ("rad", "initial rotation angle, counter-clockwise"),
-    "v_x0": ("m/s", "initial velocity of the centre along x"),
-    "v_y0": ("m/s", "initial velocity of the centre along y"),
-    "omega0": ("rad/s", "initial angular velocity, counter-clockwise"),
-}
+    def __post_init__(self) -> None:
+        validate(self)
 INPUTS = (
     Var("contact.F_x", "N", "contact force on the disc along x (effort in)"),
     Var("contact.F_y", "N", "contact force on the disc along y (effort in)"),
@@ -73,8 +62,8 @@ class Disc(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(disc)
-        self.disc_group = self.add_parameters(DiscParameters, meta=DISC_META)
-        self.initial_group = self.add_parameters(InitialState, meta=INITIAL_META)
+        self.disc_group = self.add_parameters(DiscParameters)
+        self.initial_group = self.add_parameters(InitialState)
         self.efforts = self.add_inputs(INPUTS)
         self.out = self.add_outputs(OUTPUTS)
         self.params = self.disc_group.build()

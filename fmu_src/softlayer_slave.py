@@ -22,43 +22,42 @@ A communication step is split into ceil(dt / solver.max_step) internal BDF2 step
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-import softlayer
-import softlayer.kernel
-from fmu_src import ParameterError, Refused, SoftrollSlave, Var
-from softlayer.contact import ContactState
-from softlayer.dynamics import LayerStepper
-from softlayer.mesh import QuadMesh
-from softlayer.parameters import ContactParameters, LayerParameters
+from softroll import softlayer
+from softroll.fmu_src import ParameterError, Refused, SoftrollSlave, Var
+from softroll.schema import parameter, validate
+from softroll.softlayer import kernel
+from softroll.softlayer.contact import ContactState
+from softroll.softlayer.dynamics import LayerStepper
+from softroll.softlayer.mesh import QuadMesh
+from softroll.softlayer.parameters import ContactParameters, LayerParameters
 
 
 @dataclass(frozen=True)
 class DiscGeometry:
     """The disc as the layer sees it: its radius [m], > 0."""
 
-    disc_radius: float
+    disc_radius: float = parameter(unit="m", gt=0, doc="radius of the disc in contact with the layer")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.disc_radius) and self.disc_radius > 0.0):
-            raise ValueError(f"disc_radius must be > 0 m, got {self.disc_radius!r}")
+        validate(self)
 
 
 @dataclass(frozen=True)
 class InitialEquilibrium:
     """Initial layer state: static equilibrium of a disc at x [m] under weight [N] >= 0, if enabled."""
 
-    equilibrium: bool
-    x: float
-    weight: float
+    equilibrium: bool = parameter(kind=bool, unit="1", doc="start in static equilibrium with the disc (else "
+                                                          "undeformed and at rest)")
+    x: float = parameter(unit="m", doc="x of the disc centre for the initial equilibrium")
+    weight: float = parameter(unit="N", ge=0, doc="disc weight for the initial equilibrium")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.weight) and self.weight >= 0.0):
-            raise ValueError(f"weight must be >= 0 N, got {self.weight!r}")
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -66,11 +65,12 @@ class SolverSettings:
     """The layer's integrator: largest internal BDF2 step max_step [s], > 0 (a communication step is split
     into equal steps no longer than this)."""
 
-    max_step: float
+    max_step: float = parameter(unit="s", gt=0, doc="largest internal BDF2 step of the layer; a communication "
+                                                    "step is split into equal steps no longer than this "
+                                                    "(1.25 ms: converged, see the README)")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_step) and self.max_step > 0.0):
-            raise ValueError(f"max_step must be > 0 s, got {self.max_step!r}")
+        validate(self)
 
 
 #: the LayerIntegrator state (``LayerStepper.get_state()["integrator"]``) as the FMU state holds it
@@ -79,16 +79,8 @@ INTEGRATOR_KEYS = ("u", "v", "u_prev", "v_prev", "h_prev", "state", "normal", "t
 DISSIPATED = ("material", "contact_dampers", "friction")
 POWER = ("material", "contact_dampers")
 
-SOLVER_META = {"max_step": ("s", "largest internal BDF2 step of the layer; a communication step is split into "
-                                 "equal steps no longer than this (1.25 ms: converged, see the README)")}
-LAYER_META = {"nx": ("1", "elements along the length; structural: fixed when the FMU is built, it sets the "
-                         "length of the surface.* arrays")}
-GEOMETRY_META = {"disc_radius": ("m", "radius of the disc in contact with the layer")}
-INITIAL_META = {
-    "equilibrium": ("1", "start in static equilibrium with the disc (else undeformed and at rest)"),
-    "x": ("m", "x of the disc centre for the initial equilibrium"),
-    "weight": ("N", "disc weight for the initial equilibrium"),
-}
+#: what only the FMU has to say about a layer parameter
+LAYER_NOTES = {"nx": "structural: fixed when the FMU is built, it sets the length of the surface.* arrays"}
 INPUTS = (
     Var("contact.x", "m", "x of the disc centre (pose in)"),
     Var("contact.y", "m", "y of the disc centre (pose in)"),
@@ -132,11 +124,11 @@ class SoftLayer(SoftrollSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.check_bundled(softlayer)
-        self.layer_group = self.add_parameters(LayerParameters, prefix="layer.", meta=LAYER_META)
+        self.layer_group = self.add_parameters(LayerParameters, prefix="layer.", notes=LAYER_NOTES)
         self.interface_group = self.add_parameters(ContactParameters, prefix="interface.")
-        self.geometry_group = self.add_parameters(DiscGeometry, meta=GEOMETRY_META)
-        self.initial_group = self.add_parameters(InitialEquilibrium, prefix="initial.", meta=INITIAL_META)
-        self.solver_group = self.add_parameters(SolverSettings, prefix="solver.", meta=SOLVER_META)
+        self.geometry_group = self.add_parameters(DiscGeometry)
+        self.initial_group = self.add_parameters(InitialEquilibrium, prefix="initial.")
+        self.solver_group = self.add_parameters(SolverSettings, prefix="solver.")
         self.motion = self.add_inputs(INPUTS)
         self.built_layer = self.layer_group.build()
         xs = surface_nodes(self.built_layer)
@@ -152,9 +144,9 @@ class SoftLayer(SoftrollSlave):
         self._stepper_key: tuple | None = None          # the parameter values self.stepper was built from
 
     def initialize(self) -> None:
-        if softlayer.kernel.compiled is None:
+        if kernel.compiled is None:
             self.log(f"{self.instance_name}: the layer runs on numpy, several times slower than on its compiled "
-                     f"contact kernel ({softlayer.kernel.REASON})", Fmi2Status.warning)
+                     f"contact kernel ({kernel.REASON})", Fmi2Status.warning)
         layer = self.layer_group.build()
         n_top, built_nx = len(self.uy), self.built_layer.nx
         if layer.nx != built_nx:

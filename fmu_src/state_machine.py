@@ -52,7 +52,6 @@ Slave objects hold no reference cycle, so the loader's release in fmi2FreeInstan
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import math
 import re
@@ -67,8 +66,8 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 from .state_format import FmuState, state_from_bytes, state_to_bytes
-from .variables import (START_VALUES, ParameterError, ParameterGroup, UnitReal, Var, _describe, _Ports, _unused,
-                        add_units_and_structure, load_start_values)
+from .variables import (START_VALUES, ParameterError, ParameterGroup, RangedInteger, UnitReal, Var, _describe,
+                        _Ports, _unused, add_units_and_structure, load_start_values)
 
 __all__ = ["ERROR", "INITIALIZATION", "INSTANTIATED", "PHASES", "STEP_COMPLETE", "STEP_FAILED", "TERMINATED",
            "Refused", "SoftrollSlave"]
@@ -150,27 +149,26 @@ class SoftrollSlave(Fmi2Slave):
         return self._phase
 
     # ------------------------------------------------------------------ registration
-    def add_parameters(self, cls: type, prefix: str = "",
-                       meta: Optional[Mapping[str, tuple[str, str]]] = None) -> ParameterGroup:
+    def add_parameters(self, cls: type, prefix: str = "", notes: Optional[Mapping[str, str]] = None) -> ParameterGroup:
         """Publish every field of the parameter dataclass ``cls`` as an FMI parameter ``<prefix><field>``.
 
-        Unit and description come from ``meta[field] = (unit, description)`` if given, else from the field
-        metadata ``{"unit", "description"}``. float -> Real (with unit), int -> Integer, bool -> Boolean,
-        all with causality parameter, variability fixed and the start value of :data:`START_VALUES` (else
-        the field's default) as start value.
+        Type, unit, ``min``/``max`` and description come from the field's schema (``softroll.schema``);
+        ``notes[field]`` adds what only the FMU has to say about it. float -> Real (with unit), int -> Integer,
+        bool -> Boolean, all with causality parameter, variability fixed and the start value of
+        :data:`START_VALUES` (else the field's default) as start value.
         """
         group = ParameterGroup(cls, prefix, self.start_values)
-        for field in dataclasses.fields(cls):
-            unit, text = (meta or {}).get(field.name, (field.metadata.get("unit"), field.metadata.get("description")))
-            if unit is None or text is None:
-                raise ValueError(f"parameter {field.name} of {cls.__name__} needs a unit and a "
-                                 "description (field metadata or the slave's mapping)")
-            kind = {bool: Boolean, int: Integer, float: UnitReal}[group.kinds[field.name]]
-            extra = {"unit": unit} if kind is UnitReal else {}
-            self._register(kind(
-                group.fmi_name(field.name), causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=_describe(text, unit), getter=_unused, setter=_unused, **extra),
-                "parameter", group.values, field.name)
+        for name, spec in group.specs.items():
+            text = spec.doc + (f"; {notes[name]}" if notes and name in notes else "")
+            common = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                          description=_describe(text, spec.unit), getter=_unused, setter=_unused)
+            if spec.kind is float:
+                var = UnitReal(group.fmi_name(name), spec.unit, spec.minimum, spec.maximum, **common)
+            elif spec.kind is int:
+                var = RangedInteger(group.fmi_name(name), spec.minimum, spec.maximum, **common)
+            else:
+                var = Boolean(group.fmi_name(name), **common)
+            self._register(var, "parameter", group.values, name)
         self._groups.append(group)
         return group
 
@@ -221,7 +219,7 @@ class SoftrollSlave(Fmi2Slave):
         files differ from the bundled copy: a host that imported another version first shadows it."""
         if not self.resources or not getattr(package, "__file__", None):
             return
-        bundled = Path(self.resources) / package.__name__
+        bundled = Path(self.resources, *package.__name__.split("."))
         host = Path(package.__file__).resolve().parent
         if not bundled.is_dir() or not host.is_dir() or host == bundled.resolve():
             return      # nothing to compare (e.g. imported from another, since removed, copy of this FMU)

@@ -1,7 +1,8 @@
 """FMI variables and units of the softroll slaves (pythonfmu 0.7.0, FMI 2.0).
 
-``UNITS`` (SI base-unit exponents of every unit written), ``UnitReal`` (a ``Real`` with a unit), ``Var``
-(one input or output), ``ParameterGroup`` (a parameter dataclass as FMI parameters), the port arrays bound
+``UNITS`` (SI base-unit exponents of every unit written), ``UnitReal`` (a ``Real`` with a unit and range),
+``RangedInteger``, ``Var`` (one input or output), ``ParameterGroup`` (a parameter dataclass as FMI parameters,
+its types, units, ranges and docs read from the schema of its fields, ``softroll.schema``), the port arrays bound
 to variables, the start values of ``resources/start_values.json`` and the model description's
 ``<UnitDefinitions>``, output dependencies and ``<InitialUnknowns>`` (pythonfmu writes none of them).
 """
@@ -17,10 +18,12 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
-from pythonfmu import DefaultExperiment, Fmi2Causality, Real
+from pythonfmu import DefaultExperiment, Fmi2Causality, Integer, Real
 
-__all__ = ["START_VALUES", "UNITS", "ParameterError", "ParameterGroup", "UnitReal", "Var", "add_units_and_structure",
-           "load_start_values"]
+from ..schema import ParameterValueError, Spec, shown, specs
+
+__all__ = ["START_VALUES", "UNITS", "ParameterError", "ParameterGroup", "RangedInteger", "UnitReal", "Var",
+           "add_units_and_structure", "load_start_values"]
 
 #: Exponents of the SI base units (FMI 2.0 ``<BaseUnit>``) of every unit softroll writes.
 UNITS: dict[str, dict[str, int]] = {
@@ -77,14 +80,23 @@ def _unused(*_: Any) -> Any:
     raise RuntimeError("softroll slaves access their variables through get_* / set_*")
 
 
-class UnitReal(Real):
-    """A pythonfmu ``Real`` that also writes ``unit="..."``; ``unit`` must be a key of ``UNITS``."""
+def _set_range(node: Element, minimum: Optional[float], maximum: Optional[float], number: Callable) -> None:
+    """Write FMI's ``min`` and ``max`` (inclusive) on a type element, where given."""
+    for key, value in (("min", minimum), ("max", maximum)):
+        if value is not None:
+            node.set(key, repr(number(value)))
 
-    def __init__(self, name: str, unit: str, **kwargs: Any):
+
+class UnitReal(Real):
+    """A pythonfmu ``Real`` that also writes ``unit="..."`` (a key of ``UNITS``) and, where given, ``min`` and
+    ``max``."""
+
+    def __init__(self, name: str, unit: str, minimum: Optional[float] = None, maximum: Optional[float] = None,
+                 **kwargs: Any):
         if unit not in UNITS:
             raise ValueError(f"unit of {name} must be one of {sorted(UNITS)}, got {unit!r}")
         super().__init__(name, **kwargs)
-        self.unit = unit
+        self.unit, self.minimum, self.maximum = unit, minimum, maximum
 
     def to_xml(self) -> Element:
         node = super().to_xml()
@@ -92,6 +104,20 @@ class UnitReal(Real):
         real.set("unit", self.unit)
         if self.start is not None:          # pythonfmu writes 16 digits; repr round-trips exactly
             real.set("start", repr(float(self.start)))
+        _set_range(real, self.minimum, self.maximum, float)
+        return node
+
+
+class RangedInteger(Integer):
+    """A pythonfmu ``Integer`` that also writes ``min`` and ``max`` where given."""
+
+    def __init__(self, name: str, minimum: Optional[float] = None, maximum: Optional[float] = None, **kwargs: Any):
+        super().__init__(name, **kwargs)
+        self.minimum, self.maximum = minimum, maximum
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        _set_range(node.find("Integer"), self.minimum, self.maximum, int)
         return node
 
 
@@ -117,53 +143,54 @@ class ParameterError(ValueError):
 class ParameterGroup:
     """The fields of one frozen parameter dataclass ``cls``, published as FMI parameters ``<prefix><field>``.
 
+    Each field's type, unit, range and doc are its schema (``softroll.schema.Spec``, in the field's metadata).
     ``values`` holds the current values: the start values (``start[<prefix><field>]``, else the field's
-    default), then what is set through FMI before initialisation; ``kinds`` the Python type of each field
-    (bool, int or float, from its start value: Boolean, Integer or Real). ``build()`` constructs the
-    dataclass, whose ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name
-    of the offending field.
+    default), then what is set through FMI before initialisation. ``build()`` constructs the dataclass, whose
+    ``__post_init__`` checks the ranges, and raises ``ParameterError`` with the FMI name of the offending field.
     """
 
     def __init__(self, cls: type, prefix: str, start: Mapping[str, Any]):
         self.cls = cls
         self.prefix = prefix
+        self.specs: dict[str, Spec] = specs(cls)
         self.values: dict[str, Any] = {}
         for f in dataclasses.fields(cls):
+            if f.name not in self.specs:
+                raise ValueError(f"{cls.__name__}.{f.name} is not a schema parameter (softroll.schema.parameter)")
             if self.fmi_name(f.name) in start:
-                self.values[f.name] = start[self.fmi_name(f.name)]
+                value = start[self.fmi_name(f.name)]
+                self.values[f.name] = float(value) if self.specs[f.name].kind is float else value
             elif f.default is not dataclasses.MISSING:
                 self.values[f.name] = f.default
             else:
                 raise ValueError(f"parameter {self.fmi_name(f.name)} has no start value in {START_VALUES} "
                                  f"and {cls.__name__}.{f.name} no default")
-        self.kinds: dict[str, type] = {k: bool if isinstance(v, bool) else int if isinstance(v, int) else float
-                                       for k, v in self.values.items()}
+
+    @property
+    def kinds(self) -> dict[str, type]:
+        """The Python type of each field: bool, int or float (FMI Boolean, Integer, Real)."""
+        return {name: spec.kind for name, spec in self.specs.items()}
 
     def fmi_name(self, field: str) -> str:
         """FMI variable name of a dataclass field."""
         return self.prefix + field
 
     def allowed(self, field: str) -> str:
-        """The allowed values of ``field`` in words, as the dataclass's own check states them (it is probed
-        with NaN); "any finite number" where it checks nothing else."""
-        probe = {**self.values, field: float("nan")}
-        try:
-            self.cls(**probe)
-        except (ValueError, TypeError) as exc:
-            message = str(exc)
-            start = message.find(" must be ")
-            if start >= 0:
-                return message[start + len(" must be "):].split(", got", 1)[0]
-        return "true or false" if isinstance(self.values[field], bool) else "any finite number"
+        """The allowed values of ``field`` in words, from its schema, e.g. ">= 0 and <= interface.mu_static"."""
+        return self.specs[field].allowed(prefix=self.prefix)
 
     def build(self) -> Any:
         """The validated dataclass instance; ``ParameterError`` naming the FMI variable otherwise."""
-        for field, value in self.values.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ParameterError(f"{self.fmi_name(field)} must be a finite number, got {value!r}")
         try:
             return self.cls(**self.values)
-        except (ValueError, TypeError) as exc:
+        except ParameterValueError as exc:
+            spec = self.specs.get(exc.name)
+            if spec is None:
+                raise ParameterError(str(exc)) from exc
+            bound = self.values[spec.at_most] if spec.at_most else None
+            raise ParameterError(f"{self.fmi_name(exc.name)} must be {spec.allowed(bound, self.prefix)}, "
+                                 f"got {shown(exc.value)}") from exc
+        except (ValueError, TypeError) as exc:      # a check across fields, in the dataclass's own words
             message = str(exc)
             for field in self.values:
                 if message.startswith(field + " "):

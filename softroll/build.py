@@ -14,12 +14,13 @@ Writes into a folder (default :func:`default_fmu_dir`):
 * ``SoftContactRolling.ssp`` and ``OspSystemStructure.xml`` of that case (:func:`softroll.fmus.write_system_files`);
 * ``build_manifest.json``: content hashes; only what changed is rebuilt.
 
-Unique-name scheme: the FMUs share one interpreter in a host, so each FMU bundles only its own component
-package (``disc``, ``controller`` or ``softlayer``), its slave script and its own copy of the FMI support
-(the fmu_src modules of :data:`SUPPORT_MODULES`, the same bytes in all three) staged as the package
-``<package>_fmi_support``, the slave's one import line ``from fmu_src import ...`` being rewritten to it.
-pythonfmu itself is bundled identically in all three. Each FMU is built in a fresh interpreter
-(``python -m pythonfmu build``) so that building leaves no slave module cached in the caller's ``sys.modules``.
+Unique-name scheme: the FMUs share one interpreter in a host, so each FMU bundles softroll's code under a
+package name of its own, ``softroll_fmu_<instance>`` (:attr:`FmuSpec.bundle`), laid out as softroll is: its one
+component package (``softlayer``, ``disc`` or ``controller``), the FMI support (the fmu_src modules of
+:data:`SUPPORT_MODULES`) as ``fmu_src`` and the parameter schema as ``schema.py``; the slave script's
+``from softroll...`` and ``import softroll...`` lines are rewritten to it. pythonfmu itself is bundled
+identically in all three. Each FMU is built in a fresh interpreter (``python -m pythonfmu build``) so that
+building leaves no slave module cached in the caller's ``sys.modules``.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ import importlib.util
 import json
 import os
 import py_compile
+import re
 import shutil
 import subprocess
 import sys
@@ -39,10 +41,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional, Sequence
 
+import platformdirs
 from fmpy import read_model_description
 
-from cosim import write_osp_model_description
-from fmu_src import native
+from softroll.cosim import write_osp_model_description
+from softroll.fmu_src import native
 
 from .fmu_docs import documentation_html
 from .fmus import FMUS, OSP_FILE, SSP_FILE, FmuSpec, fmu_by_model, start_values, write_system_files
@@ -56,7 +59,6 @@ START_VALUES = "start_values.json"
 PYTHONFMU_FLAGS = ("--handle-state", "--serialize-state")   # canGetAndSetFMUstate, canSerializeFMUstate
 #: The FMI support every FMU bundles as a package of its own name: fmu_src's package module and the modules it imports
 SUPPORT_MODULES = ("__init__.py", "variables.py", "state_format.py", "state_machine.py")
-_REPO = Path(__file__).resolve().parents[1]
 Log = Optional[Callable[[str], None]]
 
 
@@ -65,37 +67,59 @@ class BuildError(RuntimeError):
 
 
 def default_fmu_dir() -> Path:
-    """Where the FMUs are built and looked for: $SOFTROLL_FMU_DIR, else ``dist/fmu`` in the repository."""
-    return Path(os.environ.get("SOFTROLL_FMU_DIR") or _REPO / "dist" / "fmu")
+    """Where the FMUs are built and looked for when no ``--out`` is given: $SOFTROLL_FMU_DIR, else ``fmu`` in
+    softroll's user cache folder (platformdirs: ``$XDG_CACHE_HOME/softroll/fmu``, by default
+    ``~/.cache/softroll/fmu``, on Linux); never a folder of the installed package."""
+    folder = os.environ.get("SOFTROLL_FMU_DIR")
+    return Path(folder) if folder else platformdirs.user_cache_path("softroll") / "fmu"
 
 
 # ---------------------------------------------------------------------------- staging and hashing
 def _package_dir(name: str) -> Path:
-    spec = importlib.util.find_spec(name)
-    if spec is None or not spec.submodule_search_locations:
-        raise BuildError(f"package '{name}' not found (install softroll or run from the repository root)")
-    return Path(list(spec.submodule_search_locations)[0])
+    """The folder of the package ``softroll.<name>`` (``name`` a component, or "" for softroll itself)."""
+    import softroll
+
+    folder = Path(softroll.__file__).parent if not name else Path(softroll.__file__).parent / name
+    if name and not folder.is_dir():                    # a source checkout: the components sit beside softroll/
+        folder = Path(softroll.__file__).parent.parent / name
+    if not (folder / "__init__.py").is_file():
+        raise BuildError(f"package softroll.{name} not found at {folder} (reinstall softroll)")
+    return folder
+
+
+_IMPORT = re.compile(r"^(\s*)(from|import) softroll\b", re.M)
+
+
+def _bundle_init(spec: FmuSpec) -> bytes:
+    """The ``__init__.py`` of an FMU's bundle: a docstring saying what it holds."""
+    return (f'"""softroll\'s code bundled in {spec.model}.fmu under a name of its own ({spec.bundle}): the FMUs '
+            f'of a host share one interpreter.\n\nIts {spec.package}/ is softroll.{spec.package}, its fmu_src/ the '
+            f'FMI support of softroll.fmu_src, its schema.py softroll.schema.\n"""\n').encode()
+
+
+#: a reference to one of softroll's packages left in a slave script after its imports were rewritten
+_LEFT = re.compile(r"\bsoftroll\.(fmu_src|softlayer|disc|controller|cosim)\b")
 
 
 def _staged_files(spec: FmuSpec, config: RollConfig) -> dict[str, bytes]:
     """Every file the FMU bundles besides pythonfmu, by path relative to the FMU's resources/; its start values
-    are those of ``config``."""
+    are those of ``config``. The slave script's imports of softroll are rewritten to the FMU's bundle."""
     src = _package_dir("fmu_src")
-    script = (src / spec.script).read_text(encoding="utf-8")
-    line = "from fmu_src import "
-    if script.count(line) != 1:
-        raise BuildError(f"{spec.script} must import the helpers with exactly one line '{line}...'")
-    script = script.replace(line, f"from {spec.support_module} import ")
-    if "fmu_src" in script:
-        raise BuildError(f"{spec.script} still refers to fmu_src after staging; only '{line}...' is rewritten")
+    script = _IMPORT.sub(rf"\1\2 {spec.bundle}", (src / spec.script).read_text(encoding="utf-8"))
+    left = [line for line in script.splitlines() if _LEFT.search(line)]
+    if left:
+        raise BuildError(f"{spec.script} still refers to softroll's packages after staging: {left[0].strip()!r}; "
+                         "only import lines starting 'from softroll' or 'import softroll' are rewritten")
     starts = json.dumps({"experiment": {"start_time": 0.0, "stop_time": config.stop_time, "step_size": FMU_STEP},
                          "values": start_values(config, spec.instance)}, indent=1, sort_keys=True)
-    files = {spec.script: script.encode(), START_VALUES: starts.encode(),
-             **{f"{spec.support_module}/{name}": (src / name).read_bytes() for name in SUPPORT_MODULES}}
+    bundle = spec.bundle
+    files = {spec.script: script.encode(), START_VALUES: starts.encode(), f"{bundle}/__init__.py": _bundle_init(spec),
+             f"{bundle}/schema.py": (_package_dir("") / "schema.py").read_bytes(),
+             **{f"{bundle}/fmu_src/{name}": (src / name).read_bytes() for name in SUPPORT_MODULES}}
     package = _package_dir(spec.package)
     for path in sorted(package.rglob("*")):
         if path.is_file() and "__pycache__" not in path.parts and path.suffix != ".pyc":
-            files[f"{spec.package}/{path.relative_to(package).as_posix()}"] = path.read_bytes()
+            files[f"{bundle}/{spec.package}/{path.relative_to(package).as_posix()}"] = path.read_bytes()
     return files
 
 
@@ -139,7 +163,7 @@ def _build_one(spec: FmuSpec, files: dict[str, bytes], out_dir: Path) -> Path:
         for name, data in files.items():
             (stage / name).parent.mkdir(parents=True, exist_ok=True)
             (stage / name).write_bytes(data)
-        project = [str(stage / spec.support_module), str(stage / START_VALUES), str(stage / spec.package)]
+        project = [str(stage / spec.bundle), str(stage / START_VALUES)]
         cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(stage / spec.script), "-d", str(dest),
                *PYTHONFMU_FLAGS, *project]
         run = subprocess.run(cmd, cwd=stage, capture_output=True, text=True)
@@ -180,9 +204,9 @@ def _select(models: Optional[Sequence[str]]) -> list[FmuSpec]:
 
 def _system_hash(fmu_hashes: dict[str, str]) -> str:
     parts = [(f"<fmu {k}>", v.encode()) for k, v in sorted(fmu_hashes.items())]
-    for package in ("softroll", "cosim", "softlayer", "disc"):   # the system files and the Case 2 equilibrium
+    for package in ("", "cosim", "softlayer", "disc"):   # the system files and the Case 2 equilibrium
         root = _package_dir(package)
-        parts += [(f"{package}/{p.relative_to(root)}", p.read_bytes()) for p in sorted(root.rglob("*.py"))
+        parts += [(f"softroll/{package}/{p.relative_to(root)}", p.read_bytes()) for p in sorted(root.rglob("*.py"))
                   if "__pycache__" not in p.parts]
     return _digest(parts)
 
@@ -304,7 +328,7 @@ def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None, *, nx: Optional
     """The FMU folder, rebuilt first where :func:`is_stale` says so: Case 2's FMUs, with a SoftLayer of ``nx``
     elements along the layer where given (``layer.nx`` is structural: it fixes the surface arrays). The default
     folder is :func:`default_fmu_dir`, and for another nx than Case 2's the folder beside it with ``-nx<nx>``
-    appended (``dist/fmu-nx400``), so that Case 2's FMUs stay as they are."""
+    appended (``fmu-nx400``), so that Case 2's FMUs stay as they are."""
     case = _case_for(nx)                                             # LayerParameters checks nx
     if fmu_dir is None:
         fmu_dir = default_fmu_dir()
@@ -320,7 +344,7 @@ def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None, *, nx: Optional
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """CLI: build into ``--out`` (default dist/fmu) and print the paths; exit 1 on a build error."""
+    """CLI: build into ``--out`` (default :func:`default_fmu_dir`) and print the paths; exit 1 on a build error."""
     parser = argparse.ArgumentParser(description="Build the softroll FMUs, SSP and OspSystemStructure.xml.")
     parser.add_argument("--out", type=Path, default=None, help=f"output folder (default {default_fmu_dir()})")
     parser.add_argument("--force", action="store_true", help="rebuild everything")

@@ -35,10 +35,9 @@ def cache_dir() -> Path:
 
 def _code_digest() -> str:
     """Digest of the code the reference runs (softlayer, disc, controller, the reference itself)."""
-    import controller
-    import disc
-    import softlayer
-
+    from softroll import controller
+    from softroll import disc
+    from softroll import softlayer
     h = hashlib.sha256()
     files = [Path(__file__).with_name(n) for n in ("monolithic.py", "run_reference.py", "scenarios.py",
                                                    "series.py", "results.py")]

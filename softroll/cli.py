@@ -25,8 +25,12 @@ from contextlib import contextmanager
 from dataclasses import fields, replace
 from pathlib import Path
 
-from cosim import ALGORITHMS
-from softlayer import ContactParameters, LayerParameters
+from softroll.cosim import ALGORITHMS
+from softroll.softlayer import ContactParameters, LayerParameters
+
+from softroll.disc import DiscParameters
+
+from .schema import ParameterValueError, Spec, parse_value, spec_of, specs
 
 from .scenarios import (CONVERGENCE_STEPS, CONVERGENCE_STOP_TIME, COSIM_STEP, DEFAULT_ALGORITHM, DISC_RADIUS, ENERGY_MAX_STEPS, ENERGY_TOLERANCE,
                         ITERATIVE_TOLERANCE, RollConfig, SettleConfig)
@@ -74,32 +78,27 @@ def _positive_float(text: str) -> float:
     return value
 
 
-_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
-
-
-def _override_value(name: str, kind: type, text: str):
-    """The value of ``--set name=text`` for a field of type ``kind``: booleans (true/false, yes/no, on/off,
-    1/0), integers and finite floats parse strictly; the error names the parameter."""
-    text = text.strip()
-    if kind is bool:
-        if text.lower() in _TRUE + _FALSE:
-            return text.lower() in _TRUE
-        raise ValueError(f"--set {name}: expected true or false, got {text!r}")
-    if kind is int:
+def _schema_option(name: str, spec: Spec):
+    """The type of an option that sets the parameter ``name``: its schema's parser, whose error argparse
+    prefixes with the option as typed (``argument --kp: must be >= 0 N/m, got '-1'``)."""
+    def parse(text: str):
         try:
-            return int(text)
-        except ValueError:
-            raise ValueError(f"--set {name}: expected an integer, got {text!r}") from None
-    try:
-        return _finite_float(text)
-    except argparse.ArgumentTypeError as exc:
-        raise ValueError(f"--set {name}: {exc}") from None
+            return parse_value(name, spec, text)
+        except ParameterValueError as exc:
+            raise argparse.ArgumentTypeError(f"must be {exc.allowed}, got {text!r}") from None
+
+    parse.__name__ = spec.kind.__name__
+    return parse
+
+
+#: the parameters --set reaches, by name: their schema (type, unit, range, doc)
+_SET_SPECS = {**specs(LayerParameters), **specs(ContactParameters)}
 
 
 def _parse_overrides(items: list[str]) -> dict[str, dict]:
-    """``--set name=value`` for any LayerParameters or ContactParameters field."""
-    groups = {"layer": {f.name: f for f in fields(LayerParameters)},
-              "contact": {f.name: f for f in fields(ContactParameters)}}
+    """``--set name=value`` for any LayerParameters or ContactParameters field, parsed by its schema (the
+    parser study files use too); the error names the parameter and its allowed values."""
+    groups = {"layer": specs(LayerParameters), "contact": specs(ContactParameters)}
     out: dict[str, dict] = {"layer": {}, "contact": {}}
     for item in items:
         name, sep, text = item.partition("=")
@@ -107,8 +106,22 @@ def _parse_overrides(items: list[str]) -> dict[str, dict]:
         if not sep or group is None:
             known = ", ".join(sorted(groups["layer"]) + sorted(groups["contact"]))
             raise ValueError(f"--set expects NAME=VALUE with NAME one of: {known}; got {item!r}")
-        out[group][name] = _override_value(name, type(groups[group][name].default), text)
+        try:
+            out[group][name] = parse_value(name, groups[group][name], text)
+        except ParameterValueError as exc:
+            raise ValueError(f"--set {name}: {exc}") from None
     return out
+
+
+def _set_epilog() -> str:
+    """The parameters --set reaches, for --help: name, allowed values (with the unit), default and doc."""
+    defaults = {f.name: f.default for cls in (LayerParameters, ContactParameters) for f in fields(cls)}
+    width = max(map(len, _SET_SPECS))
+    lines = ["parameters of --set NAME=VALUE (booleans: true/false, yes/no, on/off, 1/0):"]
+    for name, spec in _SET_SPECS.items():
+        default = str(defaults[name]).lower() if spec.kind is bool else f"{defaults[name]:g}"
+        lines.append(f"  {name:<{width}}  {spec.allowed()}, default {default}: {spec.doc}")
+    return "\n".join(lines)
 
 
 def _check_friction(contact: dict) -> None:
@@ -223,7 +236,7 @@ def cmd_table1(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from softlayer import calibrate_width
+    from softroll.softlayer import calibrate_width
 
     layer, contact = _parameters(args)
     result = calibrate_width(args.radius, layer, contact)
@@ -268,7 +281,10 @@ def _check_roll_options(args, layer: LayerParameters) -> None:
     (``--x0`` + ``--travel``) on the layer, and the move starting before ``--stop-time`` (else the disc never
     moves). Values are printed to 6 significant digits."""
     end = args.x0 + args.travel
-    if 0 < args.x0 < layer.length and not 0 < end < layer.length:
+    if not 0 < args.x0 < layer.length:
+        raise ValueError(f"--x0 {args.x0:.6g} m: the start must lie on the layer, > 0 and < {layer.length:.6g} m "
+                         f"(its length)")
+    if not 0 < end < layer.length:
         raise ValueError(f"--x0 {args.x0:.6g} m + --travel {args.travel:.6g} m = {end:.6g} m: the end of the move "
                          f"must lie on the layer, > 0 and < {layer.length:.6g} m (its length)")
     if args.t_start >= args.stop_time > 0:
@@ -278,8 +294,6 @@ def _check_roll_options(args, layer: LayerParameters) -> None:
 
 
 def _roll_config(args) -> RollConfig:
-    from disc import DiscParameters
-
     layer, contact = _parameters(args)
     _check_roll_options(args, layer)
     return RollConfig(layer=layer, contact=contact, disc=DiscParameters(mass=args.mass, radius=args.radius),
@@ -699,9 +713,11 @@ def cmd_build(args) -> int:
 
 
 def _add_physics_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--radius", type=_finite_float, default=DISC_RADIUS,
+    p.add_argument("--radius", type=_schema_option("radius", spec_of(DiscParameters, "radius")),
+                   default=DISC_RADIUS,
                    help=f"disc radius R [m] (default {DISC_RADIUS:g})")
-    p.add_argument("--width", type=_finite_float, default=None, help="out-of-plane width b [m] (default: Table I fit)")
+    p.add_argument("--width", type=_schema_option("width", spec_of(LayerParameters, "width")), default=None,
+                   help="out-of-plane width b [m] (default: Table I fit)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any layer or contact parameter, e.g. --set nx=100 --set mu_static=0.5")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE ('-' for stdout only)")
@@ -718,19 +734,21 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     parser.commands = sub.choices
 
-    def add(name: str, help: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=help, parents=[common])
+    def add(name: str, help: str, parameters: bool = False) -> argparse.ArgumentParser:
+        """A subcommand; ``parameters``: its --help lists the parameters of --set."""
+        extra = dict(epilog=_set_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter) if parameters else {}
+        return sub.add_parser(name, help=help, parents=[common], **extra)
 
-    p = add("table1", help="Case 1 statics: Table I and Fig. 5")
+    p = add("table1", help="Case 1 statics: Table I and Fig. 5", parameters=True)
     _add_physics_options(p)
     p.add_argument("--out", default="out", help="folder for the figure (default out/)")
     p.set_defaults(func=cmd_table1)
 
-    p = add("calibrate", help="fit the out-of-plane width b to Table I for a disc radius")
+    p = add("calibrate", help="fit the out-of-plane width b to Table I for a disc radius", parameters=True)
     _add_physics_options(p)
     p.set_defaults(func=cmd_calibrate)
 
-    p = add("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)")
+    p = add("settle", help="Case 1 dynamics: the disc released on the layer settles (monolithic)", parameters=True)
     _add_physics_options(p)
     p.add_argument("--weight", type=_finite_float, default=_SETTLE.weight,
                    help=f"disc weight W [N] (default {_SETTLE.weight:g})")
@@ -742,7 +760,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_settle)
 
-    p = add("roll", help="Case 2: the disc rolls along the trajectory (reference or co-simulation)")
+    p = add("roll", help="Case 2: the disc rolls along the trajectory (reference or co-simulation)", parameters=True)
     _add_physics_options(p)
     p.add_argument("--engine", choices=("reference", "cosim"), default="cosim",
                    help="monolithic reference or FMU co-simulation (default cosim)")
@@ -762,7 +780,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      ("--stop-time", "stop_time", "s", "simulated time"),
                                      ("--kp", "kp", "N/m", "K39 = Kp"), ("--kd", "kd", "N s/m", "R40 = Kd")):
         default = _ROLL.disc.mass if name == "mass" else getattr(_ROLL, name)
-        p.add_argument(option, type=_positive_float if name == "duration" else _finite_float, default=default,
+        spec = spec_of(DiscParameters, name) if name == "mass" else spec_of(RollConfig, name)
+        p.add_argument(option, type=_schema_option(name, spec), default=default,
                        help=f"{text} [{unit}] (default {default:g})")
     p.add_argument("--out", default="out", help="folder for CSV, figures and GIF (default out/)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF")
@@ -783,7 +802,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_convergence)
 
-    p = add("sweep", help="a parameter study of Case 2 over a grid or a list of cases, on Dask")
+    p = add("sweep", help="a parameter study of Case 2 over a grid or a list of cases, on Dask", parameters=True)
     p.add_argument("--vary", action="append", metavar="NAME=V1,V2,...",
                    help="a parameter and its values (repeatable; every combination is a case): any RollConfig "
                         "field (x0, travel, duration, stop_time, kp, kd, step), mass, radius, any layer or contact "
@@ -827,12 +846,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_demo)
 
-    p = add("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files")
-    p.add_argument("--out", default=None, help="output folder (default dist/fmu)")
+    p = add("build", help="build SoftLayer.fmu, Disc.fmu, Controller.fmu and the system files", parameters=True)
+    p.add_argument("--out", default=None, help="output folder (default $SOFTROLL_FMU_DIR, else softroll's user "
+                                               "cache folder, ~/.cache/softroll/fmu on Linux)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="build for Case 2 with this layer or contact parameter changed (the FMUs' start values; "
                         "layer.nx fixes SoftLayer's surface arrays), e.g. --set nx=400 --out dist/fmu-nx400; the "
-                        "co-simulation commands keep dist/fmu at Case 2's")
+                        "co-simulation commands keep the default folder at Case 2's")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--json", metavar="FILE", help="write the list of files as JSON")
     p.set_defaults(func=cmd_build)
@@ -893,10 +913,10 @@ def _failure(exc: BaseException, interrupted: bool) -> tuple[int, str]:
 
 def _in_fmi_call(frame) -> bool:
     """Whether ``frame`` runs inside an FMI call (some frame of its stack is in ``cosim.fmu``)."""
-    import cosim.fmu
+    from softroll.cosim import fmu
 
     while frame is not None:
-        if frame.f_code.co_filename == cosim.fmu.__file__:
+        if frame.f_code.co_filename == fmu.__file__:
             return True
         frame = frame.f_back
     return False

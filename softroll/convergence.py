@@ -24,7 +24,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from cosim import ALGORITHMS
+from softroll.cosim import ALGORITHMS
 
 from .cache import cache_dir, cached_reference
 from .compare import ABSOLUTE_KEYS, ERROR_KEYS, compare

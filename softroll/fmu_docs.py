@@ -12,7 +12,7 @@ from importlib import metadata
 
 from fmpy.model_description import ModelDescription
 
-from cosim import VariableGroup
+from softroll.cosim import VariableGroup
 
 from .fmus import FmuSpec
 

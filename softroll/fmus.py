@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim import DefaultExperiment, GroupConnection, System, VariableGroup, port, write_osp, write_ssp
+from softroll.cosim import DefaultExperiment, GroupConnection, System, VariableGroup, port, write_osp, write_ssp
 
 from .scenarios import FMU_STEP, RollConfig
 
@@ -52,10 +52,10 @@ class FmuSpec:
     ports: tuple[VariableGroup, ...]
 
     @property
-    def support_module(self) -> str:
-        """Name of the package under which this FMU bundles its copy of the FMI support (``fmu_src``'s
-        ``variables``, ``state_format``, ``state_machine``): unique to the FMU."""
-        return f"{self.package}_fmi_support"
+    def bundle(self) -> str:
+        """The package under which this FMU bundles softroll's code (its component, the FMI support and the
+        parameter schema): unique to the FMU, as the FMUs of a host share one interpreter."""
+        return f"softroll_fmu_{self.instance}"
 
 
 FMUS = (
@@ -117,7 +117,7 @@ def fmu_by_model(model: str) -> FmuSpec:
 def equilibrium(config: RollConfig) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """(pose (x [m], y [m], theta [rad]), wrench (F_x [N], F_y [N], tau [N m])) of the disc resting in static
     equilibrium on the layer at x0 under its weight."""
-    from softlayer import LayerModel, solve_static
+    from softroll.softlayer import LayerModel, solve_static
 
     solution = solve_static(LayerModel(config.layer), config.contact, config.disc.radius, config.x0,
                             config.disc.weight)

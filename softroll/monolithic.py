@@ -18,13 +18,13 @@ import warnings
 
 import numpy as np
 
-from controller import TrajectoryController, pd_force
-from disc import DiscParameters, kinetic_energy, momenta
-from softlayer import ContactParameters, LayerModel, LayerParameters
-from softlayer.dynamics import LayerIntegrator
-from softlayer.interface import DiscLaw, DiscUnknowns
-from softlayer.parameters import check_range
-from softlayer.validity import LayerEdgeWarning, check_indentation, off_layer_message, over_layer
+from softroll.controller import TrajectoryController, pd_force
+from softroll.disc import DiscParameters, kinetic_energy, momenta
+from softroll.softlayer import ContactParameters, LayerModel, LayerParameters
+from softroll.softlayer.dynamics import LayerIntegrator
+from softroll.softlayer.interface import DiscLaw, DiscUnknowns
+from softroll.softlayer.parameters import check_range
+from softroll.softlayer.validity import LayerEdgeWarning, check_indentation, off_layer_message, over_layer
 
 from .results import EnergyAccount
 from .series import RECORDED

@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cosim.algorithms import to_ns
+from softroll.cosim.algorithms import to_ns
 
 from .scenarios import RollConfig
 

@@ -24,9 +24,9 @@ from typing import Callable, Mapping, Optional
 
 import numpy as np
 
-from cosim import ALGORITHMS, AlgorithmConfig, BondReport, CosimResult, Experiment, System, simulate
-from cosim.algorithms import EnergyConfig, GaussSeidelConfig, IterativeConfig, JacobiConfig, to_ns
-from softlayer.validity import pose_cause
+from softroll.cosim import ALGORITHMS, AlgorithmConfig, BondReport, CosimResult, Experiment, System, simulate
+from softroll.cosim.algorithms import EnergyConfig, GaussSeidelConfig, IterativeConfig, JacobiConfig, to_ns
+from softroll.softlayer.validity import pose_cause
 
 from .build import ensure_fmus
 from .fmus import case2_system
@@ -220,7 +220,7 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
 
 
 def _snapshots(config: RollConfig, times: np.ndarray, values: dict[str, np.ndarray], n_top: int) -> list[Snapshot]:
-    from softlayer.mesh import QuadMesh
+    from softroll.softlayer.mesh import QuadMesh
 
     layer = config.layer
     mesh = QuadMesh(layer.length, layer.thickness, layer.nx, layer.ny)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim import DivergenceError, System, read_osp
-from softlayer.validity import FLY_OFF_CLEARANCE, pose_cause
+from softroll.cosim import DivergenceError, System, read_osp
+from softroll.softlayer.validity import FLY_OFF_CLEARANCE, pose_cause
 
 from .build import ensure_fmus
 from .fmus import OSP_FILE, case2_system, write_osp_file

@@ -15,12 +15,14 @@ from typing import Mapping
 
 import numpy as np
 
-from controller import PDGains, RestToRestTrajectory, TrajectoryController
-from disc import STANDARD_GRAVITY, DiscParameters
-from softlayer import ContactParameters, LayerParameters
-from softlayer.dynamics import substeps
-from softlayer.paper_data import FIG7_TIMES_S
-from softlayer.parameters import check_range
+from softroll.controller import PDGains, RestToRestTrajectory, TrajectoryController
+from softroll.disc import STANDARD_GRAVITY, DiscParameters
+from softroll.softlayer import ContactParameters, LayerParameters
+from softroll.softlayer.dynamics import substeps
+from softroll.softlayer.paper_data import FIG7_TIMES_S
+from softroll.softlayer.parameters import check_range
+
+from .schema import markdown_table, parameter, validate
 
 __all__ = ["CONVERGENCE_STEPS", "CONVERGENCE_STOP_TIME", "COSIM_STEP", "DEFAULT_ALGORITHM", "DISC_RADIUS", "ENERGY_MAX_STEPS", "ENERGY_TOLERANCE",
            "FMU_STEP", "ITERATIVE_TOLERANCE", "MAX_STEPS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config",
@@ -93,18 +95,21 @@ class RollConfig:
     layer: LayerParameters = field(default_factory=LayerParameters)
     contact: ContactParameters = field(default_factory=ContactParameters)
     disc: DiscParameters = field(default_factory=lambda: _disc(5.0))
-    x0: float = 0.075
-    travel: float = 0.1
-    duration: float = 1.0
-    t_start: float = 0.0
-    stop_time: float = 2.0
-    kp: float = 5000.0
-    kd: float = 300.0
-    step: float = 1.25e-3           # converged: halving it changes x, sinkage and L_z by < 0.1 % (tests)
+    x0: float = parameter(0.075, unit="m", gt=0, doc="x of the disc centre at the start (< the layer's length)")
+    travel: float = parameter(0.1, unit="m", doc="signed travel X_T of the move")
+    duration: float = parameter(1.0, unit="s", gt=0, doc="duration T of the move")
+    t_start: float = parameter(0.0, unit="s", ge=0, doc="time t0 at which the move begins (before the stop time)")
+    stop_time: float = parameter(2.0, unit="s", gt=0, doc="simulated time")
+    kp: float = parameter(5000.0, unit="N/m", ge=0, doc="proportional gain K39")
+    kd: float = parameter(300.0, unit="N.s/m", ge=0, doc="derivative gain R40")
+    # converged: halving it changes x, sinkage and L_z by < 0.1 % (tests)
+    step: float = parameter(1.25e-3, unit="s", gt=0, doc="step of the reference and of the layer FMU's BDF2",
+                            source="converged: halving it changes x, sinkage and L_z by < 0.1 %")
     snapshot_times: tuple = FIG7_TIMES_S
-    frame_interval: float = 0.04
+    frame_interval: float = parameter(0.04, unit="s", ge=0, doc="animation frame interval (0: no frames)")
 
     def __post_init__(self) -> None:
+        validate(self)
         length = self.layer.length
         check_range("x0", self.x0, "m", gt=0, lt=length)
         check_range("x0 + travel", self.x0 + self.travel, "m", gt=0, lt=length)
@@ -154,6 +159,14 @@ class RollConfig:
             return ()
         n = int(np.floor(self.stop_time / self.frame_interval + 1e-9))
         return tuple(round(k * self.frame_interval, 12) for k in range(n + 1))
+
+
+def parameter_table() -> str:
+    """The README's parameter table: every parameter of Case 2 (layer, contact, disc, trajectory, gains,
+    run), its type, unit, allowed values, default, meaning and source, from the schema
+    (``tests/softroll/test_single_source.py`` compares the README with it)."""
+    case = RollConfig()
+    return markdown_table([("", case.layer), ("", case.contact), ("disc ", case.disc), ("", case)])
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from typing import Callable, Optional
 
-from softlayer import solve_static
+from softroll.softlayer import solve_static
 
 from .monolithic import MonolithicReference
 from .results import SettleResult

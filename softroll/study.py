@@ -34,10 +34,11 @@ from typing import Callable, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from disc import DiscParameters
-from softlayer import ContactParameters, LayerParameters
+from softroll.disc import DiscParameters
+from softroll.softlayer import ContactParameters, LayerParameters
 
 from .output import error_text
+from .schema import Spec, parse_value, specs
 from .scenarios import DEFAULT_ALGORITHM, RollConfig
 
 __all__ = ["ENGINES", "MAX_CASES", "MEASURES", "ROW_SCHEMA", "Measure", "Study", "StudyTable", "case_config",
@@ -52,10 +53,15 @@ MAX_CASES = 10_000
 ROW_SCHEMA = 1
 #: run options a case may vary besides the scenario's parameters
 RUN_OPTIONS = {"engine": str, "algorithm": str, "cosim_step": float, "tolerance": float}
-_ROLL = {f.name for f in fields(RollConfig)} - {"layer", "contact", "disc", "snapshot_times"}
+_ROLL = set(specs(RollConfig))
 _LAYER = {f.name: f for f in fields(LayerParameters)}
 _CONTACT = {f.name: f for f in fields(ContactParameters)}
 _DISC = {"mass", "radius"}
+#: the schema of every parameter a study may set (the numeric run options too)
+PARAMETER_SPECS = {**specs(RollConfig), **specs(LayerParameters), **specs(ContactParameters),
+                   **{name: spec for name, spec in specs(DiscParameters).items() if name in _DISC},
+                   "cosim_step": Spec(float, "s", "macro step of a co-simulated case", gt=0),
+                   "tolerance": Spec(float, "1", "error tolerance of the energy algorithm", gt=0)}
 _log = logging.getLogger("softroll.study")
 
 
@@ -93,47 +99,15 @@ MEASURES = (
 
 # ---------------------------------------------------------------------------------------------- cases
 def _parse(name: str, value, where: str = ""):
-    """A case value with the type its parameter has; a value that is none names the parameter and ``where`` it
-    stands (``vary.mass[1]``, ``cases[0].nx``)."""
+    """A case value with the type its parameter has, parsed by its schema (the parser of the command line's
+    --set too); a value that is none names the parameter and ``where`` it stands (``vary.mass[1]``,
+    ``cases[0].nx``)."""
     try:
-        return _typed(name, value)
+        if RUN_OPTIONS.get(name) is str:
+            return str(value)
+        return parse_value(name, PARAMETER_SPECS[name], value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where or name}: {exc}") from None
-
-
-def _typed(name: str, value):
-    if name in RUN_OPTIONS:
-        kind = RUN_OPTIONS[name]
-        if kind is float:
-            return _number(name, value)
-        return kind(value)
-    kind = type(_LAYER[name].default) if name in _LAYER else type(_CONTACT[name].default) if name in _CONTACT \
-        else float
-    if kind is bool:
-        if isinstance(value, bool):
-            return value
-        text = str(value).strip().lower()
-        if text not in ("true", "false", "1", "0"):
-            raise ValueError(f"{name} must be true or false, got {value!r}")
-        return text in ("true", "1")
-    if kind is int:
-        if isinstance(value, float) and not value.is_integer():
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        try:
-            return int(value)
-        except ValueError:
-            raise ValueError(f"{name} must be an integer, got {value!r}") from None
-    return _number(name, value)
-
-
-def _number(name: str, value) -> float:
-    try:
-        number = float(value)
-    except ValueError:
-        number = math.nan
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return number
 
 
 def _check_name(name: str) -> None:
@@ -343,12 +317,11 @@ def config_case(config: RollConfig) -> dict[str, object]:
 
 def _code_version() -> str:
     """A digest of softroll's own code and the physics it runs: a change to either invalidates the cache."""
-    import controller
-    import cosim
-    import disc
-    import fmu_src
-    import softlayer
-
+    from softroll import controller
+    from softroll import cosim
+    from softroll import disc
+    from softroll import fmu_src
+    from softroll import softlayer
     h = hashlib.sha256()
     for package in (softlayer, disc, controller, cosim, fmu_src, sys.modules[__package__]):
         root = Path(package.__file__).parent

@@ -37,7 +37,7 @@ def _label(name: str) -> str:
     """An axis label: the name with its unit (layer and contact parameters take theirs from their fields)."""
     from dataclasses import fields
 
-    from softlayer import ContactParameters, LayerParameters
+    from softroll.softlayer import ContactParameters, LayerParameters
 
     units = {**{f.name: f.metadata.get("unit") for cls in (LayerParameters, ContactParameters) for f in fields(cls)},
              **_PARAMETER_UNITS, **_UNITS}

@@ -5,8 +5,8 @@ import time
 
 import numpy as np
 
-from softlayer import fit_exponent, table1_deformations
-from softlayer.paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
+from softroll.softlayer import fit_exponent, table1_deformations
+from softroll.softlayer.paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
 
 from .results import Table1Result, Table1Row
 from .scenarios import Table1Config

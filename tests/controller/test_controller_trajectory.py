@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import polynomial as P
 
-from controller import RestToRestTrajectory
+from softroll.controller import RestToRestTrajectory
 from softroll.scenarios import RollConfig
 
 #: the Case 2 move (the trajectory itself has no scenario defaults)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cosim import (
+from softroll.cosim import (
     EnergyConfig,
     Experiment,
     FmuInstance,
@@ -12,7 +12,7 @@ from cosim import (
     algorithm_config,
     simulate,
 )
-from cosim.algorithms import Coupling, to_ns
+from softroll.cosim.algorithms import Coupling, to_ns
 from fmus.oscillators import K, M, X0, oscillator, oscillator_exact, two_body, two_body_exact
 
 T = 1.0  # s

@@ -1,5 +1,6 @@
-"""The generic master ``cosim/`` imports nothing of softroll's physics packages, FMU slaves or application:
-checked statically on every import statement of every ``cosim/**/*.py`` (function-local ones and dynamic
+"""The generic master ``cosim/`` (installed as ``softroll.cosim``) imports nothing of softroll's physics
+packages, FMU slaves or application: only itself and the ``softroll`` namespace above it, whose ``__init__``
+loads nothing until asked. Checked statically on every import statement of every ``cosim/**/*.py`` (function-local ones and dynamic
 ``importlib.import_module("...")`` / ``__import__("...")`` calls included), and at run time in a fresh
 interpreter that imports every cosim module."""
 from __future__ import annotations
@@ -12,15 +13,24 @@ from pathlib import Path
 
 import pytest
 
-import cosim
-
+from softroll import cosim
 COSIM = Path(cosim.__file__).resolve().parent
-FORBIDDEN = frozenset({"softlayer", "disc", "controller", "softroll", "fmu_src", "build_fmu"})
+#: top-level names of the repository's other folders (as a source checkout could import them)
+FORBIDDEN = frozenset({"softlayer", "disc", "controller", "fmu_src", "build_fmu"})
+
+
+def is_forbidden(module: str) -> bool:
+    """Whether the absolute module name is application code: a forbidden top-level name, or a part of
+    softroll other than softroll.cosim (the bare ``softroll`` namespace is allowed: cosim lives in it)."""
+    parts = module.split(".")
+    if parts[0] in FORBIDDEN:
+        return True
+    return parts[0] == "softroll" and len(parts) > 1 and parts[1] != "cosim"
 
 
 def _package_of(path: Path, root: Path) -> list[str]:
-    """Dotted package of a module file: cosim/algorithms/base.py -> ['cosim', 'algorithms']."""
-    parts = [root.name, *path.relative_to(root).with_suffix("").parts]
+    """Dotted package of a module file: cosim/algorithms/base.py -> ['softroll', 'cosim', 'algorithms']."""
+    parts = ["softroll", root.name, *path.relative_to(root).with_suffix("").parts]
     return parts[:-1]                       # a module's package; for __init__ the package itself
 
 
@@ -52,7 +62,7 @@ def imported_modules(source: str, package: list[str]) -> list[tuple[int, str]]:
 
 def forbidden_imports(source: str, package: list[str]) -> list[tuple[int, str]]:
     return [(line, module) for line, module in imported_modules(source, package)
-            if module.split(".")[0] in FORBIDDEN]
+            if is_forbidden(module)]
 
 
 def cosim_files() -> list[Path]:
@@ -62,25 +72,30 @@ def cosim_files() -> list[Path]:
 def test_the_checker_finds_every_kind_of_import():
     source = '''
 import numpy, softlayer.dynamics as dyn
-from disc import DiscParameters
+from softroll.disc import DiscParameters
 from . import fmu
-from ... import softroll
+from ... import study
 
 def late():
-    from controller import PDGains
+    from softroll.controller import PDGains
     import importlib
     return importlib.import_module("fmu_src.fmi_support"), __import__("softroll.fmus")
 
 class Lazy:
     def method(self):
-        from ....fmu_src import disc_slave
+        from ...fmu_src import disc_slave
 '''
-    found = forbidden_imports(source, ["cosim", "algorithms"])
-    assert sorted({m.split(".")[0] for _, m in found}) == ["controller", "disc", "fmu_src", "softlayer", "softroll"]
+    found = forbidden_imports(source, ["softroll", "cosim", "algorithms"])
+    assert sorted({m for _, m in found}) == ["fmu_src.fmi_support", "softlayer.dynamics", "softroll.controller",
+                                             "softroll.controller.PDGains", "softroll.disc",
+                                             "softroll.disc.DiscParameters", "softroll.fmu_src",
+                                             "softroll.fmu_src.disc_slave", "softroll.fmus", "softroll.study"]
     lines = {line for line, _ in found}
     assert lines == {2, 3, 5, 8, 10, 14}                   # module level, function-local and in a method
-    assert ("cosim.fmu" in {m for _, m in imported_modules(source, ["cosim"])})   # relative, resolved
-    assert forbidden_imports("from .system import System\nimport fmpy\n", ["cosim"]) == []
+    resolved = {m for _, m in imported_modules(source, ["softroll", "cosim"])}
+    assert "softroll.cosim.fmu" in resolved                # relative, resolved
+    assert forbidden_imports("from .system import System\nimport fmpy\nfrom softroll import cosim\n",
+                             ["softroll", "cosim"]) == []
 
 
 def test_cosim_files_are_found():
@@ -98,10 +113,12 @@ def test_cosim_module_imports_nothing_of_the_application(path):
 def test_importing_every_cosim_module_loads_none_of_the_application():
     script = f"""
 import json, pkgutil, sys, importlib
-import cosim
-for info in pkgutil.walk_packages(cosim.__path__, "cosim."):
+from softroll import cosim
+for info in pkgutil.walk_packages(cosim.__path__, "softroll.cosim."):
     importlib.import_module(info.name)
-print(json.dumps(sorted({{name.split(".")[0] for name in sys.modules}} & set({sorted(FORBIDDEN)!r}))))
+forbidden = set({sorted(FORBIDDEN)!r})
+print(json.dumps(sorted(name for name in sys.modules if name.split(".")[0] in forbidden
+                        or (name.startswith("softroll.") and not name.startswith("softroll.cosim")))))
 """
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                          cwd=COSIM.parent)

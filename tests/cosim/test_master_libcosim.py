@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cosim import Experiment, JacobiConfig, read_osp, simulate
+from softroll.cosim import Experiment, JacobiConfig, read_osp, simulate
 from fmus.oscillators import TWO, two_body, two_body_exact
 
 libcosim = pytest.importorskip("libcosimpy")

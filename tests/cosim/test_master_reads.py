@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
-from cosim import FmuCallError, FmuInstance, System, SystemDefinitionError
-from cosim.fmu import ValueRefs
+from softroll.cosim import FmuCallError, FmuInstance, System, SystemDefinitionError
+from softroll.cosim.fmu import ValueRefs
 
 
 def gets(caplog) -> list[str]:

@@ -4,7 +4,7 @@ import zipfile
 
 import pytest
 
-from cosim import (
+from softroll.cosim import (
     CausalityError,
     DefaultExperiment,
     Experiment,

@@ -5,7 +5,7 @@ import pickle
 import numpy as np
 import pytest
 
-from cosim import DivergenceError, EnergyConfig, Experiment, GaussSeidelConfig, JacobiConfig, simulate
+from softroll.cosim import DivergenceError, EnergyConfig, Experiment, GaussSeidelConfig, JacobiConfig, simulate
 from fmus.oscillators import oscillator
 
 OBSERVE = ("mass.x", "mass.v", "mass.kinetic_energy", "spring.potential_energy")

@@ -144,9 +144,8 @@ def cosim_fmu():
     """``cosim.fmu``, imported where a test needs it: an fmpy that lacks what it imports fails the tests that
     need it, and ``test_model_variable_is_the_class_of_the_model_variables`` says why, rather than the whole
     file failing to import."""
-    import cosim.fmu
-
-    return cosim.fmu
+    from softroll.cosim import fmu
+    return fmu
 
 
 @pytest.fixture

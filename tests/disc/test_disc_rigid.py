@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from disc import STANDARD_GRAVITY, DiscParameters, DiscState, kinetic_energy, momenta, rim_velocity, step
+from softroll.disc import STANDARD_GRAVITY, DiscParameters, DiscState, kinetic_energy, momenta, rim_velocity, step
 from softroll.scenarios import RollConfig
 
 PARAMS = DiscParameters(mass=2.0, radius=0.1, gravity=9.81)

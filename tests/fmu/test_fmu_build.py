@@ -114,8 +114,10 @@ def test_fmus_bundle_distinct_code_under_distinct_names(fmu_dir):
     fmus = sorted(fmu_dir.glob("*.fmu"))
     assert sorted(f.stem for f in fmus) == sorted(spec.model for spec in FMUS)
     codes = {fmu.stem: _code_names(fmu) for fmu in fmus}
-    for spec in FMUS:               # exactly: pythonfmu, the slave, its own helper copy and its package
-        assert set(codes[spec.model]) == {"pythonfmu", spec.script[:-3], spec.support_module, spec.package}
+    for spec in FMUS:               # exactly: pythonfmu, the slave and its bundle of softroll's code
+        assert set(codes[spec.model]) == {"pythonfmu", spec.script[:-3], spec.bundle}
+        inside = {path.split("/")[2] for path in codes[spec.model][spec.bundle]}
+        assert inside == {"__init__.py", "schema.py", "fmu_src", spec.package}, inside
     for a in codes:
         for b in codes:
             if a < b:

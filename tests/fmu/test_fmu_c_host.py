@@ -23,7 +23,7 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from fmu_src.native import RUNTIME_FILE, find_compiler, runtime_info
+from softroll.fmu_src.native import RUNTIME_FILE, find_compiler, runtime_info
 
 HOST_SOURCE = Path(__file__).with_name("c_host") / "host.c"
 MODELS = ("SoftLayer", "Disc", "Controller")
@@ -232,7 +232,7 @@ def _missing_slave_module(folder: Path) -> None:
 FAILURES = {   # model, host options (given the folder), environment, folder change, exit, output, rows' times
     "parameter_out_of_range": (
         "Disc", lambda f: variables(f, get=("contact.y",), reals={"mass": -1.0}), {}, None, 1,
-        ["[fmi2Error]", "invalid parameter: mass", "mass must be a finite number > 0 kg, got -1.0",
+        ["[fmi2Error]", "invalid parameter: mass", "mass must be > 0 kg, got -1",
          "host: Disc: fmi2ExitInitializationMode at t = 0 s returned fmi2Error"], []),    # refused: no point
     "negative_step": (
         "Disc", lambda f: ["-d", "-1e-3"], {}, None, 1,

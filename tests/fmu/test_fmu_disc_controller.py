@@ -132,9 +132,9 @@ def test_exception_in_do_step_is_an_error_with_its_cause_not_fatal(open_slave):
 
 
 @pytest.mark.parametrize("model, name, value, expected", [
-    ("Disc", "mass", -1.0, "mass must be a finite number > 0 kg, got -1.0"),
-    ("Controller", "trajectory.duration", 0.0, "trajectory.duration must be a finite number > 0 s, got 0.0"),
-    ("Controller", "kd", float("inf"), "kd must be a finite number, got inf"),
+    ("Disc", "mass", -1.0, "mass must be > 0 kg, got -1"),
+    ("Controller", "trajectory.duration", 0.0, "trajectory.duration must be > 0 s, got 0"),
+    ("Controller", "kd", float("inf"), "kd must be >= 0 N.s/m, got inf"),
 ])
 def test_invalid_parameter_refused_at_initialization(open_slave, model, name, value, expected):
     s = open_slave(model)

@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from controller import TrajectoryController
-from fmu_src.controller_slave import Controller
-from fmu_src.state_format import FmuState
-from fmu_src.state_machine import STEP_FAILED, Refused
-from fmu_src.softlayer_slave import SoftLayer
-from softlayer.dynamics import LayerStepper
+from softroll.controller import TrajectoryController
+from softroll.fmu_src.controller_slave import Controller
+from softroll.fmu_src.state_format import FmuState
+from softroll.fmu_src.state_machine import STEP_FAILED, Refused
+from softroll.fmu_src.softlayer_slave import SoftLayer
+from softroll.softlayer.dynamics import LayerStepper
 
 DT = 1e-4                                           # [s]
 PRESS = {"contact.x": 0.1, "contact.y": 0.0548, "contact.v_x": 0.05, "contact.omega": -1.0}   # the disc rolling right

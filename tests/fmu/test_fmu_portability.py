@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim import read_osp, read_ssp
+from softroll.cosim import read_osp, read_ssp
 from fmu_helpers import DISCARD, ERROR, OK
-from softlayer.dynamics import MAX_INDENTATION
+from softroll.softlayer.dynamics import MAX_INDENTATION
 from softroll.fmus import FMUS, OSP_FILE, SSP_FILE, fmu_parameters
 from softroll.scenarios import FMU_STEP, RollConfig
 
@@ -136,7 +136,7 @@ def test_each_fmu_carries_its_documentation_page(fmu_dir, model):
 
 def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_with_a_one_line_warning(fmu_dir, tmp_path,
                                                                                     monkeypatch):
-    from fmu_src import native
+    from softroll.fmu_src import native
 
     fmu = tmp_path / "Disc.fmu"
     fmu.write_bytes((fmu_dir / "Disc.fmu").read_bytes())

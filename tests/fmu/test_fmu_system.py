@@ -26,7 +26,7 @@ def test_layer_refuses_structural_nx_and_bad_interface_parameter(open_slave):
     assert any("layer.nx is structural" in m and str(n_top) in m for m in layer.errors()), layer.logs
     other = open_slave("SoftLayer")
     assert other.try_initialize(**{"interface.mu_kinetic": 0.9}) == ERROR    # above mu_static = 0.8
-    assert any("interface.mu_kinetic must be >= 0 and <= 0.8" in m for m in other.errors()), other.logs
+    assert any("interface.mu_kinetic must be >= 0 and <= interface.mu_static = 0.8, got 0.9" in m for m in other.errors()), other.logs
     assert other.step(1e-4) == ERROR
 
 
@@ -47,10 +47,10 @@ def test_three_fmus_in_one_process_do_not_share_code(open_slave, unzipped):
     # (pythonfmu caches a slave module per process: all instances of one model share the first import).
     folders, bases = set(), set()
     for spec in FMUS:
-        slave_module, support = sys.modules[spec.script[:-3]], sys.modules[spec.support_module]
-        assert Path(slave_module.__file__).parent == Path(support.__file__).parent.parent
+        slave_module, support = sys.modules[spec.script[:-3]], sys.modules[f"{spec.bundle}.fmu_src"]
+        assert Path(slave_module.__file__).parent == Path(support.__file__).parent.parent.parent
         base = getattr(slave_module, spec.model).__mro__[1]
-        assert base.__module__ == f"{spec.support_module}.state_machine" and base is support.SoftrollSlave
+        assert base.__module__ == f"{spec.bundle}.fmu_src.state_machine" and base is support.SoftrollSlave
         folders.add(Path(support.__file__).parent)
         bases.add(base)
     assert len(folders) == len(bases) == 3
@@ -131,7 +131,7 @@ def test_layer_pressed_step_by_step_in_fmpy_matches_the_static_solver(fmu_dir):
     import numpy as np
     from fmpy import simulate_fmu
 
-    from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+    from softroll.softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
 
     layer, weight, x = LayerParameters(), 49.05, 0.125
     static = solve_static(LayerModel(layer), ContactParameters(), 0.05, x, weight)

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import SystemDefinitionError, read_osp, read_osp_model_description, read_ssp, read_ssv
-from cosim.ssp import MAX_EXTRACT_BYTES
+from softroll.cosim import SystemDefinitionError, read_osp, read_osp_model_description, read_ssp, read_ssv
+from softroll.cosim.ssp import MAX_EXTRACT_BYTES
 from softroll.cache import _load, _save, cached_reference, config_key
 from softroll.fmus import SSP_FILE
 from softroll.output import dumps, replacing, write_json
@@ -149,7 +149,7 @@ def test_an_ssp_with_a_huge_member_is_refused_before_extraction(tmp_path):
 def test_read_ssp_without_a_folder_leaves_no_temporary_folder(fmu_dir, tmp_path):
     temp = tmp_path / "tmp"
     temp.mkdir()
-    script = ("import sys, tempfile; from cosim import read_ssp\n"
+    script = ("import sys, tempfile; from softroll.cosim import read_ssp\n"
               "for _ in range(3): system = read_ssp(sys.argv[1])\n"
               "assert all(c.fmu.is_file() for c in system.components.values())\n"
               "try: read_ssp(sys.argv[2])\nexcept ValueError: pass\n")

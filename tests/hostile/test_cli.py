@@ -75,15 +75,17 @@ BAD_INPUT = {
     "demo-out-is-a-file": (["demo", "--out", "afile"], r"--out afile: exists and is not a folder"),
     "radius-overflow": (["roll", "--radius", "1e308"], r"error: .*(radius|overflow|out of range)"),
     "stop-time-overflow": (["roll", "--stop-time", "1e308"], r"error: .*(stop_time|overflow|out of range)"),
-    "radius-inf": (["roll", "--radius", "1e999"], r"argument --radius: expected a finite number, got '1e999'"),
+    "radius-inf": (["roll", "--radius", "1e999"], r"argument --radius: must be > 0 m, got '1e999'"),
     "tolerance-nan": (["roll", "--tolerance", "nan", "--algorithm", "energy"],
                       r"argument --tolerance: expected a finite number, got 'nan'"),
-    "set-bool": (["table1", "--set", "lumped_mass=maybe"], r"--set lumped_mass: expected true or false, got 'maybe'"),
-    "set-int": (["table1", "--set", "nx=abc"], r"--set nx: expected an integer, got 'abc'"),
+    "set-bool": (["table1", "--set", "lumped_mass=maybe"],
+                 r"--set lumped_mass: lumped_mass must be true or false, got 'maybe'"),
+    "set-int": (["table1", "--set", "nx=abc"], r"--set nx: nx must be an integer >= 1, got 'abc'"),
     "mesh-too-coarse": (["roll", "--engine", "reference", "--set", "nx=2"],
                         r"the mesh is too coarse for the disc: .*nx > 2\.5 \(got nx = 2\)"),
     "build-set-nx-0": (["build", "--set", "nx=0"], r"nx must be an integer >= 1, got 0"),
-    "set-float-inf": (["table1", "--set", "youngs_modulus=inf"], r"--set youngs_modulus: expected a finite number"),
+    "set-float-inf": (["table1", "--set", "youngs_modulus=inf"],
+                      r"--set youngs_modulus: youngs_modulus must be > 0 Pa, got inf"),
     "convergence-stop-time-0": (["convergence", "--stop-time", "0"], r"stop_time must be .*> 0 s, got 0"),
     "convergence-steps": (["convergence", "--steps", "1e-3,abc"], r"--steps: expected a number, got 'abc'"),
     "convergence-no-steps": (["convergence", "--steps", ","], r"--steps: expected comma-separated numbers"),
@@ -133,7 +135,7 @@ def test_bad_input_exits_2_in_one_line_before_anything_is_computed(name, bad_inp
 def test_debug_shows_the_traceback(work):
     run = softroll("--debug", "table1", "--set", "nx=abc", cwd=work)
     assert run.returncode == 2 and "Traceback" in run.stderr
-    assert run.stderr.strip().splitlines()[-1] == "softroll table1: error: --set nx: expected an integer, got 'abc'"
+    assert run.stderr.strip().splitlines()[-1] == "softroll table1: error: --set nx: nx must be an integer >= 1, got 'abc'"
 
 
 def test_a_diverged_run_exits_1_in_one_line_and_writes_no_summary(work):

@@ -17,7 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu"))
 from fmu_helpers import ERROR, OK, run_child  # noqa: E402
 
 CHILD = r"""
-from softlayer.dynamics import LayerStepper          # the FMU's slave imports this module: patched here
+sys.path.insert(0, str(Path(sys.argv[1]) / "resources"))    # the FMU's own copy of softlayer, patched here:
+from softroll_fmu_layer.softlayer.dynamics import LayerStepper    # its slave imports this very module
 
 original, broken = LayerStepper.top_normal_force, [False]
 

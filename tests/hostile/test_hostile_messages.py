@@ -88,14 +88,14 @@ def test_an_unknown_option_gets_the_subcommands_prefix(command, capsys, out):
 
 # -------------------------------------------------------------------------- softroll's own error classes
 def test_the_indentation_limit_is_a_softroll_error_not_pythons_syntax_error(out, capsys):
-    import softlayer.validity as validity
+    import softroll.softlayer.validity as validity
     from softroll.scenarios import SettleConfig
     from softroll.settle import run_settle
 
     with pytest.raises(validity.ModelRangeError) as caught:
         run_settle(SettleConfig(weight=1000.0))
     assert type(caught.value).__name__ != "IndentationError"
-    assert type(caught.value).__module__ == "softlayer.validity"
+    assert type(caught.value).__module__ == "softroll.softlayer.validity"
     line = refused(capsys, ["settle", "--weight", "1000", "--out", str(out), "--quiet"], code=1)
     assert line.startswith("softroll settle: failed: ") and "a load of 1000 N sinks the disc" in line, line
     assert not re.search(r"(?<![A-Za-z])IndentationError", line), line
@@ -133,7 +133,7 @@ def _failing_run_cosim(config, algorithm, step, *args, **kwargs):
     """A co-simulation that warns as the iterative coupling does, then diverges."""
     logging.getLogger("cosim.algorithms.iterative").warning(
         "coupling not converged in 50 iterations at t = 0 s (|r| = 1e-11); accepting the step")
-    from cosim import DivergenceError
+    from softroll.cosim import DivergenceError
 
     raise DivergenceError(algorithm, 0.01, step, step, "energy created")
 
@@ -176,11 +176,11 @@ def test_quiet_shows_no_bar_while_writing(softroll_env, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("study, expected", [
-    (None, r"^softroll sweep: error: --vary: vary\.mass\[1\]: mass must be a finite number, got 'abc'$"),
+    (None, r"^softroll sweep: error: --vary: vary\.mass\[1\]: mass must be > 0 kg, got 'abc'$"),
     ({"name": "x", "cases": [{"mass": 5.0}, {"nx": "2.5"}]},
-     r"^softroll sweep: error: --study .*study\.json: cases\[1\]\.nx: nx must be an integer, got '2\.5'$"),
+     r"^softroll sweep: error: --study .*study\.json: cases\[1\]\.nx: nx must be an integer >= 1, got '2\.5'$"),
     ({"name": "x", "vary": {"mass": [2, "abc"]}},
-     r"^softroll sweep: error: --study .*study\.json: vary\.mass\[1\]: mass must be a finite number, got 'abc'$")])
+     r"^softroll sweep: error: --study .*study\.json: vary\.mass\[1\]: mass must be > 0 kg, got 'abc'$")])
 def test_a_study_value_that_does_not_parse_names_the_parameter_and_where_it_stands(capsys, tmp_path, out, study,
                                                                                     expected):
     import json

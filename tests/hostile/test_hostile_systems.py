@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import (ALGORITHMS, Experiment, JacobiConfig, System, SystemDefinitionError, read_osp,
+from softroll.cosim import (ALGORITHMS, Experiment, JacobiConfig, System, SystemDefinitionError, read_osp,
                    read_osp_model_description, read_ssp, simulate)
 from softroll.fmus import SSP_FILE
 from softroll.scenarios import MAX_STEPS, RollConfig, SettleConfig

@@ -16,12 +16,12 @@ import warnings
 import numpy as np
 import pytest
 
-from controller import PDGains, RestToRestTrajectory, TrajectoryController
-from cosim import DivergenceError, EnergyConfig, Experiment, FmuCallError, FmuInstance, System, simulate
-from disc import DiscParameters
-from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
-from softlayer.dynamics import MAX_SUBSTEPS, LayerStepper
-from softlayer.validity import (MAX_INDENTATION, ExcessiveIndentationError, LayerEdgeWarning, ModelRangeError, clearance,
+from softroll.controller import PDGains, RestToRestTrajectory, TrajectoryController
+from softroll.cosim import DivergenceError, EnergyConfig, Experiment, FmuCallError, FmuInstance, System, simulate
+from softroll.disc import DiscParameters
+from softroll.softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+from softroll.softlayer.dynamics import MAX_SUBSTEPS, LayerStepper
+from softroll.softlayer.validity import (MAX_INDENTATION, ExcessiveIndentationError, LayerEdgeWarning, ModelRangeError, clearance,
                                 indentation)
 from softroll.cli import main
 from softroll.monolithic import MonolithicReference

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
 
-from softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
-from softlayer.contact import ContactState
-from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_surface, within
+from softroll.softlayer import ContactParameters, LayerModel, LayerParameters, solve_static
+from softroll.softlayer.contact import ContactState
+from softroll.softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_surface, within
 
 R = 0.05
 CONTACT = ContactParameters()
@@ -40,7 +40,7 @@ def _dofs(nodes):
 
 def test_compliance_blocks_match_the_dense_condensation(small):
     model, dense = small
-    from softlayer import CondensedOperator
+    from softroll.softlayer import CondensedOperator
     op = CondensedOperator(model.stiffness, model.top_dofs)
     rng = np.random.default_rng(0)
     sets = [np.arange(3, 9), np.arange(5, 12), np.array([20, 2, 7]), np.arange(0, 31, 3), np.arange(10, 14)]
@@ -71,7 +71,7 @@ def test_columns_on_a_window_of_the_layer_match_the_dense_condensation(numpy_onl
     layer and at either end; then, on a longer layer, as the candidates of a rolling disc move (against LAPACK's
     banded solves over the whole layer); with the compiled kernel and without."""
     from scipy.linalg import lapack
-    from softlayer import CondensedOperator, kernel
+    from softroll.softlayer import CondensedOperator, kernel
     if numpy_only:
         monkeypatch.setattr(kernel, "compiled", None)
 
@@ -186,7 +186,7 @@ def test_a_start_too_narrow_finds_the_same_contact():
 
 
 def test_static_rounds_do_not_grow_with_the_mesh():
-    import softlayer.statics as statics
+    import softroll.softlayer.statics as statics
     rounds = {}
     real = statics.solve_surface
 

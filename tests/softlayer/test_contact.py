@@ -3,8 +3,8 @@ the disc wrench of eqs. (10)-(11), and its derivatives against finite difference
 import numpy as np
 import pytest
 
-from softlayer import ContactModes, ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
-from softlayer.contact import node_gains
+from softroll.softlayer import ContactModes, ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
+from softroll.softlayer.contact import node_gains
 
 R = 0.05
 AREA = 4.0e-5                                       # tributary contact area of each node [m^2]
@@ -142,7 +142,7 @@ def test_derivatives_match_finite_differences(elongation):
 
 
 def test_parameter_errors_name_the_parameter():
-    with pytest.raises(ValueError, match="mu_kinetic must be >= 0 and <= 0.8"):
+    with pytest.raises(ValueError, match="mu_kinetic must be >= 0 and <= mu_static = 0.8, got 0.9"):
         ContactParameters(mu_kinetic=0.9)
     with pytest.raises(ValueError, match="k_normal must be > 0 N/m3"):
         ContactParameters(k_normal=0.0)
@@ -169,7 +169,7 @@ def test_gains_are_per_unit_area():
 
 def test_default_gains_keep_the_former_per_node_values_at_nx_200():
     """2e6 N/m and 1 N s/m per node of 1.25 mm x 35.52 mm (the former per-node defaults), to 1e-11."""
-    from softlayer import LayerModel
+    from softroll.softlayer import LayerModel
     area = LayerModel().top_area
     interior = node_gains(ContactParameters(), area[1:-1])
     np.testing.assert_allclose(interior.k_normal, 2e6, rtol=2e-12)

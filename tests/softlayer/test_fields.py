@@ -4,7 +4,7 @@ import pytest
 import skfem
 from skfem.models.elasticity import linear_elasticity
 
-from softlayer import LayerModel, LayerParameters, QuadMesh, mass_matrix, stiffness_matrix
+from softroll.softlayer import LayerModel, LayerParameters, QuadMesh, mass_matrix, stiffness_matrix
 
 E, NU, B, RHO = 1.7e6, 0.48, 0.0355, 1100.0
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from softlayer import ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
-from softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_interface
-from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
+from softroll.softlayer import ContactParameters, ContactState, DiscMotion, NodeMotion, evaluate_contact
+from softroll.softlayer.interface import DiscLaw, DiscUnknowns, SurfaceStep, solve_interface
+from softroll.softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 R = 0.05
 P = ContactParameters(r_normal=3.0 / AREA, r_tangential=2.0 / AREA)          # 3 and 2 N s/m per node

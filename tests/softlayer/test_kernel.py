@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from softlayer import ContactParameters, ContactState, kernel
-from softlayer.contact import ContactModes
-import softlayer.interface as interface
-import softlayer.interface_numpy as interface_numpy
-from softlayer.interface import ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep
-from softlayer.interface_numpy import newton_numpy, solve_interface_numpy, start_modes
-from softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
+import softroll
+from softroll.softlayer import ContactParameters, ContactState, kernel
+from softroll.softlayer.contact import ContactModes
+import softroll.softlayer.interface as interface
+import softroll.softlayer.interface_numpy as interface_numpy
+from softroll.softlayer.interface import ConvergenceError, DiscLaw, DiscUnknowns, SurfaceStep
+from softroll.softlayer.interface_numpy import newton_numpy, solve_interface_numpy, start_modes
+from softroll.softlayer.parameters import DEFAULT_NODE_AREA_M2 as AREA
 
 ROOT = Path(__file__).resolve().parents[2]
 R = 0.05
@@ -116,7 +117,7 @@ def test_the_kernel_matches_the_numpy_newton_on_random_interfaces(k):
 def _captured_solves(run):
     """Every frozen-mode solve of ``run()`` with the inputs it was given, the steps taken by the Python path
     (whose solves go through ``_newton``; the compiled step does its own)."""
-    import softlayer.dynamics as dynamics
+    import softroll.softlayer.dynamics as dynamics
     calls = []
 
     original, compiled_step = kernel.newton, dynamics.LayerIntegrator._advance_compiled
@@ -139,7 +140,7 @@ def _captured_solves(run):
 @compiled
 def test_the_kernel_matches_the_numpy_newton_on_every_solve_of_real_runs():
     """Statics (k = 1), 0.15 s of the monolithic reference (k = 3) and of the layer stepper (k = 0)."""
-    from softlayer.dynamics import LayerStepper
+    from softroll.softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
     config = RollConfig(stop_time=0.15)
@@ -231,7 +232,7 @@ def test_the_kernel_matches_the_numpy_interface_solve_on_random_interfaces(k, mo
 
 def _captured_interfaces(run):
     """Every interface solve of ``run()`` with its inputs (the steps all taken by the Python path)."""
-    import softlayer.dynamics as dynamics
+    import softroll.softlayer.dynamics as dynamics
     calls, original = [], interface.solve_interface
 
     def spy(*args, **kwargs):
@@ -253,7 +254,7 @@ def test_the_kernel_matches_the_numpy_interface_solve_on_every_solve_of_real_run
     """Statics (k = 1), the monolithic reference (k = 3, 0.2 s at nx = 200 and 0.1 s at nx = 1600, where nodes
     leave contact every step and releases are predicted) and the layer stepper (k = 0)."""
     from dataclasses import replace
-    from softlayer.dynamics import LayerStepper
+    from softroll.softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
 
@@ -294,7 +295,7 @@ def test_a_run_on_either_kernel_gives_the_same_case_2():
     """0.3 s of Case 2 on the reference, in a child process with SOFTLAYER_KERNEL=numpy, against this one."""
     from softroll.run_reference import run_reference
     from softroll.scenarios import RollConfig
-    code = ("import sys, numpy as np; from softlayer import kernel; assert kernel.NAME == 'numpy';"
+    code = ("import sys, numpy as np; from softroll.softlayer import kernel; assert kernel.NAME == 'numpy';"
             "from softroll.run_reference import run_reference; from softroll.scenarios import RollConfig;"
             "r = run_reference(RollConfig(stop_time=0.3)); np.savez(sys.argv[1], **r.series)")
     out = ROOT / ".pytest_cache" / "kernel_numpy_series.npz"
@@ -387,8 +388,8 @@ def test_the_compiled_step_matches_the_numpy_step_from_the_same_state(engine, nx
     inside the disc). With the Newton steps on the dense matrix of the candidates from the compliance pool, and on
     the banded system of their window (``banded``: forced on the default mesh, as on long layers by default)."""
     from dataclasses import replace
-    import softlayer.dynamics as dynamics
-    from softlayer.dynamics import LayerStepper
+    import softroll.softlayer.dynamics as dynamics
+    from softroll.softlayer.dynamics import LayerStepper
     from softroll.monolithic import MonolithicReference
     from softroll.scenarios import RollConfig
     monkeypatch.setattr(dynamics.LayerIntegrator, "banded_newton_dofs", 0 if banded else 10**9)
@@ -460,11 +461,15 @@ def test_a_kernel_built_from_another_source_does_not_run(tmp_path):
     its own source runs the kernel."""
     import shutil
     package = Path(kernel.__file__).parent
+    application = Path(softroll.__file__).parent            # softlayer's parameters use softroll.schema
     code = ("import warnings; warnings.simplefilter('always');"
-            "import softlayer.kernel as k; print(k.NAME)")
+            "import softroll.softlayer.kernel as k; print(k.NAME)")
     for edited in (False, True):
         copy = tmp_path / ("edited" if edited else "same") / "softlayer"
         shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+        (copy.parent / "softroll").mkdir()
+        for name in ("__init__.py", "schema.py"):           # a checkout's layout: softroll/ beside softlayer/
+            shutil.copy(application / name, copy.parent / "softroll" / name)
         if edited:
             (copy / "_kernel.c").write_text((copy / "_kernel.c").read_text() + "\n/* edited */\n")
         out = subprocess.run([sys.executable, "-c", code], cwd=copy.parent, capture_output=True, text=True,
@@ -479,7 +484,7 @@ def test_a_kernel_built_from_another_source_does_not_run(tmp_path):
 def test_the_kernel_choice_of_the_environment(value, name, warned):
     """SOFTLAYER_KERNEL=numpy selects numpy; 'compiled' the default; any other value is warned about, by name."""
     code = ("import warnings; warnings.simplefilter('always');"
-            "import softlayer.kernel as k; print(k.NAME)")
+            "import softroll.softlayer.kernel as k; print(k.NAME)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          env=dict(os.environ, SOFTLAYER_KERNEL=value))
     assert out.returncode == 0, out.stderr

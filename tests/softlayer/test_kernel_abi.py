@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from softlayer import ContactParameters, kernel
+from softroll.softlayer import ContactParameters, kernel
 
 from test_kernel import R, _random_problem
 

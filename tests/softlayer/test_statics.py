@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from softlayer import (ContactParameters, LayerModel, LayerParameters, calibrate_width, fit_exponent,
+from softroll.softlayer import (ContactParameters, LayerModel, LayerParameters, calibrate_width, fit_exponent,
                        solve_static, table1_deformations)
-from softlayer.paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
+from softroll.softlayer.paper_data import TABLE1_DEFORMATION_MM, TABLE1_FORCE_N
 
 R = 0.05
 CONTACT = ContactParameters()

@@ -2,7 +2,7 @@
 a step never changes a snapshot's arrays in place, and a restored stepper repeats the step bit for bit."""
 import numpy as np
 
-from softlayer.dynamics import _STATE_KEYS, LayerStepper
+from softroll.softlayer.dynamics import _STATE_KEYS, LayerStepper
 from softroll.scenarios import RollConfig
 
 
@@ -53,7 +53,7 @@ def test_a_step_changes_no_array_of_a_snapshot_and_restore_repeats_it_exactly():
 def test_the_contact_observables_kept_at_each_step_equal_those_of_the_whole_surface():
     """contact_node_count, contact_width, max_deformation and elastic_energy as each step leaves them (the
     compiled kernel's, from its candidates) against their computation over the whole layer."""
-    from softlayer.statics import contact_width
+    from softroll.softlayer.statics import contact_width
     config = RollConfig()
     stepper = LayerStepper(config.layer, config.contact, config.disc.radius, config.step)
     pose = stepper.set_equilibrium(config.x0, config.disc.weight)

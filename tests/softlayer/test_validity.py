@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-import softlayer.dynamics as dynamics
-from softlayer import LayerParameters
-from softlayer.validity import (FLY_OFF_CLEARANCE, MAX_INDENTATION, ExcessiveIndentationError, ModelRangeError,
+import softroll.softlayer.dynamics as dynamics
+from softroll.softlayer import LayerParameters
+from softroll.softlayer.validity import (FLY_OFF_CLEARANCE, MAX_INDENTATION, ExcessiveIndentationError, ModelRangeError,
                                 check_indentation, check_sinkage, fly_off_message, over_layer, pose_cause)
 
 LAYER = LayerParameters()

@@ -29,6 +29,19 @@ def test_build_defaults_to_softroll_fmu_dir_and_rebuilds_nothing_up_to_date(fmu_
     assert json.loads(target.read_text())["files"] == [str(fmu_dir / name) for name in EXPECTED]
 
 
+def test_without_softroll_fmu_dir_the_fmus_go_to_the_user_cache_never_into_the_package(monkeypatch, tmp_path):
+    import softroll
+
+    monkeypatch.delenv("SOFTROLL_FMU_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert build.default_fmu_dir() == tmp_path / "cache" / "softroll" / "fmu"      # the XDG rule (platformdirs)
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    folder = build.default_fmu_dir()
+    assert folder == Path.home() / ".cache" / "softroll" / "fmu"
+    assert Path(softroll.__file__).resolve().parent not in folder.resolve().parents
+    assert REPO not in folder.resolve().parents
+
+
 @pytest.mark.slow
 def test_build_out_folder_and_force(fmu_dir, tmp_path, capsys):
     out = tmp_path / "fmu"

@@ -33,11 +33,15 @@ def test_json_to_stdout_prints_nothing_else(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["table1", "--radius", "-1"], "radius must be > 0 m"),
+    (["table1", "--radius", "-1"], "argument --radius: must be > 0 m, got '-1'"),
     (["table1", "--set", "poisson_ratio=0.7"], "poisson_ratio must be > -1 and < 0.5"),
     (["table1", "--set", "nu=0.3"], "--set expects NAME=VALUE"),
-    (["calibrate", "--radius", "0"], "radius must be > 0 m"),
+    (["calibrate", "--radius", "0"], "argument --radius: must be > 0 m, got '0'"),
 ])
 def test_bad_input_exits_2_with_the_parameter_named(argv, message, capsys, tmp_path):
-    assert main(argv + ["--json", str(tmp_path / "x.json")]) == 2
+    try:
+        code = main(argv + ["--json", str(tmp_path / "x.json")])
+    except SystemExit as exit:                  # refused by the option's own parser
+        code = exit.code
+    assert code == 2
     assert message in capsys.readouterr().err

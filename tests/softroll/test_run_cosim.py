@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cosim import CausalityError, System
+from softroll.cosim import CausalityError, System
 from softroll.cache import cached_reference
 from softroll.compare import compare, nodal_force_errors
 from softroll.results import CosimStats

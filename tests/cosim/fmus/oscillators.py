@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import expm
 
-from cosim import System
+from softroll.cosim import System
 
 # -- one mass on a spring-damper to ground: m x'' = -k x - d x' ------------------------------------------
 M, K, D, X0 = 1.0, 100.0, 0.5, 0.1  # kg, N/m, N s/m, m
