@@ -134,7 +134,17 @@ static const char HELPER[] =
     "               'are not added to sys.path' % (here, version))\n"
     "def slave_class(resources):\n"
     "    with open(os.path.join(resources, 'slavemodule.txt'), encoding='utf-8') as f:\n"
-    "        module = importlib.import_module(f.readline().strip())\n"
+    "        name = f.readline().strip()\n"
+    "    try:\n"
+    "        module = importlib.import_module(name)\n"
+    "    except ModuleNotFoundError as exc:\n"          /* a package of the host's Python, not the FMU's own */
+    "        top = (exc.name or '').split('.')[0]\n"
+    "        if not top or top == name or os.path.exists(os.path.join(resources, top)):\n"
+    "            raise\n"
+    "        raise ModuleNotFoundError('this FMU imports %s, which the Python it runs in (CPython %s at %s) lacks: '\n"
+    "                                  'install it there (pip install %s), or set SOFTROLL_PYTHONPATH to a '\n"
+    "                                  'site-packages that has it' % (top, '%d.%d' % sys.version_info[:2],\n"
+    "                                  sys.prefix, top), name=top) from None\n"
     "    best, depth = None, 0\n"                           /* deepest Fmi2Slave in the MRO, as pythonfmu */
     "    for obj in list(vars(module).values()):\n"
     "        for i, base in enumerate(obj.__mro__ if isinstance(obj, type) else ()):\n"
@@ -439,8 +449,15 @@ static void read_runtime(const char *resources, Runtime *rt)
         }
         fclose(f);
     }
-    if ((env = getenv("SOFTROLL_LIBPYTHON")))
+    if ((env = getenv("SOFTROLL_LIBPYTHON"))) {  /* another Python: its version from its name, libpython3.12.so */
+        const char *base = strrchr(env, '/') ? strrchr(env, '/') + 1 : env;
+        int major, minor;
         snprintf(rt->libpython, sizeof rt->libpython, "%s", env);
+        if (sscanf(base, "libpython%d.%d", &major, &minor) == 2)
+            snprintf(rt->version, sizeof rt->version, "%d.%d", major, minor);
+    }
+    if ((env = getenv("SOFTROLL_PYTHON_VERSION")))
+        snprintf(rt->version, sizeof rt->version, "%s", env);
     if ((env = getenv("SOFTROLL_PYTHONHOME")))
         snprintf(rt->home, sizeof rt->home, "%s", env);
     if ((env = getenv("SOFTROLL_PYTHONPATH"))) {
@@ -452,8 +469,9 @@ static void read_runtime(const char *resources, Runtime *rt)
 }
 
 /* Resolve the API: from the process's Python if any (pinned: never unloaded), else dlopen libpython. */
-static int load_api(const char *libpython, char *err, size_t n)
+static int load_api(const Runtime *rt, char *err, size_t n)
 {
+    const char *libpython = rt->libpython;
     void *lib = RTLD_DEFAULT, *probe = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
     Dl_info info;
     if (probe) {
@@ -461,10 +479,14 @@ static int load_api(const char *libpython, char *err, size_t n)
             dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
     } else if (!*libpython) {
         snprintf(err, n, "no Python in this process and no libpython recorded in resources/" RUNTIME_FILE
-                 "; set SOFTROLL_LIBPYTHON");
+                 "; set SOFTROLL_LIBPYTHON to a CPython 3.11 or later shared libpython (SOFTROLL_PYTHONHOME, "
+                 "SOFTROLL_PYTHONPATH: its home, and a site-packages with the packages this FMU imports)");
         return -1;
     } else if (!(lib = dlopen(libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE))) {
-        snprintf(err, n, "cannot load libpython (set SOFTROLL_LIBPYTHON): %s", dlerror());
+        snprintf(err, n, "cannot load libpython %s (%s): this ordinary FMU runs in a CPython %s installed on this "
+                 "machine: install one with a shared libpython and the packages this FMU imports (numpy; scipy "
+                 "for SoftLayer), or set SOFTROLL_LIBPYTHON, SOFTROLL_PYTHONHOME and SOFTROLL_PYTHONPATH to one",
+                 libpython, dlerror(), *rt->version ? rt->version : "3.11 or later");
         return -1;
     }
 #define PY_RESOLVE(ret, name, args)                                                         \
@@ -505,8 +527,8 @@ static int initialize(const Runtime *rt, char *err, size_t n)
     snprintf(check, sizeof check, "%.*s/lib/python%s/encodings/__init__.py", (int)strcspn(rt->home, ":"),
              rt->home, rt->version);
     if (*rt->home && *rt->version && access(check, R_OK) != 0) {   /* Py_Initialize would abort() */
-        snprintf(err, n, "PYTHONHOME %s has no Python %s standard library (set SOFTROLL_PYTHONHOME)", rt->home,
-                 rt->version);
+        snprintf(err, n, "PYTHONHOME %s has no Python %s standard library: set SOFTROLL_PYTHONHOME to the home of "
+                 "the CPython of SOFTROLL_LIBPYTHON (SOFTROLL_PYTHON_VERSION: its version)", rt->home, rt->version);
         free(saved);
         return -1;
     }
@@ -535,7 +557,7 @@ static int start_python(const Comp *m, const Runtime *rt)
     int rc = 0, gil;
     pthread_mutex_lock(&start_lock);
     if (!started) {
-        rc = load_api(rt->libpython, err, sizeof err);
+        rc = load_api(rt, err, sizeof err);
         if (rc == 0 && !py.Py_IsInitialized()) {
             rc = initialize(rt, err, sizeof err);
         } else if (rc == 0) {

@@ -7,10 +7,7 @@ The other interpreters need neither numpy nor scipy here: the child gives the ke
 """
 from __future__ import annotations
 
-import glob
 import json
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -19,6 +16,7 @@ import pytest
 
 from softroll.softlayer import ContactParameters, kernel
 
+from pythons import interpreter
 from test_kernel import R, _random_problem
 
 compiled = pytest.mark.skipif(kernel.compiled is None, reason=f"the compiled kernel is not in use: {kernel.REASON}")
@@ -44,22 +42,6 @@ print(json.dumps({name: args[name].tolist() for name in given["outputs"]}))
 """
 
 
-def _interpreter(version: str) -> str | None:
-    """CPython ``version`` ("3.12"), from pyenv's versions or PATH, that runs and is that version; or None."""
-    root = os.environ.get("PYENV_ROOT", os.path.expanduser("~/.pyenv"))
-    candidates = [*sorted(glob.glob(os.path.join(root, "versions", f"{version}.*", "bin", "python")), reverse=True),
-                  shutil.which(f"python{version}")]
-    for candidate in filter(None, candidates):
-        try:
-            run = subprocess.run([candidate, "-c", "import sys; print('%d.%d' % sys.version_info[:2])"],
-                                 capture_output=True, text=True, timeout=30)
-        except OSError:
-            continue
-        if run.returncode == 0 and run.stdout.strip() == version:
-            return candidate
-    return None
-
-
 def _evaluate_arguments():
     """evaluate's arguments of a random interface, as numpy arrays, and the names of its outputs."""
     step, disc, compliance, modes, u0 = _random_problem(np.random.default_rng(7), 9, 0)
@@ -78,7 +60,7 @@ def test_the_kernel_is_built_for_the_stable_abi():
 @compiled
 @pytest.mark.parametrize("version", ["3.12", "3.13"])
 def test_one_build_loads_and_computes_the_same_in_another_python(version):
-    python = _interpreter(version)
+    python = interpreter(version)
     if python is None:
         pytest.skip(f"no CPython {version} on PATH or in pyenv")
     numbers, arrays, outputs = _evaluate_arguments()
