@@ -94,7 +94,7 @@ def _fmu_worker(config, fmu_dir: Path, steps: int) -> dict:
     import numpy as np
     from softroll.cosim.fmu import FmuInstance
     start = time.perf_counter()
-    layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "layer")
+    layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "softlayer")
     try:
         layer.setup_experiment(0.0)
         layer.enter_initialization_mode()

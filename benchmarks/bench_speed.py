@@ -56,7 +56,7 @@ if engine == "instantiate":
     unzipped = extract(path)
     start = time.perf_counter()
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="layer")
+                    instanceName="softlayer")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()

@@ -11,7 +11,7 @@ annotation on the ``ssd:System``::
     <ssc:Annotation type="org.softroll.powerbonds">
       <sr:PowerBonds xmlns:sr="urn:softroll:powerbonds:1">
         <sr:Bond name="contact_x">
-          <sr:Effort element="layer" connector="contact.F_x"/>   <!-- element that OUTPUTS the effort -->
+          <sr:Effort element="softlayer" connector="contact.F_x"/>   <!-- element that OUTPUTS the effort -->
           <sr:Flow element="disc" connector="contact.v_x"/>      <!-- element that OUTPUTS the flow -->
         </sr:Bond>
       </sr:PowerBonds>
@@ -54,6 +54,9 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 BONDS_NS = "urn:softroll:powerbonds:1"
 OSP_SSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+#: OMSimulator's annotations; its CLI needs the system's SimulationInformation as the system's first annotation
+OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_ANNOTATION = "org.openmodelica"
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 #: the largest total size [bytes] of the members of an SSP archive that :func:`read_ssp` extracts
 MAX_EXTRACT_BYTES = 2 * 1024**3
@@ -374,7 +377,7 @@ def _unit_definitions(parent: Element, tag: str, units: Mapping[str, object]) ->
 
 
 def _register_namespaces() -> None:
-    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("sr", BONDS_NS), ("osp", OSP_SSP_NS)):
+    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("sr", BONDS_NS), ("osp", OSP_SSP_NS), ("oms", OMS_NS)):
         ElementTree.register_namespace(prefix, ns)
 
 
@@ -432,9 +435,14 @@ def _ssd(system: System, description: str) -> tuple[bytes, dict[str, bytes]]:
         SubElement(connections, f"{d}Connection", startElement=connection.source.instance,
                    startConnector=connection.source.variable, endElement=connection.target.instance,
                    endConnector=connection.target.variable)
+    experiment = system.experiment or DefaultExperiment()
+    annotations = SubElement(xml_system, f"{d}Annotations")
+    if experiment.step_size is not None:     # OMSimulator's master and step, first: its CLI reads only that one
+        oms = SubElement(SubElement(annotations, f"{c}Annotation", type=OMS_ANNOTATION), f"{{{OMS_NS}}}Annotations")
+        SubElement(SubElement(oms, f"{{{OMS_NS}}}SimulationInformation"), f"{{{OMS_NS}}}FixedStepMaster",
+                   description="oms-ma", stepSize=repr(float(experiment.step_size)))
     if system.bonds:
-        annotation = SubElement(SubElement(xml_system, f"{d}Annotations"), f"{c}Annotation",
-                                type=POWER_BOND_ANNOTATION)
+        annotation = SubElement(annotations, f"{c}Annotation", type=POWER_BOND_ANNOTATION)
         bonds = SubElement(annotation, f"{{{BONDS_NS}}}PowerBonds")
         for bond in system.bonds.values():
             element = SubElement(bonds, f"{{{BONDS_NS}}}Bond", name=bond.name)
@@ -442,8 +450,9 @@ def _ssd(system: System, description: str) -> tuple[bytes, dict[str, bytes]]:
                        connector=bond.effort.source.variable)
             SubElement(element, f"{{{BONDS_NS}}}Flow", element=bond.flow.source.instance,
                        connector=bond.flow.source.variable)
+    if not len(annotations):
+        xml_system.remove(annotations)
     _unit_definitions(root, f"{d}Units", all_units)
-    experiment = system.experiment or DefaultExperiment()
     attributes = {"startTime": repr(float(experiment.start_time))}
     if experiment.stop_time is not None:
         attributes["stopTime"] = repr(float(experiment.stop_time))
@@ -460,8 +469,8 @@ def write_ssp(system: System, path: str | Path, description: str = "") -> Path:
     """Write ``system`` as an SSP 1.0 archive at ``path`` and return the path.
 
     The archive holds ``SystemStructure.ssd`` (components with every connector, connections, the power
-    bonds as the ``org.softroll.powerbonds`` annotation, unit definitions, the default experiment with
-    libcosim's base-step annotation), the FMUs under ``resources/`` and, for each component with parameter
+    bonds as the ``org.softroll.powerbonds`` annotation, OMSimulator's fixed-step master annotation first, unit
+    definitions, the default experiment with libcosim's base-step annotation), the FMUs under ``resources/`` and, for each component with parameter
     values, ``resources/<component>.ssv`` bound on that component. Components may share an FMU file; two
     different files may not share a name.
     """

@@ -1,4 +1,4 @@
-"""SoftLayer.fmu (instance "layer"): the FE layer and penalty contact of ``softlayer/`` as a slave.
+"""SoftLayer.fmu (instance "softlayer"): the FE layer and penalty contact of ``softlayer/`` as a slave.
 
 Ports (softroll convention): the disc pose quasi-port ``contact.x``, ``contact.y`` [m], ``contact.theta``
 [rad] and the flows ``contact.v_x``, ``contact.v_y`` [m/s], ``contact.omega`` [rad/s] in; the efforts

@@ -59,7 +59,7 @@ class FmuSpec:
 
 
 FMUS = (
-    FmuSpec("SoftLayer", "layer", "softlayer_slave.py", "softlayer", _contact_ports()),
+    FmuSpec("SoftLayer", "softlayer", "softlayer_slave.py", "softlayer", _contact_ports()),
     FmuSpec("Disc", "disc", "disc_slave.py", "disc", _contact_ports() + _actuator_ports()),
     FmuSpec("Controller", "controller", "controller_slave.py", "controller", _actuator_ports()),
 )
@@ -79,9 +79,9 @@ class Bond:
 
 
 BONDS = (
-    Bond("contact_x", "layer", "disc", "contact.F_x", "contact.v_x"),
-    Bond("contact_y", "layer", "disc", "contact.F_y", "contact.v_y"),
-    Bond("contact_rz", "layer", "disc", "contact.tau", "contact.omega"),
+    Bond("contact_x", "softlayer", "disc", "contact.F_x", "contact.v_x"),
+    Bond("contact_y", "softlayer", "disc", "contact.F_y", "contact.v_y"),
+    Bond("contact_rz", "softlayer", "disc", "contact.tau", "contact.omega"),
     Bond("actuator", "controller", "disc", "actuator.F", "actuator.v"),
 )
 
@@ -98,9 +98,9 @@ class Signal:
 
 
 SIGNALS = (
-    Signal("disc", "contact.x", "layer", "contact_xy_displacement"),
-    Signal("disc", "contact.y", "layer", "contact_xy_displacement"),
-    Signal("disc", "contact.theta", "layer", "contact_rz_pose_displacement"),
+    Signal("disc", "contact.x", "softlayer", "contact_xy_displacement"),
+    Signal("disc", "contact.y", "softlayer", "contact_xy_displacement"),
+    Signal("disc", "contact.theta", "softlayer", "contact_rz_pose_displacement"),
     Signal("disc", "actuator.x", "controller", "actuator_pose_displacement"),
 )
 
@@ -134,7 +134,7 @@ def _plain(value):
 
 
 def fmu_parameters(config: RollConfig) -> dict[str, dict[str, object]]:
-    """Every FMU parameter of Case 2 per instance (``layer``, ``disc``, ``controller``).
+    """Every FMU parameter of Case 2 per instance (``softlayer``, ``disc``, ``controller``).
 
     The layer starts in the static equilibrium of the disc at x0 under m g (``initial.*``), integrating at
     the reference's step, and the disc at the pose of that equilibrium, at rest: with ``travel = 0``
@@ -150,7 +150,7 @@ def fmu_parameters(config: RollConfig) -> dict[str, dict[str, object]]:
     trajectory = config.trajectory()
     controller = {f"trajectory.{f.name}": getattr(trajectory, f.name) for f in fields(trajectory)}
     controller.update({"kp": config.kp, "kd": config.kd})
-    return {"layer": layer, "disc": {k: float(v) for k, v in disc.items()},
+    return {"softlayer": layer, "disc": {k: float(v) for k, v in disc.items()},
             "controller": {k: float(v) for k, v in controller.items()}}
 
 
@@ -159,7 +159,7 @@ def input_start_values(config: RollConfig) -> dict[str, dict[str, float]]:
     inputs before the first exchange starts at the equilibrium."""
     (x, y, theta), (f_x, f_y, tau) = equilibrium(config)
     force = config.controller()(0.0, x, 0.0).force          # the run starts at t = 0 s
-    return {"layer": {"contact.x": x, "contact.y": y, "contact.theta": theta,
+    return {"softlayer": {"contact.x": x, "contact.y": y, "contact.theta": theta,
                       "contact.v_x": 0.0, "contact.v_y": 0.0, "contact.omega": 0.0},
             "disc": {"contact.F_x": f_x, "contact.F_y": f_y, "contact.tau": tau, "actuator.F": float(force)},
             "controller": {"actuator.x": x, "actuator.v": 0.0}}

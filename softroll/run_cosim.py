@@ -40,7 +40,7 @@ __all__ = ["BOND_CREATED_FLOOR", "BOND_CREATED_FRACTION", "CREATED_ENERGY_FRACTI
            "energy_tolerance", "fmu_series", "run_cosim"]
 
 Progress = Optional[Callable[[float, float], None]]
-ENERGY_VARIABLES = ("disc.kinetic_energy", "layer.elastic_energy", "layer.dissipated_energy")
+ENERGY_VARIABLES = ("disc.kinetic_energy", "softlayer.elastic_energy", "softlayer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
 
 #: the physics watch (:class:`CaseWatch`): the most energy a run may create, as a fraction of its energy budget
@@ -102,13 +102,13 @@ class CaseWatch:
         work = controller + gravity
         self.given = max(self.given, abs(work))
         kinetic = energies["disc.kinetic_energy"] - s["disc.kinetic_energy"]
-        strain = energies["layer.elastic_energy"] - s["layer.elastic_energy"]
-        dissipated = energies["layer.dissipated_energy"] - s["layer.dissipated_energy"]
+        strain = energies["softlayer.elastic_energy"] - s["softlayer.elastic_energy"]
+        dissipated = energies["softlayer.dissipated_energy"] - s["softlayer.dissipated_energy"]
         created = kinetic + strain + dissipated - work
-        budget = s["layer.elastic_energy"] + self.move + self.given
+        budget = s["softlayer.elastic_energy"] + self.move + self.given
         if created > self.fraction * budget:
             return (f"energy created: {created:.4g} J, more than {self.fraction:.0%} of the run's energy budget "
-                    f"{budget:.4g} J (strain energy at the start {s['layer.elastic_energy']:.4g} J, rolling at the peak "
+                    f"{budget:.4g} J (strain energy at the start {s['softlayer.elastic_energy']:.4g} J, rolling at the peak "
                     f"speed {self.move:.4g} J, work in up to {self.given:.4g} J): the disc's kinetic energy changed by "
                     f"{kinetic:+.4g} J, the layer's strain energy by {strain:+.4g} J and it dissipated {dissipated:.4g} J, "
                     f"for {work:+.4g} J of work by the controller and gravity")
@@ -162,11 +162,11 @@ def _algorithm(name: str, step: float, tolerance: float | None) -> AlgorithmConf
 
 
 def _n_top(system: System) -> int:
-    return sum(v.name.startswith("surface.uy[") for v in system.model_description("layer").modelVariables)
+    return sum(v.name.startswith("surface.uy[") for v in system.model_description("softlayer").modelVariables)
 
 
 def _surface_variables(n_top: int) -> tuple[str, ...]:
-    return tuple(f"layer.surface.{q}[{i}]" for q in ("uy", "Fn", "Ft") for i in range(1, n_top + 1))
+    return tuple(f"softlayer.surface.{q}[{i}]" for q in ("uy", "Fn", "Ft") for i in range(1, n_top + 1))
 
 
 def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORITHM, step: float | None = None,
@@ -229,7 +229,7 @@ def _snapshots(config: RollConfig, times: np.ndarray, values: dict[str, np.ndarr
         raise ValueError(f"config.layer gives {len(x_nodes)} top nodes, the layer FMU has {n_top}")
     out = []
     for k, t in enumerate(times):
-        arrays = {q: np.array([values[f"layer.surface.{q}[{i}]"][k] for i in range(1, n_top + 1)])
+        arrays = {q: np.array([values[f"softlayer.surface.{q}[{i}]"][k] for i in range(1, n_top + 1)])
                   for q in ("uy", "Fn", "Ft")}
         pose = np.array([values[name][k] for name in POSE_VARIABLES])
         out.append(Snapshot(float(t), x_nodes.copy(), np.full(n_top, np.nan), arrays["uy"], arrays["Fn"],
@@ -246,8 +246,8 @@ def _energy(config: RollConfig, result: CosimResult, series: dict) -> EnergyAcco
     controller = result.bonds["actuator"].energy if "actuator" in result.bonds else 0.0
     gravity = -config.disc.weight * (series["y"][-1] - series["y"][0])
     kinetic = float(values["disc.kinetic_energy"][-1])
-    elastic = float(values["layer.elastic_energy"][-1] - values["layer.elastic_energy"][0])
-    dissipated = float(values["layer.dissipated_energy"][-1] - values["layer.dissipated_energy"][0])
+    elastic = float(values["softlayer.elastic_energy"][-1] - values["softlayer.elastic_energy"][0])
+    dissipated = float(values["softlayer.dissipated_energy"][-1] - values["softlayer.dissipated_energy"][0])
     work = controller + gravity
     residual = work - kinetic - elastic - dissipated
     return EnergyAccount(input_work_J=work, controller_work_J=controller, gravity_work_J=gravity, kinetic_J=kinetic,

@@ -39,7 +39,7 @@ DISC_RADIUS = 0.05
 DEFAULT_ALGORITHM = "gauss-seidel"
 COSIM_STEP: Mapping[str, float] = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3}
 #: Gauss-Seidel order of the FMU instances: contact force, then the disc, then the PD controller
-SWEEP_ORDER = ("layer", "disc", "controller")
+SWEEP_ORDER = ("softlayer", "disc", "controller")
 #: energy algorithm: abs [J] and rel energy-residual tolerance at its default nominal step (scaled by h^2)
 ENERGY_TOLERANCE = 1e-5
 #: iterative algorithm: relative convergence tolerance of its fixed-point iterations

@@ -36,14 +36,14 @@ COLUMNS = (
     Column("L_z", "kg.m2/s", "angular momentum of the disc about its centre", "disc.L_z"),
     Column("F_c", "N", "actuator force of the PD controller", "controller.actuator.F"),
     Column("x_d", "m", "desired position of the trajectory", "controller.x_d"),
-    Column("contact_nodes", "1", "top-surface nodes in contact", "layer.contact_node_count"),
-    Column("contact_width", "m", "span between the outermost contact nodes", "layer.contact_width"),
-    Column("max_deformation", "m", "largest downward displacement of the top surface", "layer.max_deformation"),
-    Column("F_x", "N", "contact force on the disc along x", "layer.contact.F_x"),
-    Column("F_y", "N", "contact force on the disc along y", "layer.contact.F_y"),
-    Column("tau", "N.m", "contact moment on the disc about its centre", "layer.contact.tau"),
+    Column("contact_nodes", "1", "top-surface nodes in contact", "softlayer.contact_node_count"),
+    Column("contact_width", "m", "span between the outermost contact nodes", "softlayer.contact_width"),
+    Column("max_deformation", "m", "largest downward displacement of the top surface", "softlayer.max_deformation"),
+    Column("F_x", "N", "contact force on the disc along x", "softlayer.contact.F_x"),
+    Column("F_y", "N", "contact force on the disc along y", "softlayer.contact.F_y"),
+    Column("tau", "N.m", "contact moment on the disc about its centre", "softlayer.contact.tau"),
     Column("dissipated", "J", "energy dissipated in the layer since the start (material damping, contact "
-           "dampers, friction)", "layer.dissipated_energy"),
+           "dampers, friction)", "softlayer.dissipated_energy"),
     Column("sinkage", "m", "descent of the disc centre from first touch on the undeformed layer, (H + R) - y"),
 )
 #: the columns a run records at every step (``sinkage`` is derived from ``y``)

@@ -399,7 +399,7 @@ def test_a_python_without_the_fmus_packages_is_told_what_to_install(folders, tmp
     script = ("import sys\nfrom fmpy import read_model_description\nfrom fmpy.fmi2 import FMU2Slave\n"
               "md = read_model_description(sys.argv[1])\nlines = []\n"
               "fmu = FMU2Slave(guid=md.guid, unzipDirectory=sys.argv[1], modelIdentifier="
-              "md.coSimulation.modelIdentifier, instanceName='layer')\n"
+              "md.coSimulation.modelIdentifier, instanceName='softlayer')\n"
               "try:\n    fmu.instantiate(loggingOn=True, callbacks=None)\nexcept Exception as exc:\n"
               "    print('REFUSED', exc)\n")
     run = subprocess.run([str(venv / "bin" / "python"), "-c", script, str(folders["SoftLayer"])],

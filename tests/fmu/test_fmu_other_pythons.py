@@ -24,7 +24,7 @@ messages = []
 result = simulate_fmu(sys.argv[1], stop_time=0.02, step_size=1e-3, output=["contact.F_x", "contact.F_y", "contact.tau"],
                       start_values={"contact.v_x": 0.05, "contact.omega": -1.0},
                       logger=lambda component, instance, status, category, message: messages.append(message))
-kernel = sys.modules["softroll_fmu_layer.softlayer.kernel"]          # the FMU's own copy, in this process
+kernel = sys.modules["softroll_fmu_softlayer.softlayer.kernel"]          # the FMU's own copy, in this process
 print(json.dumps({"python": "%d.%d" % sys.version_info[:2], "kernel": kernel.NAME, "reason": kernel.REASON,
                   "wrench": [result[name].tolist() for name in ("contact.F_x", "contact.F_y", "contact.tau")],
                   "warnings": [m.decode(errors="replace") if isinstance(m, bytes) else str(m) for m in messages]}))

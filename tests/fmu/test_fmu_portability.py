@@ -66,11 +66,11 @@ def _libcosim_first_force(execution) -> float:
     from libcosimpy.CosimObserver import CosimObserver
 
     index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    ref = {v.name.decode(): v.reference for v in execution.slave_variables(index["layer"])}["contact.F_y"]
+    ref = {v.name.decode(): v.reference for v in execution.slave_variables(index["softlayer"])}["contact.F_y"]
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
     assert execution.simulate_until(int(round(FMU_STEP * 1e9)))
-    return observer.last_real_values(index["layer"], [ref])[0]
+    return observer.last_real_values(index["softlayer"], [ref])[0]
 
 
 @pytest.mark.parametrize("source", ["ssp", "osp"])
@@ -146,3 +146,28 @@ def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_with_a_one_line_warn
         assert native.install(fmu) is False
     assert len(caught) == 1 and "\n" not in str(caught[0].message)
     assert fmu.read_bytes() == before
+
+
+# ---------------------------------------------------------------------------- what OMSimulator needs of the SSP
+def test_no_component_name_is_a_segment_of_its_own_variables(fmu_dir):
+    """OMSimulator's SSP import drops a path segment equal to the component's name: the instance 'layer' with
+    variables 'layer.length' became 'Unknown signal "model.root.layer.length"'. No instance may be one."""
+    for spec in FMUS:
+        md = read_model_description(str(fmu_dir / f"{spec.model}.fmu"))
+        clashes = [v.name for v in md.modelVariables if spec.instance in v.name.split(".")]
+        assert clashes == [], (spec.instance, clashes[:3])
+
+
+def test_the_systems_first_annotation_is_omsimulators_fixed_step_master(fmu_dir):
+    """OMSimulator's CLI needs its oms:SimulationInformation as the system's first annotation (else
+    '[NewSystem] internal error', then SIGABRT); its step is the recommended FMU step."""
+    import xml.etree.ElementTree as ET
+    with zipfile.ZipFile(fmu_dir / SSP_FILE) as archive:
+        root = ET.fromstring(archive.read("SystemStructure.ssd"))
+    ssd = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+    ssc = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
+    oms = "{https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd}"
+    annotations = root.find(f"{ssd}System/{ssd}Annotations").findall(f"{ssc}Annotation")
+    assert [a.get("type") for a in annotations] == ["org.openmodelica", "org.softroll.powerbonds"]
+    master = annotations[0].find(f"{oms}Annotations/{oms}SimulationInformation/{oms}FixedStepMaster")
+    assert master is not None and float(master.get("stepSize")) == FMU_STEP

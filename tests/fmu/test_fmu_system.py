@@ -84,7 +84,7 @@ def test_case2_parameter_set_is_the_layer_equilibrium(fmu_dir, open_slave, tmp_p
         archive.extractall(tmp_path)
     layer_values, disc_values = ({p.name: p.value for p in read_ssv(str(tmp_path / "resources" / f"{name}.ssv"),
                                                                       validate=True).parameters}
-                                 for name in ("layer", "disc"))
+                                 for name in ("softlayer", "disc"))
     assert layer_values.pop("initial.equilibrium") == "true"
     weight, x_layer = float(layer_values["initial.weight"]), float(layer_values["initial.x"])
     x0, y0 = float(disc_values["x0"]), float(disc_values["y0"])

@@ -18,7 +18,7 @@ from fmu_helpers import ERROR, OK, run_child  # noqa: E402
 
 CHILD = r"""
 sys.path.insert(0, str(Path(sys.argv[1]) / "resources"))    # the FMU's own copy of softlayer, patched here:
-from softroll_fmu_layer.softlayer.dynamics import LayerStepper    # its slave imports this very module
+from softroll_fmu_softlayer.softlayer.dynamics import LayerStepper    # its slave imports this very module
 
 original, broken = LayerStepper.top_normal_force, [False]
 
@@ -29,7 +29,7 @@ def normal_force(stepper):
     return values
 
 LayerStepper.top_normal_force = property(normal_force)
-s = Slave(Path(sys.argv[1]), "layer")
+s = Slave(Path(sys.argv[1]), "softlayer")
 s.initialize()
 s.set_many({"contact.x": 0.1, "contact.y": 0.0548, "contact.v_x": 0.05, "contact.omega": -1.0})
 surface = [s.vars[f"surface.{q}[{i}]"].valueReference for q in ("uy", "Fn") for i in (1, 5)]

@@ -223,7 +223,7 @@ def test_5000_nested_ssd_systems_are_refused_naming_the_file(tmp_path):
 # ------------------------------------------------------------------------------------ parameter value types
 @pytest.fixture
 def unpacked(fmu_dir, tmp_path) -> Path:
-    """Case 2's SSP, unpacked: its SystemStructure.ssd, with resources/layer.ssv beside it."""
+    """Case 2's SSP, unpacked: its SystemStructure.ssd, with resources/softlayer.ssv beside it."""
     with zipfile.ZipFile(fmu_dir / SSP_FILE) as archive:
         archive.extractall(tmp_path / "ssp")
     return tmp_path / "ssp" / "SystemStructure.ssd"
@@ -252,35 +252,37 @@ def _a(kind: str) -> str:
     ("layer.length", '<ssv:String value="long"/>', "String", "Real"),
 ])
 def test_an_ssv_value_of_the_wrong_type_is_refused_at_load(name, element, found, expected, unpacked):
-    _rebind(unpacked.parent / "resources" / "layer.ssv", name, element)
+    _rebind(unpacked.parent / "resources" / "softlayer.ssv", name, element)
     with pytest.raises(SystemDefinitionError) as error:
         read_ssp(unpacked)
     message = _message(error)
-    assert message.startswith(f"{unpacked}: resources/layer.ssv: parameter '{name}' of component 'layer' = "), message
+    assert message.startswith(f"{unpacked}: resources/softlayer.ssv: parameter '{name}' of component "
+                              f"'softlayer' = "), message
     assert f"is {_a(found)}; SoftLayer's variable is {_a(expected)}" in message, message
 
 
 def test_an_integer_ssv_value_is_taken_for_a_real(unpacked):
-    _rebind(unpacked.parent / "resources" / "layer.ssv", "layer.length", '<ssv:Integer value="1"/>')
+    _rebind(unpacked.parent / "resources" / "softlayer.ssv", "layer.length", '<ssv:Integer value="1"/>')
     system = read_ssp(unpacked)
-    assert system.components["layer"].parameters["layer.length"] == 1
+    assert system.components["softlayer"].parameters["layer.length"] == 1
     system.validate()
 
 
 def test_an_ssv_value_for_an_unknown_parameter_is_refused_at_load(unpacked):
-    ssv = unpacked.parent / "resources" / "layer.ssv"
+    ssv = unpacked.parent / "resources" / "softlayer.ssv"
     _rebind(ssv, "layer.nx", '<ssv:Integer value="200"/>', new_name="layer.nxx")
     with pytest.raises(SystemDefinitionError) as error:
         read_ssp(unpacked)
     message = _message(error)
-    assert message.startswith(f"{unpacked}: resources/layer.ssv: parameter 'layer.nxx' of component 'layer': "), message
+    assert message.startswith(f"{unpacked}: resources/softlayer.ssv: parameter 'layer.nxx' of component "
+                              f"'softlayer': "), message
     assert "SoftLayer has no variable 'layer.nxx'" in message, message
 
 
 def test_a_system_level_value_of_the_wrong_type_is_refused_at_load(unpacked):
     inline = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" '
               'name="system" xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"><ssv:Parameters>'
-              '<ssv:Parameter name="layer.layer.nx"><ssv:Real value="200.5"/></ssv:Parameter></ssv:Parameters>'
+              '<ssv:Parameter name="softlayer.layer.nx"><ssv:Real value="200.5"/></ssv:Parameter></ssv:Parameters>'
               "</ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>")
     text, n = re.subn(r"(<ssd:System [^>]*>)", lambda m: m.group(1) + inline, unpacked.read_text(), count=1)
     assert n == 1
@@ -288,7 +290,7 @@ def test_a_system_level_value_of_the_wrong_type_is_refused_at_load(unpacked):
     with pytest.raises(SystemDefinitionError) as error:
         read_ssp(unpacked)
     message = _message(error)
-    assert message.startswith(f"{unpacked}: parameter 'layer.nx' of component 'layer' = 200.5 is a Real"), message
+    assert message.startswith(f"{unpacked}: parameter 'layer.nx' of component 'softlayer' = 200.5 is a Real"), message
 
 
 def test_an_ssp_archive_names_the_ssv_inside_it(fmu_dir, tmp_path):
@@ -296,34 +298,34 @@ def test_an_ssp_archive_names_the_ssv_inside_it(fmu_dir, tmp_path):
     with zipfile.ZipFile(fmu_dir / SSP_FILE) as source, zipfile.ZipFile(archive, "w") as target:
         for item in source.infolist():
             data = source.read(item)
-            if item.filename == "resources/layer.ssv":
+            if item.filename == "resources/softlayer.ssv":
                 data, n = re.subn(rb'<ssv:Integer value="200"\s*/>', b'<ssv:Real value="200.5"/>', data)
                 assert n == 1
             target.writestr(item, data)
     with pytest.raises(SystemDefinitionError) as error:
         read_ssp(archive, extract_dir=tmp_path / "unpacked")
     message = _message(error)
-    assert message.startswith(f"{archive}:SystemStructure.ssd: resources/layer.ssv: parameter 'layer.nx'"), message
+    assert message.startswith(f"{archive}:SystemStructure.ssd: resources/softlayer.ssv: parameter 'layer.nx'"), message
 
 
 def test_an_osp_initial_value_of_the_wrong_type_is_refused_at_load(fmu_dir, tmp_path):
     path = tmp_path / "OspSystemStructure.xml"
-    path.write_text(f'<OspSystemStructure><Simulators><Simulator name="layer" source="{fmu_dir / "SoftLayer.fmu"}">'
+    path.write_text(f'<OspSystemStructure><Simulators><Simulator name="softlayer" source="{fmu_dir / "SoftLayer.fmu"}">'
                     '<InitialValues><InitialValue variable="layer.nx"><Real value="200.5"/></InitialValue>'
                     "</InitialValues></Simulator></Simulators></OspSystemStructure>")
     with pytest.raises(SystemDefinitionError) as error:
         read_osp(path)
     message = _message(error)
-    assert message.startswith(f"{path}: parameter 'layer.nx' of component 'layer' = 200.5 is a Real"), message
+    assert message.startswith(f"{path}: parameter 'layer.nx' of component 'softlayer' = 200.5 is a Real"), message
 
 
 def test_a_python_system_with_a_wrong_type_fails_validate_not_simulate(fmu_dir):
     system = System()
-    system.add_component("layer", fmu_dir / "SoftLayer.fmu", {"layer.nx": 200.5})
-    with pytest.raises(SystemDefinitionError, match=r"parameter 'layer.nx' of component 'layer' = 200.5 is a Real; "
+    system.add_component("softlayer", fmu_dir / "SoftLayer.fmu", {"layer.nx": 200.5})
+    with pytest.raises(SystemDefinitionError, match=r"parameter 'layer.nx' of component 'softlayer' = 200.5 is a Real; "
                                                     r"SoftLayer's variable is an Integer"):
         system.validate()
     with pytest.raises(SystemDefinitionError, match="is a Real"):
         simulate(system, JacobiConfig(1e-3), Experiment(stop_time=1e-3))
-    system.set_parameter("layer", "layer.nx", 200)
+    system.set_parameter("softlayer", "layer.nx", 200)
     system.validate()

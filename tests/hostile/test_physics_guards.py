@@ -110,7 +110,7 @@ def test_the_substep_limit_is_inclusive():
 
 
 def test_the_layer_fmu_refuses_do_step_1e300_fast(fmu_dir):
-    layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "layer")
+    layer = FmuInstance(fmu_dir / "SoftLayer.fmu", "softlayer")
     try:
         layer.setup_experiment(0.0)
         layer.enter_initialization_mode()
@@ -165,7 +165,7 @@ def test_past_an_end_the_indentation_is_that_of_the_rim_above_the_end():
 # -- the co-simulation's physics watch ----------------------------------------------------------------------
 def _start_values(config: RollConfig) -> dict:
     return {"disc.contact.x": config.x0, "disc.contact.y": H + R - 4e-4, "disc.contact.theta": 0.0,
-            "disc.kinetic_energy": 0.0, "layer.elastic_energy": 7.6e-3, "layer.dissipated_energy": 0.0}
+            "disc.kinetic_energy": 0.0, "softlayer.elastic_energy": 7.6e-3, "softlayer.dissipated_energy": 0.0}
 
 
 class _Bond:

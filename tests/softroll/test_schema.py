@@ -25,7 +25,7 @@ from softroll.study import Study, study_cases
 
 #: each FMU instance's parameter dataclasses, with the prefix of their FMI names
 FMU_GROUPS = {
-    "layer": [("layer.", LayerParameters), ("interface.", ContactParameters), ("", DiscGeometry),
+    "softlayer": [("layer.", LayerParameters), ("interface.", ContactParameters), ("", DiscGeometry),
               ("initial.", InitialEquilibrium), ("solver.", SolverSettings)],
     "disc": [("", DiscParameters), ("", InitialState)],
     "controller": [("trajectory.", RestToRestTrajectory), ("", PDGains)],

@@ -36,7 +36,7 @@ NAMED = {
                    "trajectory.duration": CASE2.duration, "trajectory.t_start": CASE2.t_start,
                    "kp": CASE2.kp, "kd": CASE2.kd},
     "disc": {"mass": CASE2.disc.mass, "radius": CASE2.disc.radius, "gravity": CASE2.disc.gravity, "x0": CASE2.x0},
-    "layer": {"initial.x": CASE2.x0, "initial.weight": CASE2.disc.weight, "disc_radius": CASE2.disc.radius,
+    "softlayer": {"initial.x": CASE2.x0, "initial.weight": CASE2.disc.weight, "disc_radius": CASE2.disc.radius,
               "solver.max_step": CASE2.step, "initial.equilibrium": True},
 }
 
@@ -90,13 +90,13 @@ def test_the_fmus_alone_run_case2_as_the_parameter_set_does(fmu_dir):
     bare = case2_system(fmu_dir, CASE2)
     for name, component in bare.components.items():
         bare.components[name] = dataclasses.replace(component, parameters={})
-    observe = ("disc.contact.x", "disc.contact.y", "disc.contact.theta", "layer.contact.F_y", "controller.actuator.F")
+    observe = ("disc.contact.x", "disc.contact.y", "disc.contact.theta", "softlayer.contact.F_y", "controller.actuator.F")
     experiment = Experiment(stop_time=0.05, observe=observe)
     runs = [simulate(system, GaussSeidelConfig(COSIM_STEP["gauss-seidel"], order=SWEEP_ORDER), experiment)
             for system in (bound, bare)]
     for name in observe:
         np.testing.assert_array_equal(runs[1][name], runs[0][name], err_msg=name)
-    assert runs[0]["layer.contact.F_y"][0] == pytest.approx(CASE2.disc.weight, rel=1e-9)   # at rest, carried
+    assert runs[0]["softlayer.contact.F_y"][0] == pytest.approx(CASE2.disc.weight, rel=1e-9)   # at rest, carried
     assert runs[0]["disc.contact.x"][-1] > CASE2.x0                                       # and moving off
 
 
