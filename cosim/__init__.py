@@ -10,7 +10,8 @@ from .algorithms import (
     RejectedStep,
 )
 from .fmu import FmuCallError, FmuInstance
-from .master import AlgorithmConfig, BondReport, CosimResult, DivergenceError, Experiment, algorithm_config, simulate
+from .master import (AlgorithmConfig, BondReport, CosimResult, DivergenceError, Experiment, Observer, Run,
+                     algorithm_config, simulate)
 from .osp import GroupConnection, VariableGroup, port, read_osp, read_osp_model_description, write_osp, write_osp_model_description
 from .ssp import read_ssp, read_ssv, write_ssp, write_ssv
 from .system import (
@@ -43,8 +44,10 @@ __all__ = [
     "GaussSeidelConfig",
     "IterativeConfig",
     "JacobiConfig",
+    "Observer",
     "PowerBond",
     "RejectedStep",
+    "Run",
     "System",
     "SystemDefinitionError",
     "UnitMismatchError",

@@ -5,6 +5,10 @@ Example::
     result = simulate(system, JacobiConfig(step_size=1e-3),
                       Experiment(stop_time=1.0, output_interval=1e-2, observe=("mass.x",)))
     result.time, result["mass.x"], result.bonds["a"].residual, result.step_sizes
+
+What happens after each step is the observers' (as libcosim's ``add_observer``): the recorders of the outputs
+and the snapshots, the experiment's monitor and energy watch, progress, and any :class:`Observer` given to
+:func:`simulate`; a new recorder or watch is an observer, and ``simulate`` does not change.
 """
 from __future__ import annotations
 
@@ -29,8 +33,9 @@ from .algorithms.coupling import NS_PER_S
 from .fmu import FmuInstance
 from .system import System, SystemDefinitionError, VariableRef
 
-__all__ = ["AlgorithmConfig", "BondReport", "CosimResult", "DivergenceError", "Experiment", "Monitor",
-           "algorithm_config", "simulate"]
+__all__ = ["AlgorithmConfig", "BondReport", "CosimResult", "DivergenceError", "EnergyWatch", "Experiment",
+           "Monitor", "MonitorWatch", "Observer", "OutputRecorder", "Progress", "Run", "SnapshotRecorder", "algorithm_config",
+           "simulate"]
 
 AlgorithmConfig = Union[JacobiConfig, GaussSeidelConfig, EnergyConfig, IterativeConfig]
 ProgressCallback = Callable[[float, float], None]
@@ -267,17 +272,153 @@ def _all_real_outputs(system: System) -> tuple[str, ...]:
                  if v.causality == "output" and v.type == "Real")
 
 
+class Run:
+    """What an :class:`Observer` sees of a running co-simulation: the ``system``, the ``algorithm``'s config,
+    the ``experiment``, the open ``instances`` (name -> FmuInstance), the ``coupling`` and its step ``log``, the
+    current time ``time_ns`` and the stop time ``stop_ns`` [ns]; :meth:`partial` is the result recorded so far."""
+
+    def __init__(self, system: System, algorithm: AlgorithmConfig, experiment: Experiment,
+                 instances: dict[str, FmuInstance], coupling: Coupling, log: StepLog, start_ns: int, stop_ns: int):
+        self.system, self.algorithm, self.experiment = system, algorithm, experiment
+        self.instances, self.coupling, self.log = instances, coupling, log
+        self.time_ns, self.stop_ns = start_ns, stop_ns
+        self.recorder: Optional["OutputRecorder"] = None
+        self.snapshots: Optional["SnapshotRecorder"] = None
+
+    @property
+    def time(self) -> float:
+        """The current time [s]."""
+        return self.time_ns / NS_PER_S
+
+    def bonds(self) -> Mapping[str, BondReport]:
+        """The power bonds' energy accounts so far (name -> BondReport)."""
+        return _BondAccounts(self.coupling, self.log)
+
+    def partial(self) -> CosimResult:
+        """The result recorded up to now (for a DivergenceError)."""
+        return _result(self.algorithm, self.recorder, self.coupling, self.log, self.snapshots)
+
+    def diverged(self, cause: str, h_ns: int, bond: str | None = None) -> DivergenceError:
+        """The DivergenceError of a cause found after the step of ``h_ns`` [ns] that ended now."""
+        return DivergenceError(self.algorithm.name, self.time, h_ns / NS_PER_S, self.algorithm.step_size, cause,
+                               bond, self.partial())
+
+
+class Observer:
+    """Watches a co-simulation, as libcosim's observers do: :func:`simulate` calls :meth:`started` once the
+    FMUs are initialised, :meth:`stepped` at the start time (``h_ns`` 0) and after every accepted macro step
+    of ``h_ns`` [ns] (``run.time_ns`` is its end), in the order the observers are given, and :meth:`finished`
+    after the last step. An observer stops the run by raising (``raise run.diverged(cause, h_ns)``)."""
+
+    def started(self, run: Run) -> None:
+        """The FMUs are initialised; nothing has been recorded."""
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        """The co-simulation stands at ``run.time_ns`` after a step of ``h_ns`` [ns] (0: the start)."""
+
+    def finished(self, run: Run) -> None:
+        """The run reached its stop time."""
+
+
+class OutputRecorder(Observer):
+    """Records ``experiment.observe`` (default: every Real output) at the output times, and with
+    ``record_steps`` at every accepted step end; ``last`` is the latest row, read now where it was not stored."""
+
+    def __init__(self, observe: tuple[str, ...] | None, output_ns: np.ndarray, record_steps: bool):
+        self.observe, self.outputs, self.record_steps = observe, set(output_ns.tolist()), record_steps
+        self.times: list[int] = []
+        self.recorder: Optional[_Recorder] = None
+        self.stored = False
+
+    def started(self, run: Run) -> None:
+        observe = self.observe if self.observe is not None else _all_real_outputs(run.system)
+        self.recorder = _Recorder(run.system, run.instances, observe, along=True)
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        self.stored = run.time_ns in self.outputs or self.record_steps
+        if self.stored:
+            self.recorder.record()
+            self.times.append(run.time_ns)
+
+    def last(self) -> dict[str, float]:
+        """The observed values now (``"instance.variable"`` -> value)."""
+        row = self.recorder.rows[-1] if self.stored else self.recorder.read()
+        return dict(zip(self.recorder.names, row.tolist()))
+
+
+class SnapshotRecorder(Observer):
+    """Reads ``experiment.snapshot_observe`` at the snapshot times."""
+
+    def __init__(self, observe: tuple[str, ...], snapshot_ns: np.ndarray):
+        self.observe, self.snapshot_ns, self.when = observe, snapshot_ns, set(snapshot_ns.tolist())
+        self.recorder: Optional[_Recorder] = None
+
+    def started(self, run: Run) -> None:
+        self.recorder = _Recorder(run.system, run.instances, self.observe)
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        if run.time_ns in self.when:
+            self.recorder.record()
+
+
+class MonitorWatch(Observer):
+    """``experiment.monitor``: its cause, if it gives one, stops the run (at the start too)."""
+
+    def __init__(self, monitor: Monitor, outputs: OutputRecorder):
+        self.monitor, self.outputs = monitor, outputs
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        cause = self.monitor(run.time, self.outputs.last(), run.bonds())
+        if cause is not None:
+            raise run.diverged(str(cause), h_ns)
+
+
+class EnergyWatch(Observer):
+    """Stops the run when the energy a power bond's coupling created passes ``floor`` [J] plus ``fraction`` of
+    the energy the bond carried (``Experiment.max_created_energy``, ``created_energy_floor``)."""
+
+    def __init__(self, fraction: float, floor: float):
+        self.fraction, self.floor = fraction, floor
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        if h_ns <= 0:
+            return
+        log = run.log
+        created, allowed = log.created, self.floor + self.fraction * log.throughput
+        within = created <= allowed                         # NaN counts as over
+        if within.all():
+            return
+        over = np.flatnonzero(~within)
+        k = int(over[np.argmax((created - allowed)[over])]) if np.all(np.isfinite(created[over])) else int(over[0])
+        bond = run.coupling.bond_names[k]
+        raise run.diverged(f"power bond '{bond}' created {created[k]:.4g} J, beyond {self.floor:g} J + "
+                           f"{self.fraction:g} x the {log.throughput[k]:.4g} J it carried", h_ns, bond)
+
+
+class Progress(Observer):
+    """Calls ``callback(time [s], stop_time [s])`` after every accepted macro step."""
+
+    def __init__(self, callback: ProgressCallback):
+        self.callback = callback
+
+    def stepped(self, run: Run, h_ns: int) -> None:
+        if h_ns > 0:
+            self.callback(run.time, run.stop_ns / NS_PER_S)
+
+
 def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
-             progress: ProgressCallback | None = None) -> CosimResult:
+             progress: ProgressCallback | None = None, observers: tuple[Observer, ...] = ()) -> CosimResult:
     """Co-simulate ``system`` with ``algorithm`` over ``experiment``.
 
     Parameters
     ----------
     system : System — validated here (SystemDefinitionError, CausalityError, UnitMismatchError)
     algorithm : JacobiConfig | GaussSeidelConfig | EnergyConfig | IterativeConfig
-    experiment : Experiment — with its ``monitor`` and energy watch (``max_created_energy``), checked after
-        every accepted macro step
+    experiment : Experiment — what is recorded, and its ``monitor`` and energy watch (``max_created_energy``),
+        checked after every accepted macro step
     progress : callable(time [s], stop_time [s]) | None — called after every accepted macro step
+    observers : Observer, ... — more observers, called after the experiment's own (the recorders, the
+        monitor, the energy watch) and before ``progress``
 
     Returns
     -------
@@ -286,73 +427,47 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
     Raises
     ------
     FmuCallError — an FMI call failed (names the instance, the call and the time)
-    DivergenceError — the monitor returned a cause, or a bond's created energy passed the energy watch; it
-        carries what was recorded up to then (``partial``)
+    DivergenceError — the monitor returned a cause, or a bond's created energy passed the energy watch (or an
+        observer raised one); it carries what was recorded up to then (``partial``)
     """
     entry = ALGORITHMS.get(getattr(algorithm, "name", None))
     if entry is None or not isinstance(algorithm, entry[0]):
         raise TypeError(f"algorithm must be one of the configs {[c.__name__ for c, _ in ALGORITHMS.values()]}, "
                         f"got {type(algorithm).__name__}")
+    if not all(isinstance(o, Observer) for o in observers):
+        raise TypeError(f"observers must be cosim.Observer instances, got {[type(o).__name__ for o in observers]}")
     system.validate()
     out_ns = experiment.output_ns(algorithm.step_size)
     snap_ns = np.unique([to_ns(t) for t in experiment.snapshot_times]).astype(np.int64)
     start_ns, stop_ns = to_ns(experiment.start_time), to_ns(experiment.stop_time)
     targets = np.union1d(out_ns, snap_ns)          # the times the master lands on exactly
-    outputs, snapshot_set = set(out_ns.tolist()), set(snap_ns.tolist())
+    recorder = OutputRecorder(experiment.observe, out_ns, experiment.record_steps)
+    snapper = SnapshotRecorder(experiment.snapshot_observe, snap_ns)
+    watching: list[Observer] = [recorder, snapper]
+    if experiment.monitor is not None:
+        watching.append(MonitorWatch(experiment.monitor, recorder))
+    if experiment.max_created_energy is not None:
+        watching.append(EnergyWatch(experiment.max_created_energy, experiment.created_energy_floor))
+    watching += [*observers, *([Progress(progress)] if progress is not None else [])]
     instances: dict[str, FmuInstance] = {}
     algo = None
-    watch = experiment.monitor is not None or experiment.max_created_energy is not None
-    recorded: list[int] = []
     try:
         for name, component in system.components.items():
             instances[name] = FmuInstance(component.fmu, name, system.model_description(name))
             if component.parameters:
                 instances[name].set_values(dict(component.parameters))
         coupling = Coupling(system, instances)
-        observe = experiment.observe if experiment.observe is not None else _all_real_outputs(system)
-        recorder = _Recorder(system, instances, observe, along=True)
-        snapper = _Recorder(system, instances, experiment.snapshot_observe)
         log = StepLog(coupling)
+        run = Run(system, algorithm, experiment, instances, coupling, log, start_ns, stop_ns)
+        run.recorder, run.snapshots = recorder, snapper
+        for observer in watching:
+            observer.started(run)
         algo = entry[1](algorithm, coupling, log)
         coupling.initialize(start_ns, stop_ns)
         algo.start(start_ns)
-
+        for observer in watching:
+            observer.stepped(run, 0)
         t = start_ns
-
-        def record(now: int, step_end: bool) -> bool:
-            stored = now in outputs or (step_end and experiment.record_steps)
-            if stored:
-                recorder.record()
-                recorded.append(now)
-            if now in snapshot_set:
-                snapper.record()
-            return stored
-
-        def check(now: int, h: int, stored: bool) -> None:
-            cause = bond = None
-            if experiment.monitor is not None:
-                row = recorder.rows[-1] if stored else recorder.read()
-                cause = experiment.monitor(now / NS_PER_S, dict(zip(recorder.names, row.tolist())),
-                                           _BondAccounts(coupling, log))
-            if cause is None and h > 0 and experiment.max_created_energy is not None:
-                created = log.created
-                allowed = experiment.created_energy_floor + experiment.max_created_energy * log.throughput
-                within = created <= allowed                         # NaN counts as over
-                if not within.all():
-                    over = np.flatnonzero(~within)
-                    k = int(over[np.argmax((created - allowed)[over])]) if np.all(np.isfinite(created[over])) \
-                        else int(over[0])
-                    bond = coupling.bond_names[k]
-                    cause = (f"power bond '{bond}' created {created[k]:.4g} J, beyond "
-                             f"{experiment.created_energy_floor:g} J + {experiment.max_created_energy:g} x the "
-                             f"{log.throughput[k]:.4g} J it carried")
-            if cause is not None:
-                raise DivergenceError(algorithm.name, now / NS_PER_S, h / NS_PER_S, algorithm.step_size, str(cause),
-                                      bond, _result(algorithm, recorded, recorder, coupling, log, snap_ns, snapper))
-
-        stored = record(t, experiment.record_steps)
-        if experiment.monitor is not None:
-            check(t, 0, stored)
         j = int(np.searchsorted(targets, t, side="right"))
         while t < stop_ns:
             target = int(targets[j]) if j < len(targets) else stop_ns
@@ -362,11 +477,11 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
             t += h
             if t == target:
                 j += 1
-            stored = record(t, True)
-            if watch:
-                check(t, h, stored)
-            if progress is not None:
-                progress(t / NS_PER_S, stop_ns / NS_PER_S)
+            run.time_ns = t
+            for observer in watching:
+                observer.stepped(run, h)
+        for observer in watching:
+            observer.finished(run)
         for inst in instances.values():
             inst.terminate()
     finally:
@@ -374,7 +489,7 @@ def simulate(system: System, algorithm: AlgorithmConfig, experiment: Experiment,
             algo.close()
         for inst in instances.values():
             inst.close()
-    return _result(algorithm, recorded, recorder, coupling, log, snap_ns, snapper)
+    return run.partial()
 
 
 def _bond_reports(coupling: Coupling, log: StepLog) -> dict[str, BondReport]:
@@ -408,20 +523,20 @@ class _BondAccounts(Mapping):
         return len(self._names)
 
 
-def _result(algorithm: AlgorithmConfig, recorded: list[int], recorder: _Recorder, coupling: Coupling, log: StepLog,
-            snap_ns: np.ndarray, snapper: _Recorder) -> CosimResult:
-    snaps = snapper.columns()
-    n_snaps = len(snapper.rows)
+def _result(algorithm: AlgorithmConfig, outputs: OutputRecorder, coupling: Coupling, log: StepLog,
+            snapshots: SnapshotRecorder) -> CosimResult:
+    recorded = snapshots.recorder.rows if snapshots.recorder is not None else []
+    n_snaps = len(recorded)
     return CosimResult(
         algorithm=algorithm.name,
-        time=np.array(recorded, dtype=np.int64) / NS_PER_S,
-        values=recorder.columns(),
+        time=np.array(outputs.times, dtype=np.int64) / NS_PER_S,
+        values=outputs.recorder.columns(),
         bonds=_bond_reports(coupling, log),
         step_times=np.array(log.times, dtype=np.int64) / NS_PER_S,
         step_sizes=np.array(log.sizes, dtype=np.int64) / NS_PER_S,
         iterations=np.array(log.iterations, dtype=int),
         rejected=list(log.rejected),
         unconverged=log.unconverged,
-        snapshot_time=snap_ns[:n_snaps] / NS_PER_S,
-        snapshots=snaps,
+        snapshot_time=snapshots.snapshot_ns[:n_snaps] / NS_PER_S,
+        snapshots=snapshots.recorder.columns(),
     )
