@@ -51,7 +51,8 @@ from .fmu_docs import documentation_html
 from .fmus import FMUS, OSP_FILE, SSP_FILE, FmuSpec, fmu_by_model, start_values, write_system_files
 from .scenarios import FMU_STEP, RollConfig
 
-__all__ = ["BuildError", "MANIFEST", "START_VALUES", "SUPPORT_MODULES", "build_all", "built_hashes", "default_fmu_dir",
+__all__ = ["BuildError", "MANIFEST", "START_VALUES", "SUPPORT_MODULES", "build_all", "build_standalone_all",
+           "built_hashes", "default_fmu_dir", "default_standalone_dir",
            "ensure_fmus", "is_stale", "main", "source_hashes"]
 
 MANIFEST = "build_manifest.json"
@@ -276,6 +277,8 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = _select(models)
     manifest = _load_manifest(out_dir)
+    if manifest.pop("standalone", False):                 # standalone FMUs there: replaced by ordinary ones
+        manifest = {}
     known = manifest.setdefault("fmus", {})
     files, hashes = _current(specs, config)
     fmus: dict[str, Path] = {}
@@ -304,6 +307,36 @@ def build_all(out_dir: Optional[Path] = None, force: bool = False, *,
         written += outputs
     (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2))
     return written
+
+
+def default_standalone_dir() -> Path:
+    """Where ``build --standalone`` writes when no ``--out`` is given: beside :func:`default_fmu_dir`."""
+    folder = default_fmu_dir()
+    return folder.with_name(folder.name + "-standalone")
+
+
+def build_standalone_all(out_dir: Optional[Path] = None, *, log: Log = print,
+                         config: Optional[RollConfig] = None) -> list[Path]:
+    """Build the standalone FMUs (:mod:`softroll.standalone`) of ``config`` (default Case 2) into ``out_dir``
+    (default :func:`default_standalone_dir`), from ordinary ones built for it, and the system files that bind
+    them; returns the FMU paths, then the SSP and OspSystemStructure.xml paths. Always builds."""
+    from .standalone import build_standalone
+
+    config = config or RollConfig()
+    out_dir = Path(out_dir) if out_dir else default_standalone_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / MANIFEST).unlink(missing_ok=True)          # half-built: neither ordinary nor standalone
+    with tempfile.TemporaryDirectory(prefix="softroll_ordinary_") as tmp:
+        ordinary = build_all(Path(tmp), log=None, config=config)
+        fmus = [build_standalone(path, out_dir / path.name, log) for path in ordinary[:len(FMUS)]]
+        manifest = {**_load_manifest(Path(tmp)), "standalone": True}    # the sources' hashes: stale as they are
+    for spec in FMUS:
+        (out_dir / f"{spec.model}_OspModelDescription.xml").write_bytes(write_osp_model_description(spec.ports))
+    outputs = write_system_files(out_dir, config)
+    (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    if log:
+        log(f"wrote {outputs[0]}, {outputs[1]}")
+    return fmus + outputs
 
 
 @contextmanager
@@ -337,6 +370,9 @@ def ensure_fmus(fmu_dir: Optional[Path] = None, log: Log = None, *, nx: Optional
     fmu_dir = Path(fmu_dir)
     with _build_lock(fmu_dir):
         if is_stale(fmu_dir, case):
+            if _load_manifest(fmu_dir).get("standalone"):     # never replaced by ordinary ones behind one's back
+                raise BuildError(f"the standalone FMUs in {fmu_dir} were built from other sources or for another "
+                                 f"case: rebuild them with softroll build --standalone --out {fmu_dir}")
             if log:
                 log(f"building the FMUs into {fmu_dir} ...")
             build_all(fmu_dir, log=log, config=case)

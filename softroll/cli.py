@@ -706,8 +706,13 @@ def cmd_build(args) -> int:
 
     layer, contact = _parameters(args)
     case = replace(RollConfig(), layer=layer, contact=contact)
-    paths = build_all(Path(args.out) if args.out else None, force=args.force,
-                      log=(lambda *a, **k: None) if args.json == "-" else print, config=case)
+    log = (lambda *a, **k: None) if args.json == "-" else print
+    if args.standalone:
+        from .build import build_standalone_all
+
+        paths = build_standalone_all(Path(args.out) if args.out else None, log=log, config=case)
+    else:
+        paths = build_all(Path(args.out) if args.out else None, force=args.force, log=log, config=case)
     _write_json({"files": [str(p) for p in paths]}, args.json)
     return 0
 
@@ -854,6 +859,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "layer.nx fixes SoftLayer's surface arrays), e.g. --set nx=400 --out dist/fmu-nx400; the "
                         "co-simulation commands keep the default folder at Case 2's")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--standalone", action="store_true",
+                   help="FMUs that carry their runtime (an interpreter, the standard library, numpy and scipy "
+                        "parts): they run without Python, in any host, the model in a process of its own "
+                        "(default --out: the default folder with -standalone appended)")
     p.add_argument("--json", metavar="FILE", help="write the list of files as JSON")
     p.set_defaults(func=cmd_build)
     return parser

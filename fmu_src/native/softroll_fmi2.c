@@ -143,7 +143,9 @@ static const char HELPER[] =
     "            raise\n"
     "        raise ModuleNotFoundError('this FMU imports %s, which the Python it runs in (CPython %s at %s) lacks: '\n"
     "                                  'install it there (pip install %s), or set SOFTROLL_PYTHONPATH to a '\n"
-    "                                  'site-packages that has it' % (top, '%d.%d' % sys.version_info[:2],\n"
+    "                                  'site-packages that has it; or use standalone FMUs, which carry their '\n"
+    "                                  'runtime (softroll build --standalone)'\n"
+    "                                  % (top, '%d.%d' % sys.version_info[:2],\n"
     "                                  sys.prefix, top), name=top) from None\n"
     "    best, depth = None, 0\n"                           /* deepest Fmi2Slave in the MRO, as pythonfmu */
     "    for obj in list(vars(module).values()):\n"
@@ -483,9 +485,10 @@ static int load_api(const Runtime *rt, char *err, size_t n)
                  "SOFTROLL_PYTHONPATH: its home, and a site-packages with the packages this FMU imports)");
         return -1;
     } else if (!(lib = dlopen(libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE))) {
-        snprintf(err, n, "cannot load libpython %s (%s): this ordinary FMU runs in a CPython %s installed on this "
-                 "machine: install one with a shared libpython and the packages this FMU imports (numpy; scipy "
-                 "for SoftLayer), or set SOFTROLL_LIBPYTHON, SOFTROLL_PYTHONHOME and SOFTROLL_PYTHONPATH to one",
+        snprintf(err, n, "cannot load libpython %.2000s (%.1000s): this ordinary FMU runs in a CPython %s "
+                 "installed on this machine: install one with a shared libpython and the packages this FMU imports (numpy; scipy "
+                 "for SoftLayer), or set SOFTROLL_LIBPYTHON, SOFTROLL_PYTHONHOME and SOFTROLL_PYTHONPATH to one; "
+                 "or use standalone FMUs, which carry their runtime (softroll build --standalone)",
                  libpython, dlerror(), *rt->version ? rt->version : "3.11 or later");
         return -1;
     }

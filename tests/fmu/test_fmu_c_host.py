@@ -247,7 +247,7 @@ FAILURES = {   # model, host options (given the folder), environment, folder cha
         ["[fmi2Error]", "ModuleNotFoundError", "no_such_slave_module", "fmi2Instantiate returned NULL"], []),
     "libpython_not_found": (
         "Controller", lambda f: [], {"SOFTROLL_LIBPYTHON": "/nonexistent/libpython3.so"}, None, 2,
-        ["[fmi2Error]", "cannot load libpython", "fmi2Instantiate returned NULL"], []),
+        ["[fmi2Error]", "cannot load libpython", "softroll build --standalone", "fmi2Instantiate returned NULL"], []),
 }
 
 
@@ -409,3 +409,4 @@ def test_a_python_without_the_fmus_packages_is_told_what_to_install(folders, tmp
     line = next(line for line in output.splitlines() if "this FMU imports" in line)
     assert "this FMU imports scipy, which the Python it runs in (CPython 3.12 at" in line, line
     assert "pip install scipy" in line and "SOFTROLL_PYTHONPATH" in line, line
+    assert "or use standalone FMUs, which carry their runtime (softroll build --standalone)" in line, line

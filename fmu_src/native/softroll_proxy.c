@@ -1,0 +1,783 @@
+/*
+ * softroll_proxy.c - FMI 2.0 co-simulation binary of a standalone softroll FMU (softroll build --standalone).
+ *
+ * The model runs in a process of its own, one per instance: fmi2Instantiate starts the interpreter the FMU
+ * carries (resources/runtime/bin/python3, isolated: -I) on resources/runtime/softroll_server.py, joined to
+ * this library by a Unix socket pair, and every FMI call is forwarded to it. There the call goes to the FMU's
+ * ordinary binary (softroll's native loader, resources/runtime/<modelIdentifier>.so), so the model behaves as
+ * in an ordinary FMU. The host needs no Python, and its own Python, if it has one, is never touched.
+ *
+ *  - Each reply carries the log records of the call; they go to the host's logger before the call returns.
+ *  - If the model process dies, the call and every later one return fmi2Error, logged once with the cause
+ *    (its exit status or signal); the host process lives on.
+ *  - FMU states are the model process's (opaque handles here); serialised states are bytes, as usual.
+ *
+ * Wire format: softroll_server.py's docstring. Build: cc -O2 -shared -fPIC -fvisibility=hidden -o <id>.so
+ * softroll_proxy.c
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#ifndef SOFTROLL_MODEL_IDENTIFIER
+#define SOFTROLL_MODEL_IDENTIFIER "softroll"
+#endif
+#define EXPORT __attribute__((visibility("default")))
+
+extern char **environ;
+
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef const char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+
+/* The ops, in the order of softroll_server.py's OPS. */
+enum op {
+    OP_INSTANTIATE, OP_FREE, OP_SET_DEBUG_LOGGING, OP_SETUP_EXPERIMENT, OP_ENTER_INITIALIZATION,
+    OP_EXIT_INITIALIZATION, OP_TERMINATE, OP_RESET, OP_GET_REAL, OP_GET_INTEGER, OP_GET_BOOLEAN, OP_GET_STRING,
+    OP_SET_REAL, OP_SET_INTEGER, OP_SET_BOOLEAN, OP_SET_STRING, OP_DO_STEP, OP_CANCEL_STEP, OP_GET_STATUS,
+    OP_GET_REAL_STATUS, OP_GET_INTEGER_STATUS, OP_GET_BOOLEAN_STATUS, OP_GET_STRING_STATUS, OP_GET_FMU_STATE,
+    OP_SET_FMU_STATE, OP_FREE_FMU_STATE, OP_SERIALIZED_SIZE, OP_SERIALIZE, OP_DESERIALIZE,
+    OP_GET_DIRECTIONAL_DERIVATIVE, OP_SET_REAL_INPUT_DERIVATIVES, OP_GET_REAL_OUTPUT_DERIVATIVES
+};
+
+#define SPINS 2000                      /* non-blocking tries before a blocking receive (about 0.5 ms) */
+#define HEADER 8                        /* a request's op and payload length, before its payload in Proxy.out */
+
+typedef struct {                        /* a growable byte buffer */
+    char *data;
+    size_t size, cap, at;               /* at: read position */
+} Buf;
+
+typedef struct {
+    fmi2CallbackFunctions cb;
+    char *name;
+    int sock;                           /* -1 once the model process is gone */
+    pid_t pid;
+    Buf out, in;                        /* request being built, last reply */
+    char **strings;                     /* the last fmi2GetString values, kept until the next call */
+    size_t nstrings;
+    char *status_string;
+} Proxy;
+
+/* ------------------------------------------------------------------ buffers */
+static int put(Buf *b, const void *p, size_t n)
+{
+    if (b->size + n > b->cap) {
+        size_t cap = b->cap ? b->cap : 256;
+        char *data;
+        while (cap < b->size + n)
+            cap *= 2;
+        if (!(data = realloc(b->data, cap)))
+            return -1;
+        b->data = data, b->cap = cap;
+    }
+    memcpy(b->data + b->size, p, n);
+    b->size += n;
+    return 0;
+}
+static int put_u32(Buf *b, uint32_t v) { return put(b, &v, sizeof v); }
+static int put_i32(Buf *b, int32_t v) { return put(b, &v, sizeof v); }
+static int put_u64(Buf *b, uint64_t v) { return put(b, &v, sizeof v); }
+static int put_f64(Buf *b, double v) { return put(b, &v, sizeof v); }
+static int put_text(Buf *b, const char *s, size_t n)
+{
+    return put_u32(b, (uint32_t)n) || put(b, s, n);
+}
+static int put_str(Buf *b, const char *s) { return put_text(b, s ? s : "", s ? strlen(s) : 0); }
+
+static int take(Buf *b, void *p, size_t n)
+{
+    if (b->at + n > b->size)
+        return -1;
+    memcpy(p, b->data + b->at, n);
+    b->at += n;
+    return 0;
+}
+static const char *take_text(Buf *b, uint32_t *n)    /* points into the buffer; not terminated */
+{
+    const char *s;
+    if (take(b, n, sizeof *n) || b->at + *n > b->size)
+        return NULL;
+    s = b->data + b->at;
+    b->at += *n;
+    return s;
+}
+
+/* ------------------------------------------------------------------ logging */
+static void log_text(const Proxy *p, fmi2Status status, const char *category, const char *message)
+{
+    size_t i, k = 0, n = 0;
+    char *text;
+    if (!p->cb.logger)
+        return;
+    for (i = 0; message[i]; i++)        /* the logger takes a printf format: escape '%' */
+        n += message[i] == '%' ? 2 : 1;
+    if (!(text = malloc(n + 1)))
+        return;
+    for (i = 0; message[i]; i++)
+        if ((text[k++] = message[i]) == '%')
+            text[k++] = '%';
+    text[k] = '\0';
+    p->cb.logger(p->cb.componentEnvironment, p->name, status, category, text);
+    free(text);
+}
+
+static void say(const Proxy *p, fmi2Status status, const char *format, ...)
+{
+    char message[1024];
+    va_list ap;
+    va_start(ap, format);
+    vsnprintf(message, sizeof message, format, ap);
+    va_end(ap);
+    log_text(p, status, status >= fmi2Error ? "logStatusError" : "logAll", message);
+}
+
+/* ------------------------------------------------------------------ the model process */
+static int send_all(int fd, const char *p, size_t n)
+{
+    while (n) {
+        ssize_t k = send(fd, p, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k <= 0)
+            return -1;
+        p += k, n -= (size_t)k;
+    }
+    return 0;
+}
+
+/* Receive n bytes; at first without blocking, for a few microseconds: the model usually answers within
+ * them, and a reply caught so does not wait for this thread to be woken. */
+static int recv_all(int fd, char *p, size_t n)
+{
+    int spins = SPINS;
+    while (n) {
+        ssize_t k = recv(fd, p, n, spins > 0 ? MSG_DONTWAIT : 0);
+        if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && spins > 0) {
+            spins--;
+            continue;
+        }
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k <= 0)
+            return -1;
+        p += k, n -= (size_t)k;
+    }
+    return 0;
+}
+
+/* The model process is gone: say why, once, and refuse every later call. */
+static void lost(Proxy *p, const char *during)
+{
+    int status = 0;
+    if (p->sock < 0)
+        return;
+    close(p->sock);
+    p->sock = -1;
+    if (p->pid > 0 && waitpid(p->pid, &status, 0) == p->pid) {
+        if (WIFSIGNALED(status))
+            say(p, fmi2Error, "%s: the model process was killed by signal %d", during, WTERMSIG(status));
+        else
+            say(p, fmi2Error, "%s: the model process exited with status %d", during, WEXITSTATUS(status));
+    } else {
+        say(p, fmi2Error, "%s: the model process is gone", during);
+    }
+    p->pid = -1;
+}
+
+/* Send the request in p->out as op, read the reply into p->in, forward its log records; the call's status
+ * (fmi2Error where the model process is gone). p->in.at is left at the call's results. */
+static fmi2Status request(Proxy *p, enum op op, const char *during)
+{
+    uint32_t header[2], length, nlogs, i;
+    int32_t status;
+    if (p->sock < 0) {
+        p->out.size = HEADER;
+        say(p, fmi2Error, "%s: the model process is gone", during);
+        return fmi2Error;
+    }
+    if (p->out.size < HEADER) {         /* out of memory while building the request */
+        p->out.size = HEADER;
+        return fmi2Error;
+    }
+    header[0] = (uint32_t)op, header[1] = (uint32_t)(p->out.size - HEADER);
+    memcpy(p->out.data, header, sizeof header);          /* one send: the header and the payload */
+    if (send_all(p->sock, p->out.data, p->out.size) || recv_all(p->sock, (char *)&length, sizeof length)) {
+        lost(p, during);
+        return fmi2Error;
+    }
+    p->in.size = p->in.at = 0;
+    if (length > p->in.cap) {
+        char *data = realloc(p->in.data, length);
+        if (!data) {
+            lost(p, during);
+            return fmi2Error;
+        }
+        p->in.data = data, p->in.cap = length;
+    }
+    if (recv_all(p->sock, p->in.data, length)) {
+        lost(p, during);
+        return fmi2Error;
+    }
+    p->in.size = length;
+    if (take(&p->in, &status, sizeof status) || take(&p->in, &nlogs, sizeof nlogs))
+        return fmi2Error;
+    for (i = 0; i < nlogs; i++) {
+        int32_t level;
+        uint32_t nc, nm;
+        const char *category, *message;
+        char *c, *m;
+        if (take(&p->in, &level, sizeof level) || !(category = take_text(&p->in, &nc))
+            || !(message = take_text(&p->in, &nm)))
+            return fmi2Error;
+        c = strndup(category, nc);
+        m = strndup(message, nm);
+        if (c && m)
+            log_text(p, (fmi2Status)level, c, m);
+        free(c);
+        free(m);
+    }
+    p->out.size = HEADER;
+    return (fmi2Status)status;
+}
+
+/* The folder of this library's FMU: <fmu>/binaries/linux64/<id>.so -> <fmu>/resources (from the URI). */
+static char *uri_to_path(const char *uri)
+{
+    const char *s = uri;
+    char *path = malloc(strlen(uri) + 1), *o = path;
+    int is_uri = strncmp(s, "file:", 5) == 0;
+    if (!path)
+        return NULL;
+    if (is_uri) {
+        s += 5;
+        if (strncmp(s, "//", 2) == 0)
+            s += strncmp(s + 2, "localhost/", 10) == 0 ? 11 : 2;
+    }
+    for (; *s; s++) {
+        int hi = -1, lo = -1;
+        if (is_uri && s[0] == '%' && s[1] && s[2]) {
+            char h[3] = {s[1], s[2], 0};
+            char *end;
+            long v = strtol(h, &end, 16);
+            if (!*end)
+                hi = (int)(v >> 4), lo = (int)(v & 15);
+        }
+        if (hi >= 0) {
+            *o++ = (char)(hi * 16 + lo);
+            s += 2;
+        } else {
+            *o++ = *s;
+        }
+    }
+    *o = '\0';
+    while (o > path + 1 && o[-1] == '/')
+        *--o = '\0';
+    return path;
+}
+
+/* The host's environment for the model process, but for what would load another Python or other libraries
+ * into it, with the runtime's libraries first; NULL when out of memory. The strings stay the caller's. */
+static char **model_environment(char *library_path)
+{
+    size_t n = 0, k = 0;
+    char **envp;
+    while (environ[n])
+        n++;
+    if (!(envp = calloc(n + 3, sizeof *envp)))
+        return NULL;
+    envp[k++] = library_path;
+    for (n = 0; environ[n]; n++)
+        if (strncmp(environ[n], "LD_PRELOAD=", 11) && strncmp(environ[n], "LD_LIBRARY_PATH=", 16)
+            && strncmp(environ[n], "PYTHON", 6))
+            envp[k++] = environ[n];
+    if (!getenv("OPENBLAS_NUM_THREADS"))    /* the model's solves are small: BLAS threads only compete */
+        envp[k++] = "OPENBLAS_NUM_THREADS=1";
+    return envp;
+}
+
+static int start_model(Proxy *p, const char *resources)
+{
+    char python[4200], script[4200], library[4200], fd_text[16], library_path[4300];
+    char *argv[] = {python, "-I", script, fd_text, library, NULL};
+    char **envp;
+    posix_spawn_file_actions_t actions;
+    int pair[2], child, rc;
+    snprintf(python, sizeof python, "%s/runtime/bin/python3", resources);
+    snprintf(script, sizeof script, "%s/runtime/softroll_server.py", resources);
+    snprintf(library, sizeof library, "%s/runtime/%s.so", resources, SOFTROLL_MODEL_IDENTIFIER);
+    snprintf(library_path, sizeof library_path, "LD_LIBRARY_PATH=%s/runtime/lib", resources);
+    snprintf(fd_text, sizeof fd_text, "%d", 3);
+    if (access(python, X_OK) != 0)      /* most hosts unzip without the file modes: make it executable again */
+        chmod(python, 0755);
+    if (access(python, X_OK) != 0) {
+        say(p, fmi2Error, "fmi2Instantiate: this standalone FMU has no runnable runtime at %s: %s", python,
+            strerror(errno));
+        return -1;
+    }
+    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, pair) != 0) {
+        say(p, fmi2Error, "fmi2Instantiate: socketpair: %s", strerror(errno));
+        return -1;
+    }
+    /* the child's end as its fd 3: moved above 3 first, as dup2 onto the same number would keep CLOEXEC */
+    child = fcntl(pair[1], F_DUPFD_CLOEXEC, 10);
+    close(pair[1]);
+    if (child < 0 || !(envp = model_environment(library_path))) {
+        say(p, fmi2Error, "fmi2Instantiate: %s", child < 0 ? strerror(errno) : "out of memory");
+        if (child >= 0)
+            close(child);
+        close(pair[0]);
+        return -1;
+    }
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, child, 3);
+    rc = posix_spawn(&p->pid, python, &actions, NULL, argv, envp);
+    posix_spawn_file_actions_destroy(&actions);
+    free(envp);
+    close(child);
+    if (rc != 0) {
+        close(pair[0]);
+        say(p, fmi2Error, "fmi2Instantiate: cannot start %s: %s", python, strerror(rc));
+        return -1;
+    }
+    p->sock = pair[0];
+    return 0;
+}
+
+static void free_proxy(Proxy *p)
+{
+    size_t i;
+    if (!p)
+        return;
+    if (p->sock >= 0) {
+        close(p->sock);
+        if (p->pid > 0)
+            waitpid(p->pid, NULL, 0);
+    }
+    for (i = 0; i < p->nstrings; i++)
+        free(p->strings[i]);
+    free(p->strings);
+    free(p->status_string);
+    free(p->out.data);
+    free(p->in.data);
+    free(p->name);
+    free(p);
+}
+
+/* ------------------------------------------------------------------ FMI 2.0 functions */
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Proxy *p = functions ? calloc(1, sizeof *p) : NULL;
+    char *resources;
+    if (!p)
+        return NULL;
+    p->cb = *functions;
+    p->sock = -1;
+    {
+        char reserved[HEADER] = {0};
+        put(&p->out, reserved, HEADER);
+    }
+    p->name = strdup(instanceName ? instanceName : "");
+    if (!p->name || !fmuResourceLocation || !(resources = uri_to_path(fmuResourceLocation))) {
+        free_proxy(p);
+        return NULL;
+    }
+    if (start_model(p, resources) != 0) {
+        free(resources);
+        free_proxy(p);
+        return NULL;
+    }
+    free(resources);
+    if (put_i32(&p->out, fmuType) || put_i32(&p->out, visible) || put_i32(&p->out, loggingOn)
+        || put_str(&p->out, instanceName) || put_str(&p->out, fmuGUID) || put_str(&p->out, fmuResourceLocation)
+        || request(p, OP_INSTANTIATE, "fmi2Instantiate") != fmi2OK) {
+        free_proxy(p);
+        return NULL;
+    }
+    return p;
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c)
+{
+    Proxy *p = c;
+    if (!p)
+        return;
+    if (p->sock >= 0)
+        request(p, OP_FREE, "fmi2FreeInstance");
+    free_proxy(p);
+}
+
+/* A call with no arguments or results. */
+static fmi2Status simple(fmi2Component c, enum op op, const char *name)
+{
+    return c ? request(c, op, name) : fmi2Error;
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                                      const fmi2String categories[])
+{
+    Proxy *p = c;
+    size_t i;
+    if (!p || (nCategories && !categories))
+        return fmi2Error;
+    put_i32(&p->out, loggingOn);
+    put_u32(&p->out, (uint32_t)nCategories);
+    for (i = 0; i < nCategories; i++)
+        put_str(&p->out, categories[i]);
+    return request(p, OP_SET_DEBUG_LOGGING, "fmi2SetDebugLogging");
+}
+
+EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                                      fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Proxy *p = c;
+    if (!p)
+        return fmi2Error;
+    put_i32(&p->out, toleranceDefined);
+    put_f64(&p->out, tolerance);
+    put_f64(&p->out, startTime);
+    put_i32(&p->out, stopTimeDefined);
+    put_f64(&p->out, stopTime);
+    return request(p, OP_SETUP_EXPERIMENT, "fmi2SetupExperiment");
+}
+
+EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    return simple(c, OP_ENTER_INITIALIZATION, "fmi2EnterInitializationMode");
+}
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    return simple(c, OP_EXIT_INITIALIZATION, "fmi2ExitInitializationMode");
+}
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, OP_TERMINATE, "fmi2Terminate"); }
+EXPORT fmi2Status fmi2Reset(fmi2Component c) { return simple(c, OP_RESET, "fmi2Reset"); }
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { return simple(c, OP_CANCEL_STEP, "fmi2CancelStep"); }
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                             fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Proxy *p = c;
+    if (!p)
+        return fmi2Error;
+    put_f64(&p->out, currentCommunicationPoint);
+    put_f64(&p->out, communicationStepSize);
+    put_i32(&p->out, noSetFMUStatePriorToCurrentPoint);
+    return request(p, OP_DO_STEP, "fmi2DoStep");
+}
+
+static int put_refs(Buf *b, const fmi2ValueReference vr[], size_t nvr)
+{
+    return put_u32(b, (uint32_t)nvr) || (nvr && put(b, vr, nvr * sizeof *vr));
+}
+
+/* Get nvr values of elem bytes each (Real, Integer, Boolean). */
+static fmi2Status get_values(fmi2Component c, enum op op, const char *name, const fmi2ValueReference vr[],
+                             size_t nvr, void *value, size_t elem)
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p || (nvr && (!vr || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    status = request(p, op, name);
+    if (status <= fmi2Warning && take(&p->in, value, nvr * elem))
+        return fmi2Error;
+    return status;
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    return get_values(c, OP_GET_REAL, "fmi2GetReal", vr, nvr, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    return get_values(c, OP_GET_INTEGER, "fmi2GetInteger", vr, nvr, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    return get_values(c, OP_GET_BOOLEAN, "fmi2GetBoolean", vr, nvr, value, sizeof *value);
+}
+
+EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    Proxy *p = c;
+    fmi2Status status;
+    size_t i;
+    if (!p || (nvr && (!vr || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    status = request(p, OP_GET_STRING, "fmi2GetString");
+    if (status > fmi2Warning)
+        return status;
+    for (i = 0; i < p->nstrings; i++)
+        free(p->strings[i]);
+    free(p->strings);
+    p->nstrings = 0;
+    if (!(p->strings = calloc(nvr ? nvr : 1, sizeof *p->strings)))
+        return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        uint32_t n;
+        const char *s = take_text(&p->in, &n);
+        if (!s || !(p->strings[i] = strndup(s, n)))
+            return fmi2Error;
+        p->nstrings++;
+        value[i] = p->strings[i];
+    }
+    return status;
+}
+
+static fmi2Status set_values(fmi2Component c, enum op op, const char *name, const fmi2ValueReference vr[],
+                             size_t nvr, const void *value, size_t elem)
+{
+    Proxy *p = c;
+    if (!p || (nvr && (!vr || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    if (nvr)
+        put(&p->out, value, nvr * elem);
+    return request(p, op, name);
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    return set_values(c, OP_SET_REAL, "fmi2SetReal", vr, nvr, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                 const fmi2Integer value[])
+{
+    return set_values(c, OP_SET_INTEGER, "fmi2SetInteger", vr, nvr, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                 const fmi2Boolean value[])
+{
+    return set_values(c, OP_SET_BOOLEAN, "fmi2SetBoolean", vr, nvr, value, sizeof *value);
+}
+
+EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    Proxy *p = c;
+    size_t i;
+    if (!p || (nvr && (!vr || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    for (i = 0; i < nvr; i++)
+        put_str(&p->out, value[i]);
+    return request(p, OP_SET_STRING, "fmi2SetString");
+}
+
+/* ------------------------------------------------------------------ status */
+static fmi2Status get_status(fmi2Component c, enum op op, const char *name, fmi2StatusKind s, void *value,
+                             size_t elem)
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p || !value)
+        return fmi2Error;
+    put_i32(&p->out, s);
+    status = request(p, op, name);
+    if (status <= fmi2Warning && take(&p->in, value, elem))
+        return fmi2Error;
+    return status;
+}
+
+EXPORT fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    int32_t v = 0;
+    fmi2Status status = get_status(c, OP_GET_STATUS, "fmi2GetStatus", s, &v, sizeof v);
+    if (value && status <= fmi2Warning)
+        *value = (fmi2Status)v;
+    return status;
+}
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    return get_status(c, OP_GET_REAL_STATUS, "fmi2GetRealStatus", s, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    return get_status(c, OP_GET_INTEGER_STATUS, "fmi2GetIntegerStatus", s, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    return get_status(c, OP_GET_BOOLEAN_STATUS, "fmi2GetBooleanStatus", s, value, sizeof *value);
+}
+EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    Proxy *p = c;
+    fmi2Status status;
+    uint32_t n;
+    const char *text;
+    if (!p || !value)
+        return fmi2Error;
+    put_i32(&p->out, s);
+    status = request(p, OP_GET_STRING_STATUS, "fmi2GetStringStatus");
+    if (status > fmi2Warning)
+        return status;
+    if (!(text = take_text(&p->in, &n)))
+        return fmi2Error;
+    free(p->status_string);
+    if (!(p->status_string = strndup(text, n)))
+        return fmi2Error;
+    *value = p->status_string;
+    return status;
+}
+
+/* ------------------------------------------------------------------ FMU state (handles of the model process) */
+static fmi2Status state_call(fmi2Component c, enum op op, const char *name, fmi2FMUstate state, uint64_t *result)
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p)
+        return fmi2Error;
+    put_u64(&p->out, (uint64_t)(uintptr_t)state);
+    status = request(p, op, name);
+    if (result && status <= fmi2Warning && take(&p->in, result, sizeof *result))
+        return fmi2Error;
+    return status;
+}
+
+EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    uint64_t handle = 0;
+    fmi2Status status;
+    if (!state)
+        return fmi2Error;
+    status = state_call(c, OP_GET_FMU_STATE, "fmi2GetFMUstate", *state, &handle);
+    if (status <= fmi2Warning)
+        *state = (fmi2FMUstate)(uintptr_t)handle;
+    return status;
+}
+EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+{
+    return state_call(c, OP_SET_FMU_STATE, "fmi2SetFMUstate", state, NULL);
+}
+EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    fmi2Status status;
+    if (!state)
+        return fmi2Error;
+    status = state_call(c, OP_FREE_FMU_STATE, "fmi2FreeFMUstate", *state, NULL);
+    if (status <= fmi2Warning)
+        *state = NULL;
+    return status;
+}
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+{
+    uint64_t n = 0;
+    fmi2Status status;
+    if (!size)
+        return fmi2Error;
+    status = state_call(c, OP_SERIALIZED_SIZE, "fmi2SerializedFMUstateSize", state, &n);
+    if (status <= fmi2Warning)
+        *size = (size_t)n;
+    return status;
+}
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte serializedState[],
+                                        size_t size)
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p || (size && !serializedState))
+        return fmi2Error;
+    put_u64(&p->out, (uint64_t)(uintptr_t)state);
+    put_u64(&p->out, size);
+    status = request(p, OP_SERIALIZE, "fmi2SerializeFMUstate");
+    if (status <= fmi2Warning && take(&p->in, serializedState, size))
+        return fmi2Error;
+    return status;
+}
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                          fmi2FMUstate *state)
+{
+    Proxy *p = c;
+    uint64_t handle = 0;
+    fmi2Status status;
+    if (!p || !state || (size && !serializedState))
+        return fmi2Error;
+    put_text(&p->out, serializedState, size);
+    status = request(p, OP_DESERIALIZE, "fmi2DeSerializeFMUstate");
+    if (status <= fmi2Warning && take(&p->in, &handle, sizeof handle))
+        return fmi2Error;
+    if (status <= fmi2Warning)
+        *state = (fmi2FMUstate)(uintptr_t)handle;
+    return status;
+}
+
+/* ------------------------------------------------------------------ derivatives */
+EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                               size_t nUnknown, const fmi2ValueReference vKnown_ref[],
+                                               size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p || (nUnknown && (!vUnknown_ref || !dvUnknown)) || (nKnown && (!vKnown_ref || !dvKnown)))
+        return fmi2Error;
+    put_u32(&p->out, (uint32_t)nUnknown);
+    put_u32(&p->out, (uint32_t)nKnown);
+    put(&p->out, vUnknown_ref, nUnknown * sizeof *vUnknown_ref);
+    put(&p->out, vKnown_ref, nKnown * sizeof *vKnown_ref);
+    put(&p->out, dvKnown, nKnown * sizeof *dvKnown);
+    status = request(p, OP_GET_DIRECTIONAL_DERIVATIVE, "fmi2GetDirectionalDerivative");
+    if (status <= fmi2Warning && take(&p->in, dvUnknown, nUnknown * sizeof *dvUnknown))
+        return fmi2Error;
+    return status;
+}
+
+EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                              const fmi2Integer order[], const fmi2Real value[])
+{
+    Proxy *p = c;
+    if (!p || (nvr && (!vr || !order || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    put(&p->out, order, nvr * sizeof *order);
+    put(&p->out, value, nvr * sizeof *value);
+    return request(p, OP_SET_REAL_INPUT_DERIVATIVES, "fmi2SetRealInputDerivatives");
+}
+
+EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                               const fmi2Integer order[], fmi2Real value[])
+{
+    Proxy *p = c;
+    fmi2Status status;
+    if (!p || (nvr && (!vr || !order || !value)))
+        return fmi2Error;
+    put_refs(&p->out, vr, nvr);
+    put(&p->out, order, nvr * sizeof *order);
+    status = request(p, OP_GET_REAL_OUTPUT_DERIVATIVES, "fmi2GetRealOutputDerivatives");
+    if (status <= fmi2Warning && take(&p->in, value, nvr * sizeof *value))
+        return fmi2Error;
+    return status;
+}
