@@ -134,7 +134,8 @@ def _digest(parts: Iterable[tuple[str, bytes]]) -> str:
 def _fmu_hash(spec: FmuSpec, files: dict[str, bytes]) -> str:
     import pythonfmu
     extra = {"pythonfmu": pythonfmu.__version__.encode(), "flags": " ".join(PYTHONFMU_FLAGS).encode(),
-             "osp": write_osp_model_description(spec.ports), "loader": native.SOURCE.read_bytes(),
+             "osp": write_osp_model_description(spec.ports),
+             "loader": native.SOURCE.read_bytes() + native.HEADER.read_bytes(),
              "runtime": native.runtime_text().encode(), "bytecode": sys.implementation.cache_tag.encode()}
     return _digest(sorted({**files, **{f"<{k}>": v for k, v in extra.items()}}.items()))
 

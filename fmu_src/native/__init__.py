@@ -25,9 +25,11 @@ from pathlib import Path
 from typing import Optional, Union
 from xml.etree import ElementTree as ET
 
-__all__ = ["SOURCE", "RUNTIME_FILE", "runtime_info", "runtime_text", "find_compiler", "compile_loader", "install"]
+__all__ = ["HEADER", "SOURCE", "RUNTIME_FILE", "runtime_info", "runtime_text", "find_compiler", "compile_loader", "install"]
 
 SOURCE = Path(__file__).with_name("softroll_fmi2.c")
+#: what the loader and the standalone FMUs' proxy share, included by both
+HEADER = Path(__file__).with_name("softroll_native.h")
 RUNTIME_FILE = "softroll_python.txt"        # in the FMU's resources/; name fixed in softroll_fmi2.c
 PLATFORM_DIR = "binaries/linux64"
 

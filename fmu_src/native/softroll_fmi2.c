@@ -32,6 +32,8 @@
 #include <sys/types.h>
 #include <unistd.h>
 
+#include "softroll_native.h"
+
 #ifndef SOFTROLL_MODEL_IDENTIFIER
 #define SOFTROLL_MODEL_IDENTIFIER "softroll"
 #endif
@@ -235,21 +237,13 @@ static const char *category_of(fmi2Status s)
 /* Send one message to the host's logger: errors always, the rest only with debug logging on for it. */
 static void emit(const Comp *m, fmi2Status status, const char *category, const char *message)
 {
-    size_t i, n = 0, k = 0;
+    size_t i;
     char *text;
     int wanted = m->logging_on && m->ncategories == 0;
     for (i = 0; m->logging_on && i < m->ncategories && !wanted; i++)
         wanted = strcmp(m->categories[i], category ? category : "") == 0;
-    if (!m->cb.logger || (status < fmi2Error && !wanted))
+    if (!m->cb.logger || (status < fmi2Error && !wanted) || !(text = printf_escaped(message)))
         return;
-    for (i = 0; message[i]; i++)        /* the logger takes a printf format: escape '%' */
-        n += message[i] == '%' ? 2 : 1;
-    if (!(text = malloc(n + 1)))
-        return;
-    for (i = 0; message[i]; i++)
-        if ((text[k++] = message[i]) == '%')
-            text[k++] = '%';
-    text[k] = '\0';
     m->cb.logger(m->cb.componentEnvironment, m->name, status, category, text);
     free(text);
 }
@@ -623,38 +617,6 @@ static void free_comp(Comp *m)
     free(m->name);
     free(m->resources);
     free(m);
-}
-
-static int hex(char ch)
-{
-    return ch >= '0' && ch <= '9' ? ch - '0' : (ch | 32) >= 'a' && (ch | 32) <= 'f' ? (ch | 32) - 'a' + 10 : -1;
-}
-
-/* file:///a%20b, file:/a%20b, file://localhost/a%20b -> /a b; anything else is taken as a path. */
-static char *uri_to_path(const char *uri)
-{
-    const char *p = uri;
-    char *path = malloc(strlen(uri) + 1), *o = path;
-    int is_uri = strncmp(p, "file:", 5) == 0;
-    if (!path)
-        return NULL;
-    if (is_uri) {
-        p += 5;
-        if (strncmp(p, "//", 2) == 0)
-            p += strncmp(p + 2, "localhost/", 10) == 0 ? 11 : 2;
-    }
-    for (; *p; p++) {
-        if (is_uri && p[0] == '%' && hex(p[1]) >= 0 && hex(p[2]) >= 0) {
-            *o++ = (char)(hex(p[1]) * 16 + hex(p[2]));
-            p += 2;
-        } else {
-            *o++ = *p;
-        }
-    }
-    *o = '\0';
-    while (o > path + 1 && o[-1] == '/')
-        *--o = '\0';
-    return path;
 }
 
 /* ------------------------------------------------------------------ FMI 2.0 functions */

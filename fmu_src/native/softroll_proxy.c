@@ -31,6 +31,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "softroll_native.h"
+
 #ifndef SOFTROLL_MODEL_IDENTIFIER
 #define SOFTROLL_MODEL_IDENTIFIER "softroll"
 #endif
@@ -134,18 +136,9 @@ static const char *take_text(Buf *b, uint32_t *n)    /* points into the buffer; 
 /* ------------------------------------------------------------------ logging */
 static void log_text(const Proxy *p, fmi2Status status, const char *category, const char *message)
 {
-    size_t i, k = 0, n = 0;
     char *text;
-    if (!p->cb.logger)
+    if (!p->cb.logger || !(text = printf_escaped(message)))
         return;
-    for (i = 0; message[i]; i++)        /* the logger takes a printf format: escape '%' */
-        n += message[i] == '%' ? 2 : 1;
-    if (!(text = malloc(n + 1)))
-        return;
-    for (i = 0; message[i]; i++)
-        if ((text[k++] = message[i]) == '%')
-            text[k++] = '%';
-    text[k] = '\0';
     p->cb.logger(p->cb.componentEnvironment, p->name, status, category, text);
     free(text);
 }
@@ -267,41 +260,6 @@ static fmi2Status request(Proxy *p, enum op op, const char *during)
     }
     p->out.size = HEADER;
     return (fmi2Status)status;
-}
-
-/* The folder of this library's FMU: <fmu>/binaries/linux64/<id>.so -> <fmu>/resources (from the URI). */
-static char *uri_to_path(const char *uri)
-{
-    const char *s = uri;
-    char *path = malloc(strlen(uri) + 1), *o = path;
-    int is_uri = strncmp(s, "file:", 5) == 0;
-    if (!path)
-        return NULL;
-    if (is_uri) {
-        s += 5;
-        if (strncmp(s, "//", 2) == 0)
-            s += strncmp(s + 2, "localhost/", 10) == 0 ? 11 : 2;
-    }
-    for (; *s; s++) {
-        int hi = -1, lo = -1;
-        if (is_uri && s[0] == '%' && s[1] && s[2]) {
-            char h[3] = {s[1], s[2], 0};
-            char *end;
-            long v = strtol(h, &end, 16);
-            if (!*end)
-                hi = (int)(v >> 4), lo = (int)(v & 15);
-        }
-        if (hi >= 0) {
-            *o++ = (char)(hi * 16 + lo);
-            s += 2;
-        } else {
-            *o++ = *s;
-        }
-    }
-    *o = '\0';
-    while (o > path + 1 && o[-1] == '/')
-        *--o = '\0';
-    return path;
 }
 
 /* The host's environment for the model process, but for what would load another Python or other libraries
