@@ -321,8 +321,9 @@ def build_standalone_all(out_dir: Optional[Path] = None, *, log: Log = print,
     """Build the standalone FMUs (:mod:`softroll.standalone`) of ``config`` (default Case 2) into ``out_dir``
     (default :func:`default_standalone_dir`), from ordinary ones built for it, and the system files that bind
     them; returns the FMU paths, then the SSP and OspSystemStructure.xml paths. Always builds."""
-    from .standalone import build_standalone
+    from .standalone import build_standalone, check_can_build
 
+    check_can_build()
     config = config or RollConfig()
     out_dir = Path(out_dir) if out_dir else default_standalone_dir()
     out_dir.mkdir(parents=True, exist_ok=True)

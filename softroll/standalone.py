@@ -34,7 +34,7 @@ from softroll.fmu_src import native
 
 from .build import BuildError
 
-__all__ = ["RUNTIME", "SERVER", "StandaloneError", "build_standalone", "runtime_files"]
+__all__ = ["RUNTIME", "SERVER", "StandaloneError", "build_standalone", "check_can_build", "runtime_files"]
 
 #: the runtime's folder in the FMU's resources
 RUNTIME = "runtime"
@@ -49,6 +49,18 @@ _WHOLE = ("encodings",)
 
 class StandaloneError(BuildError):
     """A standalone FMU could not be built: the message says which step and why."""
+
+
+def check_can_build() -> None:
+    """StandaloneError, before any work, where this machine cannot build standalone FMUs: not Linux x86-64, no
+    C compiler (their binary and the model's loader are compiled), or a Python without a shared libpython."""
+    if not (sys.platform.startswith("linux") and os.uname().machine in ("x86_64", "AMD64")):
+        raise StandaloneError(f"standalone FMUs are built for Linux x86-64 only, this is {sys.platform} "
+                              f"{os.uname().machine}")
+    if native.find_compiler() is None:
+        raise StandaloneError("no C compiler ($CC, cc, gcc, clang): a standalone FMU's binaries are compiled")
+    if not native.runtime_info()["libpython"]:
+        raise StandaloneError("this Python has no shared libpython (--enable-shared): a standalone FMU carries one")
 
 
 def _run(cmd: list[str], what: str, **kwargs) -> subprocess.CompletedProcess:

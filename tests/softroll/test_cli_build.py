@@ -122,3 +122,14 @@ def test_no_module_imports_the_build_fmu_script():
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
             offenders += [f"{path.relative_to(REPO)}:{node.lineno}" for n in names if n.split(".")[0] == "build_fmu"]
     assert offenders == [], offenders
+
+
+def test_build_standalone_without_a_compiler_is_refused_before_any_work(monkeypatch, tmp_path, capsys):
+    from softroll.fmu_src import native
+
+    monkeypatch.setattr(native, "find_compiler", lambda: None)
+    assert main(["build", "--standalone", "--out", str(tmp_path / "sa")]) == 1
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line == ("softroll build: failed: StandaloneError: no C compiler ($CC, cc, gcc, clang): a standalone "
+                    "FMU's binaries are compiled"), line
+    assert not (tmp_path / "sa").exists() or not any((tmp_path / "sa").iterdir())
