@@ -262,17 +262,41 @@ static fmi2Status request(Proxy *p, enum op op, const char *during)
     return (fmi2Status)status;
 }
 
+/* LD_PRELOAD=<the sanitizer runtimes of the host's LD_PRELOAD> (which an instrumented model needs first), in
+ * preload (at most size bytes); empty where there are none. Anything else preloaded (a host's libpython) is
+ * left out: the model runs its own. */
+static void sanitizer_preload(char *preload, size_t size)
+{
+    const char *value = getenv("LD_PRELOAD"), *s = value;
+    size_t at = (size_t)snprintf(preload, size, "LD_PRELOAD="), start = at;
+    while (s && *s && at < size) {
+        size_t n = strcspn(s, " :");
+        const char *base = s;
+        size_t i;
+        for (i = 0; i < n; i++)
+            if (s[i] == '/')
+                base = s + i + 1;
+        if ((!strncmp(base, "libasan", 7) || !strncmp(base, "libubsan", 8)) && at + n + 2 < size)
+            at += (size_t)snprintf(preload + at, size - at, "%s%.*s", at > start ? " " : "", (int)n, s);
+        s += n + (s[n] != '\0');
+    }
+    if (at == start)
+        preload[0] = '\0';
+}
+
 /* The host's environment for the model process, but for what would load another Python or other libraries
  * into it, with the runtime's libraries first; NULL when out of memory. The strings stay the caller's. */
-static char **model_environment(char *library_path)
+static char **model_environment(char *library_path, char *preload)
 {
     size_t n = 0, k = 0;
     char **envp;
     while (environ[n])
         n++;
-    if (!(envp = calloc(n + 3, sizeof *envp)))
+    if (!(envp = calloc(n + 4, sizeof *envp)))
         return NULL;
     envp[k++] = library_path;
+    if (*preload)
+        envp[k++] = preload;
     for (n = 0; environ[n]; n++)
         if (strncmp(environ[n], "LD_PRELOAD=", 11) && strncmp(environ[n], "LD_LIBRARY_PATH=", 16)
             && strncmp(environ[n], "PYTHON", 6))
@@ -284,7 +308,7 @@ static char **model_environment(char *library_path)
 
 static int start_model(Proxy *p, const char *resources)
 {
-    char python[4200], script[4200], library[4200], fd_text[16], library_path[4300];
+    char python[4200], script[4200], library[4200], fd_text[16], library_path[4300], preload[4300];
     char *argv[] = {python, "-I", script, fd_text, library, NULL};
     char **envp;
     posix_spawn_file_actions_t actions;
@@ -308,7 +332,8 @@ static int start_model(Proxy *p, const char *resources)
     /* the child's end as its fd 3: moved above 3 first, as dup2 onto the same number would keep CLOEXEC */
     child = fcntl(pair[1], F_DUPFD_CLOEXEC, 10);
     close(pair[1]);
-    if (child < 0 || !(envp = model_environment(library_path))) {
+    sanitizer_preload(preload, sizeof preload);
+    if (child < 0 || !(envp = model_environment(library_path, preload))) {
         say(p, fmi2Error, "fmi2Instantiate: %s", child < 0 ? strerror(errno) : "out of memory");
         if (child >= 0)
             close(child);
