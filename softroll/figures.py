@@ -19,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from .output import replacing  # noqa: E402
 
@@ -151,6 +152,8 @@ def _draw_snapshot(ax_geom, ax_force, snap, radius: float, thickness: float, sca
     _bars(ax_force, x_mm, snap.Ft[sel], 0.45 * np.min(np.diff(snap.x)) * 1e3, "#ff7f0e", "tangential")
     ax_force.axhline(0, color="k", lw=0.5)
     ax_force.tick_params(labelsize=7)
+    for axis in (ax_geom.xaxis, ax_geom.yaxis, ax_force.xaxis, ax_force.yaxis):
+        axis.set_major_locator(MaxNLocator(4))      # a small panel reads as well with 4 ticks; each costs ~1 ms
 
 
 #: Fig. 7's margins [in] (left, right, top, bottom), the space between its columns (of an axes' width) and
