@@ -605,13 +605,24 @@ def _dask_client(args):
     from dask.distributed import Client, LocalCluster
 
     if args.scheduler:
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import get_backend
+
+        try:
+            scheme, location = parse_address(args.scheduler)
+            get_backend(scheme)                     # a scheme Dask knows
+            if scheme in ("tcp", "tls"):
+                parse_host_port(location)
+        except (ValueError, TypeError) as exc:      # not an address
+            raise ValueError(f"--scheduler {args.scheduler}: {_one_line(exc)}") from exc
         try:
             client = Client(args.scheduler, timeout=args.connect_timeout)
         except (OSError, asyncio.TimeoutError) as exc:        # timed out, refused, unknown host
             raise ConnectionError(f"--scheduler {args.scheduler}: no Dask scheduler answered within "
                                   f"{args.connect_timeout:g} s (--connect-timeout S waits longer)") from exc
-        except (ValueError, TypeError) as exc:      # not an address
-            raise ValueError(f"--scheduler {args.scheduler}: {_one_line(exc)}") from exc
+        except Exception as exc:                    # something answered, but not in Dask's protocol
+            raise ConnectionError(f"--scheduler {args.scheduler}: what answered there is not a Dask scheduler "
+                                  f"(its reply did not read as Dask's handshake)") from exc
         try:
             yield client
         finally:

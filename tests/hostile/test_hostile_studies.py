@@ -172,6 +172,39 @@ def test_an_unreachable_scheduler_is_refused_within_seconds_naming_the_address(s
                                        lines[0]), lines
 
 
+def test_a_server_that_is_not_a_dask_scheduler_is_refused_naming_the_address(softroll_env, tmp_path):
+    """Something answers at the address, but with bytes that are not Dask's handshake (here: a length of
+    exabytes): one line naming the address, not 'out of memory'."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+    def answer():
+        while True:
+            try:
+                connection, _ = server.accept()
+            except OSError:
+                return
+            connection.sendall(b"\xff" * 64)
+            connection.close()
+
+    threading.Thread(target=answer, daemon=True).start()
+    try:
+        run = subprocess.run([sys.executable, "-m", "softroll.cli", "sweep", "--vary", "mass=2", *SHORT, "--scheduler",
+                              address, "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                             timeout=TIMEOUT_S)
+    finally:
+        server.close()
+    lines = _lines(run.stderr)
+    assert run.returncode == 2 and "Traceback" not in run.stderr and len(lines) == 1, run.stderr[-3000:]
+    assert lines[0] == (f"softroll sweep: error: --scheduler {address}: what answered there is not a Dask scheduler "
+                        f"(its reply did not read as Dask's handshake)"), lines
+
+
 # ------------------------------------------------------------------------------------------ Ctrl-C
 @pytest.mark.slow
 def test_ctrl_c_during_a_sweep_on_a_local_cluster_prints_one_line(softroll_env, tmp_path):
