@@ -46,6 +46,35 @@ def softroll_env(fmu_dir, tmp_path, monkeypatch) -> Path:
 
 
 @pytest.fixture(scope="session")
+def other_python(tmp_path_factory):
+    """``make(version, *packages)``: a venv of CPython ``version`` ("3.12") with ``packages`` pip-installed,
+    made once per session for each (version, packages) and shared by the tests that ask for it; the venv's
+    folder. Skips, naming the version, where that CPython is absent."""
+    import subprocess
+
+    from pythons import interpreter
+
+    made: dict[tuple, Path] = {}
+
+    def make(version: str, *packages: str) -> Path:
+        key = (version, *sorted(packages))
+        if key not in made:
+            python = interpreter(version)
+            if python is None:
+                pytest.skip(f"no CPython {version} on PATH or in pyenv")
+            venv = tmp_path_factory.mktemp(f"venv{version}")
+            subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=120)
+            if packages:
+                install = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", *packages],
+                                         capture_output=True, text=True, timeout=900)
+                assert install.returncode == 0, install.stderr[-3000:]
+            made[key] = venv
+        return made[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
 def fmus(tmp_path_factory) -> dict[str, Path]:
     """The test FMUs of ``tests/cosim/fmus/`` (PointMass, SpringDamper, KinematicNode; they depend on nothing
     but pythonfmu), built once per session with canGetAndSetFMUstate: model name -> .fmu path."""

@@ -357,27 +357,11 @@ def test_python_host_state_reset_and_unsupported_calls(built, tmp_path):
 
 
 # ---------------------------------------------------------------------------- another Python, a missing one
-def _venv(tmp_path: Path, version: str, *packages: str) -> Path:
-    """A fresh venv of CPython ``version`` with ``packages`` (skips where that CPython is absent)."""
-    from pythons import interpreter
-
-    python = interpreter(version)
-    if python is None:
-        pytest.skip(f"no CPython {version} on PATH or in pyenv")
-    venv = tmp_path / f"venv{version}"
-    subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=120)
-    if packages:
-        install = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", *packages],
-                                 capture_output=True, text=True, timeout=900)
-        assert install.returncode == 0, install.stderr[-3000:]
-    return venv
-
-
 @pytest.mark.slow
-def test_a_c_host_runs_the_fmus_in_another_python_named_by_the_overrides(host, folders, tmp_path):
+def test_a_c_host_runs_the_fmus_in_another_python_named_by_the_overrides(host, folders, other_python):
     """SOFTROLL_LIBPYTHON of CPython 3.12 (its version read from the name), its home and a site-packages with
     numpy and scipy: the three FMUs, built under 3.11, run in it and exit cleanly."""
-    venv = _venv(tmp_path, "3.12", "numpy", "scipy")
+    venv = other_python("3.12", "fmpy", "numpy", "scipy")
     probe = subprocess.run([str(venv / "bin" / "python"), "-c", "import sys, sysconfig; print(sys.base_prefix); "
                             "print(sysconfig.get_config_var('LIBDIR')); print(sysconfig.get_path('purelib'))"],
                            capture_output=True, text=True, check=True).stdout.split("\n")
@@ -392,10 +376,10 @@ def test_a_c_host_runs_the_fmus_in_another_python_named_by_the_overrides(host, f
 
 
 @pytest.mark.slow
-def test_a_python_without_the_fmus_packages_is_told_what_to_install(folders, tmp_path):
+def test_a_python_without_the_fmus_packages_is_told_what_to_install(folders, other_python):
     """fmpy in a venv without scipy (fmpy brings numpy): instantiating SoftLayer fails in one line that names
     the package and says how to install it or where to point SOFTROLL_PYTHONPATH."""
-    venv = _venv(tmp_path, "3.12", "fmpy")
+    venv = other_python("3.12", "fmpy")
     script = ("import sys\nfrom fmpy import read_model_description\nfrom fmpy.fmi2 import FMU2Slave\n"
               "md = read_model_description(sys.argv[1])\nlines = []\n"
               "fmu = FMU2Slave(guid=md.guid, unzipDirectory=sys.argv[1], modelIdentifier="

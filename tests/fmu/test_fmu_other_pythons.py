@@ -12,8 +12,6 @@ from pathlib import Path
 
 import pytest
 
-from pythons import interpreter
-
 pytestmark = pytest.mark.slow
 
 #: the host: SoftLayer alone in fmpy, the disc rolling at the Case 2 start (inputs held), the kernel it ran
@@ -45,16 +43,9 @@ def here(fmu_dir, tmp_path_factory) -> dict:
 
 @pytest.mark.parametrize("version", ["3.12", "3.13"])
 def test_a_softlayer_built_under_3_11_steps_in_fmpy_under_a_newer_python_with_its_compiled_kernel(
-        version, here, fmu_dir, tmp_path):
-    python = interpreter(version)
-    if python is None:
-        pytest.skip(f"no CPython {version} on PATH or in pyenv")
+        version, here, fmu_dir, tmp_path, other_python):
+    venv = other_python(version, "fmpy", "numpy", "scipy")
     assert here["kernel"] == "compiled", here["reason"]
-    venv = tmp_path / "venv"
-    subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=120)
-    install = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "fmpy", "numpy",
-                              "scipy"], capture_output=True, text=True, timeout=900)
-    assert install.returncode == 0, install.stderr[-3000:]
     there = _host(str(venv / "bin" / "python"), fmu_dir / "SoftLayer.fmu", tmp_path)
     assert there["python"] == version
     assert there["kernel"] == "compiled", there["reason"]          # the abi3 build loads: no numpy fallback

@@ -26,7 +26,6 @@ import pytest
 from softroll.build import build_standalone_all
 from softroll.fmus import SSP_FILE
 
-from pythons import interpreter
 from test_fmu_c_host import MODELS, clean_env, compiler, host, run_host, variables  # noqa: F401 (fixtures)
 
 pytestmark = pytest.mark.slow
@@ -129,15 +128,8 @@ def _fmpy(python: str, fmu: Path, cwd: Path) -> dict:
 
 @pytest.mark.parametrize("version", ["3.12", "3.13"])
 def test_fmpy_under_a_newer_python_without_scipy_runs_the_standalone_softlayer(version, standalone, fmu_dir,
-                                                                              tmp_path):
-    python = interpreter(version)
-    if python is None:
-        pytest.skip(f"no CPython {version} on PATH or in pyenv")
-    venv = tmp_path / "venv"
-    subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=120)
-    install = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "fmpy"],
-                             capture_output=True, text=True, timeout=900)
-    assert install.returncode == 0, install.stderr[-3000:]
+                                                                              tmp_path, other_python):
+    venv = other_python(version, "fmpy")
     missing = subprocess.run([str(venv / "bin" / "python"), "-c", "import scipy"], capture_output=True)
     assert missing.returncode != 0                                      # the venv has no scipy
     here = _fmpy(sys.executable, fmu_dir / "SoftLayer.fmu", tmp_path)   # the ordinary FMU, in this Python
