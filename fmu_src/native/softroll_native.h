@@ -1,13 +1,36 @@
 /*
  * softroll_native.h - what softroll's two FMU binaries share: the ordinary FMU's native loader
- * (softroll_fmi2.c) and the standalone FMU's proxy (softroll_proxy.c). Each includes it once; everything here
- * is static, so each binary keeps its own copy and exports nothing more.
+ * (softroll_fmi2.c) and the standalone FMU's proxy (softroll_proxy.c): the FMI 2.0 types, the URI of the
+ * resources as a path, the logger's escaping. Each includes it once; its functions are static, so each binary
+ * keeps its own copy and exports nothing more.
  */
 #ifndef SOFTROLL_NATIVE_H
 #define SOFTROLL_NATIVE_H
 
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
+
+/* FMI 2.0 types (fmi2TypesPlatform.h, fmi2FunctionTypes.h) */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef void *fmi2FMUstate;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef const char *fmi2String;
+typedef char fmi2Byte;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef enum { fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated } fmi2StatusKind;
+typedef struct {
+    void (*logger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
 
 static int hex(char ch)
 {
