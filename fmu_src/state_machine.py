@@ -562,7 +562,7 @@ class SoftrollSlave(Fmi2Slave):
             raise ValueError("the parameters differ from this FMU's")
         parameters: list[dict[str, Any]] = [{} for _ in self._groups]
         for name, (group, field) in expected.items():
-            value, kind = given[name], group.kinds[field]
+            value, kind = given[name], group.specs[field].kind
             if kind is float and type(value) is int:
                 value = float(value)
             if type(value) is not kind:

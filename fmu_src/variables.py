@@ -166,11 +166,6 @@ class ParameterGroup:
                 raise ValueError(f"parameter {self.fmi_name(f.name)} has no start value in {START_VALUES} "
                                  f"and {cls.__name__}.{f.name} no default")
 
-    @property
-    def kinds(self) -> dict[str, type]:
-        """The Python type of each field: bool, int or float (FMI Boolean, Integer, Real)."""
-        return {name: spec.kind for name, spec in self.specs.items()}
-
     def fmi_name(self, field: str) -> str:
         """FMI variable name of a dataclass field."""
         return self.prefix + field
