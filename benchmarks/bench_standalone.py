@@ -2,8 +2,8 @@
 
 For each FMU: its size [MB], its start-up (fmi2Instantiate to fmi2ExitInitializationMode, in a fresh host
 process, where the standalone FMU starts its model process) and its cost per step (set the inputs, fmi2DoStep,
-read three outputs, at a 1 ms step from the Case 2 start) [us], each the best of ``--repeats`` runs in child
-processes, interleaved so that the machine's load falls alike on both kinds.
+read three outputs, at a 1 ms step from the Case 2 start; the median step of a run) [us], each the best of
+``--repeats`` runs in child processes, interleaved so that the machine's load falls alike on both kinds.
 
 Targets (issue 21): SoftLayer at most 80 MB, the others at most 40 MB; per step at most 1.3x the ordinary FMU.
 Prints the figures (``--json FILE`` writes them); exit 0 when every target is met.
@@ -41,12 +41,14 @@ fmu.enterInitializationMode()
 fmu.exitInitializationMode()
 started = time.perf_counter() - start
 refs, values = [v.valueReference for v in inputs], [float(v.start) for v in inputs]
-start = time.perf_counter()
+times = []
 for k in range(steps):
+    start = time.perf_counter()
     fmu.setReal(refs, values)
     fmu.doStep(k * 1e-3, 1e-3)
     fmu.getReal(outputs)
-per_step = (time.perf_counter() - start) / steps
+    times.append(time.perf_counter() - start)
+per_step = sorted(times)[len(times) // 2]           # the median: a step the machine's other work missed
 fmu.terminate()
 fmu.freeInstance()
 print(json.dumps({"start_s": started, "step_us": per_step * 1e6}))

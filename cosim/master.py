@@ -23,6 +23,7 @@ from .algorithms import (
     Coupling,
     EnergyConfig,
     GaussSeidelConfig,
+    InterfaceJacobianConfig,
     IterativeConfig,
     JacobiConfig,
     RejectedStep,
@@ -37,7 +38,7 @@ __all__ = ["AlgorithmConfig", "BondReport", "CosimResult", "DivergenceError", "E
            "Monitor", "MonitorWatch", "Observer", "OutputRecorder", "Progress", "Run", "SnapshotRecorder", "algorithm_config",
            "simulate"]
 
-AlgorithmConfig = Union[JacobiConfig, GaussSeidelConfig, EnergyConfig, IterativeConfig]
+AlgorithmConfig = Union[JacobiConfig, GaussSeidelConfig, EnergyConfig, IterativeConfig, InterfaceJacobianConfig]
 ProgressCallback = Callable[[float, float], None]
 
 
@@ -212,7 +213,8 @@ class CosimResult:
 
 
 def algorithm_config(name: str, **parameters) -> AlgorithmConfig:
-    """Config of algorithm ``name`` (``jacobi``, ``gauss-seidel``, ``energy``, ``iterative``)."""
+    """Config of algorithm ``name`` (``jacobi``, ``gauss-seidel``, ``energy``, ``iterative``,
+    ``interface-jacobian``)."""
     try:
         config_type = ALGORITHMS[name][0]
     except KeyError:

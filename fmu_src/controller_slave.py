@@ -5,7 +5,8 @@ Inputs the measured flow and displacement of the actuator bond, ``actuator.x`` [
 ``x_d``, ``v_d`` and the error ``x_d - x``. The law has no state: the outputs are evaluated at the
 instance's current time from the current inputs when they are read, once after each step or set of an
 input (direct feedthrough, declared in the model structure), so a master that sets the inputs at a
-communication point reads the matching force.
+communication point reads the matching force. ``fmi2GetDirectionalDerivative`` gives that feedthrough:
+dF/dx = -kp, dF/dv = -kd, d error/dx = -1.
 Parameters: ``trajectory.{start, travel, duration, t_start}`` and the gains ``kp``, ``kd``.
 """
 from __future__ import annotations
@@ -50,6 +51,11 @@ class Controller(SoftrollSlave):
     def _evaluate(self) -> None:
         result = self.law(self.time, *self.measured)
         self.out[:] = (result.force, result.x_d, result.v_d, result.error)
+
+    def feedthrough_derivatives(self) -> dict[tuple[str, str], float]:
+        """dF/dx = -kp [N/m], dF/dv = -kd [N s/m], d error/dx = -1: the law is linear in the inputs."""
+        dF_dx, dF_dv = self.law.force_derivatives()
+        return {("actuator.F", "actuator.x"): dF_dx, ("actuator.F", "actuator.v"): dF_dv, ("error", "actuator.x"): -1.0}
 
     def set_model_state(self, fields: dict | None) -> None:
         """The law has no state of its own: rebuilt from the restored parameters once initialised."""

@@ -246,6 +246,13 @@ class SoftrollSlave(Fmi2Slave):
     def check_step(self, dt: float) -> None:
         """Raise ``Refused`` if the model will not take a step of dt [s] (> 0, finite); called before it."""
 
+    def feedthrough_derivatives(self) -> dict[tuple[str, str], float]:
+        """(output, input) -> the partial derivative of the output with respect to the input [output unit per
+        input unit], for every direct-feedthrough pair that the outputs' ``Var.depends`` declare, at the
+        current time and inputs; only called once initialised. None by default: no output depends directly on
+        an input."""
+        return {}
+
     def get_model_state(self) -> dict[str, np.ndarray]:
         """The model's state beyond the FMI variables, as named arrays (copies); only called once initialised."""
         return {}
@@ -410,6 +417,44 @@ class SoftrollSlave(Fmi2Slave):
 
     def set_boolean(self, vrs: Sequence[int], values: Sequence[bool]) -> None:
         self._set("fmi2SetBoolean", vrs, values, Boolean)
+
+    def get_directional_derivative(self, unknowns: Sequence[int], knowns: Sequence[int],
+                                   seeds: Sequence[float]) -> list[float]:
+        """fmi2GetDirectionalDerivative (FMI 2.0 co-simulation): for each output ``unknowns[i]``, the sum over j
+        of its partial derivative with respect to the input ``knowns[j]`` times ``seeds[j]``, at the current
+        communication point with the model's state held.
+
+        Only direct feedthrough contributes, the pairs the model structure declares (``Var.depends``,
+        ``feedthrough_derivatives``); an output that depends on an input only through the next step has a zero
+        partial derivative here. The derivative over a step is the master's to obtain, through the FMU
+        state: ``fmi2GetFMUstate``, a perturbed step, ``fmi2SetFMUstate``."""
+        call = "fmi2GetDirectionalDerivative"
+        if self._phase not in INITIALIZED:
+            self._require(call, *INITIALIZED)
+        if len(knowns) != len(seeds):
+            raise Refused(f"{call} refused: {len(knowns)} known value references but {len(seeds)} seeds")
+        access = self._access[Real]
+
+        def name_of(vr: int, role: str) -> str:
+            entry = access.get(vr)
+            if entry is None or entry[0] != role:
+                what = "no Real variable" if entry is None else f"the {entry[0]} {entry[4]}"
+                side = "unknowns" if role == "output" else "knowns"
+                raise Refused(f"{call} refused: value reference {vr} is {what}; the {side} must be Real {role}s")
+            return entry[4]
+
+        outputs, inputs = [name_of(vr, "output") for vr in unknowns], [name_of(vr, "input") for vr in knowns]
+        bad = [f"{name} = {seed!r}" for name, seed in zip(inputs, seeds) if not math.isfinite(seed)]
+        if bad:
+            raise Refused(f"{call} refused: non-finite seed for {', '.join(bad)}")
+        declared = {(out, inp) for out, depends in self._depends.items() for inp in depends or ()}
+        with self._model_call():
+            partials = self.feedthrough_derivatives()
+        if set(partials) != declared:
+            raise RuntimeError(f"{type(self).__name__}.feedthrough_derivatives gives the pairs {sorted(partials)}, "
+                               f"the model structure declares {sorted(declared)}")
+        return [float(sum(partials.get((out, inp), 0.0) * seed for inp, seed in zip(inputs, seeds)))
+                for out in outputs]
 
     def _entry(self, vr: int, kind: type) -> tuple[str, Any, Any, Optional[_Ports], str]:
         """The ``_access`` entry of ``vr``; KeyError for a value reference that does not exist, TypeError for

@@ -25,7 +25,8 @@ from typing import Callable, Mapping, Optional
 import numpy as np
 
 from softroll.cosim import ALGORITHMS, AlgorithmConfig, BondReport, CosimResult, Experiment, System, simulate
-from softroll.cosim.algorithms import EnergyConfig, GaussSeidelConfig, IterativeConfig, JacobiConfig, to_ns
+from softroll.cosim.algorithms import (EnergyConfig, GaussSeidelConfig, InterfaceJacobianConfig, IterativeConfig,
+                                      JacobiConfig, to_ns)
 from softroll.softlayer.validity import pose_cause
 
 from .build import ensure_fmus
@@ -130,8 +131,9 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
 
     For ``energy``, ``step`` is the nominal step: the first step, and the largest is ENERGY_MAX_STEPS times
     it; the steps are quantized and no shorter than 1e-5 s. ``tolerance`` is its absolute [J] and relative
-    energy-residual tolerance (default :func:`energy_tolerance` of ``step``). For ``iterative``,
-    ``tolerance`` is the relative convergence tolerance (default ITERATIVE_TOLERANCE); the fixed-step non-iterative
+    energy-residual tolerance (default :func:`energy_tolerance` of ``step``). For ``iterative`` and
+    ``interface-jacobian``, ``tolerance`` is the relative convergence tolerance (default ITERATIVE_TOLERANCE); the
+    fixed-step non-iterative
     algorithms take none. Gauss-Seidel (and the energy algorithm's sweep) steps the layer, then the disc,
     then the controller.
     """
@@ -154,11 +156,16 @@ def _algorithm(name: str, step: float, tolerance: float | None) -> AlgorithmConf
                             abs_tolerance=tol, rel_tolerance=tol, quantize=True, order=SWEEP_ORDER)
     if config_type is IterativeConfig:
         return IterativeConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance)
+    if config_type is InterfaceJacobianConfig:
+        return InterfaceJacobianConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance)
     if tolerance is not None:
-        raise ValueError(f"tolerance applies to 'energy' and 'iterative' only, got {tolerance} for {name!r}")
+        raise ValueError(f"tolerance applies to 'energy', 'iterative' and 'interface-jacobian' only, got "
+                         f"{tolerance} for {name!r}")
     if config_type is GaussSeidelConfig:
         return GaussSeidelConfig(step, order=SWEEP_ORDER)
-    return JacobiConfig(step)
+    if config_type is JacobiConfig:
+        return JacobiConfig(step)
+    raise ValueError(f"no Case 2 settings for algorithm {name!r}")
 
 
 def _n_top(system: System) -> int:

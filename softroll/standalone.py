@@ -8,18 +8,19 @@ host). The choice, and why:
   one CPython, so an interpreter carried in the FMU cannot run inside a host that has its own (numpy's
   extension modules bind to the first Python's symbols), and numpy and scipy exist per CPython version. In
   a process of its own, the FMU's interpreter is the only one, and a crash of the model is not the host's.
-  The process serves the FMI calls through the FMU's ordinary binary, softroll's native loader, so the
-  model behaves exactly as in the ordinary FMU (``fmu_src/native/softroll_server.py``).
-* **The runtime** (``resources/runtime``): the building CPython's executable and its libpython, the
-  standard-library modules and the parts of numpy and scipy that a scripted session of the FMU imports
-  (the probe of ``softroll_server.py``: instantiate, initialise, step, read everything, save, restore and
-  serialise the state, a refused call), with the ``.py`` files beside them, the packages' bundled shared
-  libraries and the shared libraries they need that are not the C library's own; bytecode is compiled with
-  unchecked hashes, so that a fresh extraction starts without compiling.
+  The process (``fmu_src/native/softroll_server.c``, a small C program) serves the FMI calls through the
+  FMU's ordinary binary, softroll's native loader, which starts the carried interpreter: the model behaves
+  exactly as in the ordinary FMU. The calls travel through shared memory (``softroll_channel.h``), about a
+  microsecond a round trip, so a small model's step costs little more than in the ordinary FMU.
+* **The runtime** (``resources/runtime``): the building CPython's libpython, the standard-library modules
+  and the parts of numpy and scipy that a scripted session of the FMU imports (``softroll_server --probe``:
+  instantiate, initialise, step, read everything, save, restore and serialise the state, a refused call),
+  with the ``.py`` files beside them, the packages' bundled shared libraries and the shared libraries they
+  need that are not the C library's own; bytecode is compiled with unchecked hashes, so that a fresh
+  extraction starts without compiling.
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -34,12 +35,14 @@ from softroll.fmu_src import native
 
 from .build import BuildError
 
-__all__ = ["RUNTIME", "SERVER", "StandaloneError", "build_standalone", "check_can_build", "runtime_files"]
+__all__ = ["RUNTIME", "StandaloneError", "build_standalone", "check_can_build", "runtime_files"]
 
 #: the runtime's folder in the FMU's resources
 RUNTIME = "runtime"
-SERVER = Path(native.__file__).with_name("softroll_server.py")
+SERVER = Path(native.__file__).with_name("softroll_server.c")
 PROXY = Path(native.__file__).with_name("softroll_proxy.c")
+#: the model process's executable in the runtime
+SERVER_BINARY = "bin/softroll_server"
 #: the C library's own shared objects: every Linux has them, so a runtime does not carry them
 _SYSTEM_LIBS = ("linux-vdso", "libc.so", "libm.so", "libpthread.so", "libdl.so", "librt.so", "libutil.so",
                 "ld-linux", "libresolv.so", "libcrypt.so")
@@ -70,12 +73,25 @@ def _run(cmd: list[str], what: str, **kwargs) -> subprocess.CompletedProcess:
     return run
 
 
-def _probe(folder: Path) -> list[Path]:
-    """The files of every module a scripted session of the FMU extracted in ``folder`` imports."""
-    out = folder.parent / "modules.json"
-    _run([sys.executable, "-I", str(SERVER), "--probe", str(folder), str(out)], "the probe session",
-         timeout=600, cwd=folder.parent)
-    return [Path(p) for p in json.loads(out.read_text())["files"]]
+def _probe(folder: Path, server: Path) -> list[Path]:
+    """The files of every module a scripted session of the ordinary FMU extracted in ``folder`` imports, run
+    by the model process ``server`` as it serves a standalone FMU (with this interpreter, as recorded in the
+    ordinary FMU)."""
+    from xml.etree import ElementTree
+
+    root = ElementTree.parse(folder / "modelDescription.xml").getroot()
+    identifier = root.find("CoSimulation").get("modelIdentifier")
+    refs: dict[str, list[str]] = {"Real": [], "Integer": [], "Boolean": [], "String": []}
+    for variable in root.iter("ScalarVariable"):
+        refs[next(iter(variable)).tag].append(variable.get("valueReference"))
+    out = folder.parent / "modules.txt"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "SOFTROLL_"))}
+    env["PYTHONNOUSERSITE"] = "1"
+    _run([str(server), "--probe", str(folder / native.PLATFORM_DIR / f"{identifier}.so"),
+          (folder / "resources").resolve().as_uri(), root.get("guid"), str(out),
+          *(",".join(refs[kind]) for kind in ("Real", "Integer", "Boolean", "String"))],
+         "the probe session", timeout=600, cwd=folder.parent, env=env)
+    return [Path(line) for line in out.read_text().splitlines() if line]
 
 
 def _shared_deps(binary: Path) -> list[Path]:
@@ -99,8 +115,7 @@ def runtime_files(modules: list[Path]) -> dict[str, Path]:
     libpython = native.runtime_info()["libpython"]
     if not libpython:
         raise StandaloneError("this Python has no shared libpython: a standalone FMU needs one")
-    files: dict[str, Path] = {"bin/python3": Path(sys._base_executable).resolve(),
-                              f"lib/{Path(libpython).name}": Path(libpython).resolve()}
+    files: dict[str, Path] = {f"lib/{Path(libpython).name}": Path(libpython).resolve()}
     folders: set[Path] = set()
     for module in modules:
         module = module.resolve()
@@ -142,8 +157,9 @@ def build_standalone(ordinary: Path, target: Path, log: Optional[Callable[[str],
         folder = Path(tmp) / "fmu"
         with zipfile.ZipFile(ordinary) as fmu:
             fmu.extractall(folder)
-        modules = _probe(folder)
         runtime = folder / "resources" / RUNTIME
+        server = compile_server(runtime / SERVER_BINARY)
+        modules = _probe(folder, server)
         for name, source in runtime_files(modules).items():
             (runtime / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(source, runtime / name)
@@ -156,11 +172,10 @@ def build_standalone(ordinary: Path, target: Path, log: Optional[Callable[[str],
               str(runtime / "lib")], "compiling the runtime's bytecode")
         binary = folder / native.PLATFORM_DIR / f"{identifier}.so"
         shutil.move(str(binary), runtime / f"{identifier}.so")          # the ordinary binary: the model's
-        shutil.copy2(SERVER, runtime / SERVER.name)
         (folder / "resources" / native.RUNTIME_FILE).write_text(
             "# standalone FMU: the model runs in its own process, on the interpreter in resources/runtime\n"
             "version=%d.%d\n" % sys.version_info[:2])
-        compile_proxy(binary, identifier)
+        compile_proxy(binary, identifier, Path(native.runtime_info()["libpython"]).name)
         shutil.rmtree(folder / "binaries" / "win64", ignore_errors=True)    # pythonfmu's, not standalone
         part = target.with_name(target.name + ".part")
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as fmu:
@@ -176,12 +191,23 @@ def build_standalone(ordinary: Path, target: Path, log: Optional[Callable[[str],
     return target
 
 
-def compile_proxy(out_path: Path, identifier: str) -> Path:
-    """Compile ``softroll_proxy.c`` into ``out_path`` for the model ``identifier``."""
+def _compile(what: str, out_path: Path, args: list[str]) -> Path:
     cc = native.find_compiler()
     if cc is None:
-        raise StandaloneError("no C compiler ($CC, cc, gcc, clang): a standalone FMU's binary is compiled")
+        raise StandaloneError(f"no C compiler ($CC, cc, gcc, clang): {what} is compiled")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    _run([*cc, "-O2", "-shared", "-fPIC", "-fvisibility=hidden", f"-DSOFTROLL_MODEL_IDENTIFIER=\"{identifier}\"",
-          f"-Wl,-soname,{identifier}.so", "-o", str(out_path), str(PROXY)], "compiling the standalone binary")
+    _run([*cc, "-O2", *args, "-o", str(out_path)], f"compiling {what}")
     return out_path
+
+
+def compile_proxy(out_path: Path, identifier: str, libpython_name: str) -> Path:
+    """Compile ``softroll_proxy.c`` into ``out_path`` for the model ``identifier``, whose runtime carries the
+    libpython ``libpython_name``."""
+    return _compile("the standalone binary", out_path, [
+        "-shared", "-fPIC", "-fvisibility=hidden", f"-DSOFTROLL_MODEL_IDENTIFIER=\"{identifier}\"",
+        f"-DSOFTROLL_LIBPYTHON_NAME=\"{libpython_name}\"", f"-Wl,-soname,{identifier}.so", str(PROXY)])
+
+
+def compile_server(out_path: Path) -> Path:
+    """Compile ``softroll_server.c``, the model process, into the executable ``out_path``."""
+    return _compile("the model process", out_path, [str(SERVER), "-ldl"])

@@ -3,6 +3,7 @@ from .base import Algorithm, FixedStepAlgorithm, RejectedStep, StepLog
 from .coupling import NS_PER_S, Coupling, to_ns
 from .energy import EnergyConfig, EnergyConserving
 from .gauss_seidel import GaussSeidel, GaussSeidelConfig
+from .interface_jacobian import InterfaceJacobian, InterfaceJacobianConfig
 from .iterative import Iterative, IterativeConfig
 from .jacobi import Jacobi, JacobiConfig
 
@@ -12,6 +13,7 @@ ALGORITHMS: dict[str, tuple[type, type[Algorithm]]] = {
     GaussSeidelConfig.name: (GaussSeidelConfig, GaussSeidel),
     EnergyConfig.name: (EnergyConfig, EnergyConserving),
     IterativeConfig.name: (IterativeConfig, Iterative),
+    InterfaceJacobianConfig.name: (InterfaceJacobianConfig, InterfaceJacobian),
 }
 
 __all__ = [
@@ -24,6 +26,8 @@ __all__ = [
     "FixedStepAlgorithm",
     "GaussSeidel",
     "GaussSeidelConfig",
+    "InterfaceJacobian",
+    "InterfaceJacobianConfig",
     "Iterative",
     "IterativeConfig",
     "Jacobi",

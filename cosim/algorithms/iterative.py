@@ -91,7 +91,12 @@ class Iterative(FixedStepAlgorithm):
                 c.get_outputs(i, self.y_start)
             c.do_step(i, t_ns, h_ns)
             c.get_outputs(i, self.y_end)
-        if not trapezoidal:
+        return self._coupled()
+
+    def _coupled(self) -> np.ndarray:
+        """G: the inputs the outputs in ``y_start`` and ``y_end`` call for (class docstring)."""
+        c = self.c
+        if self.config.coupling != "trapezoidal":
             return self.y_end[c.src]
         start = self.y_start[c.src]
         return np.where(self.on_bond, 0.5 * (start + self.y_end[c.src]), start)

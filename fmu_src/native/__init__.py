@@ -101,10 +101,23 @@ def _model_identifier(fmu: zipfile.ZipFile) -> str:
     return node.get("modelIdentifier")
 
 
+def provide_directional_derivative(model_description: bytes) -> bytes:
+    """``model_description`` (modelDescription.xml) with ``providesDirectionalDerivative="true"`` on its
+    ``<CoSimulation>`` element."""
+    text = model_description.decode("utf-8")
+    text = re.sub(r'\s+providesDirectionalDerivative="[^"]*"', "", text, count=1)
+    text, n = re.subn(r"<CoSimulation\b", '<CoSimulation providesDirectionalDerivative="true"', text, count=1)
+    if n != 1:
+        raise ValueError("modelDescription.xml has no <CoSimulation> element")
+    return text.encode("utf-8")
+
+
 def install(fmu_path: Union[str, Path]) -> bool:
     """Rewrite the FMU (zip) in place: ``binaries/linux64/<modelIdentifier>.so`` becomes the compiled
-    loader and ``resources/softroll_python.txt`` records this interpreter. Returns False, with a one-line
-    warning, and leaves the FMU untouched where it cannot: not Linux x86-64, or no C compiler."""
+    loader, ``resources/softroll_python.txt`` records this interpreter, and the model description says
+    ``providesDirectionalDerivative="true"`` (the loader serves ``fmi2GetDirectionalDerivative``, pythonfmu's
+    binary does not). Returns False, with a one-line warning, and leaves the FMU untouched where it cannot:
+    not Linux x86-64, or no C compiler."""
     fmu_path = Path(fmu_path)
     if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
         warnings.warn(f"{fmu_path.name}: native FMI loader is for linux64 only (this is {sys.platform} "
@@ -124,7 +137,9 @@ def install(fmu_path: Union[str, Path]) -> bool:
         try:
             with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as dst:
                 for item in src.infolist():
-                    if item.filename not in (binary, runtime):
+                    if item.filename == "modelDescription.xml":
+                        dst.writestr(item, provide_directional_derivative(src.read(item)))
+                    elif item.filename not in (binary, runtime):
                         dst.writestr(item, src.read(item))
                 entry = zipfile.ZipInfo(binary, time.localtime()[:6])
                 entry.compress_type, entry.external_attr = zipfile.ZIP_DEFLATED, 0o755 << 16

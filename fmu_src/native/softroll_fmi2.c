@@ -183,7 +183,8 @@ static pthread_mutex_t start_lock = PTHREAD_MUTEX_INITIALIZER;
     X(EXIT_INITIALIZATION, "exit_initialization_mode") X(TERMINATE, "terminate") X(DO_STEP, "do_step") \
     X(GET_REAL, "get_real") X(GET_INTEGER, "get_integer") X(GET_BOOLEAN, "get_boolean")     \
     X(SET_REAL, "set_real") X(SET_INTEGER, "set_integer") X(SET_BOOLEAN, "set_boolean")     \
-    X(GET_FMU_STATE, "_get_fmu_state") X(SET_FMU_STATE, "_set_fmu_state")
+    X(GET_FMU_STATE, "_get_fmu_state") X(SET_FMU_STATE, "_set_fmu_state")                     \
+    X(GET_DIRECTIONAL_DERIVATIVE, "get_directional_derivative")
 #define METHOD_ENUM(id, name) M_##id,
 #define METHOD_NAME(id, name) name,
 enum { SLAVE_METHODS(METHOD_ENUM) N_METHODS };
@@ -1133,12 +1134,40 @@ EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, f
 
 EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, fmi2Error, "fmi2CancelStep"); }
 
+/* The slave's get_directional_derivative(unknowns, knowns, seeds): a list of nUnknown floats. */
 EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
                                                size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    return unsupported(c, fmi2Error, "fmi2GetDirectionalDerivative");
+    static const char what[] = "fmi2GetDirectionalDerivative";
+    PyObject *unknowns, *knowns, *seeds, *args = NULL, *values = NULL;
+    int gil;
+    Comp *m = enter(c, &gil);
+    fmi2Status s;
+    if (!m)
+        return fmi2Error;
+    if ((nUnknown && (!vUnknown_ref || !dvUnknown)) || (nKnown && (!vKnown_ref || !dvKnown))) {
+        s = say(m, fmi2Error, "%s: NULL value reference or value array", what);
+    } else {
+        unknowns = vr_list(vUnknown_ref, nUnknown);
+        knowns = vr_list(vKnown_ref, nKnown);
+        seeds = number_list(REAL, dvKnown, nKnown);
+        if (unknowns && knowns && seeds && (args = py.PyTuple_New(3))) {
+            py.PyTuple_SetItem(args, 0, unknowns);          /* steals the references */
+            py.PyTuple_SetItem(args, 1, knowns);
+            py.PyTuple_SetItem(args, 2, seeds);
+        } else {
+            py.Py_DecRef(unknowns);
+            py.Py_DecRef(knowns);
+            py.Py_DecRef(seeds);
+        }
+        s = finish(m, what, slave_call(m, M_GET_DIRECTIONAL_DERIVATIVE, args), &values);
+        if (s == fmi2OK && convert(REAL, values, nUnknown, dvUnknown) != 0)
+            s = say(m, fmi2Error, "%s: the slave did not return %zu floats", what, nUnknown);
+        py.Py_DecRef(values);
+    }
+    py.PyGILState_Release(gil);
+    return s;
 }
 
 EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

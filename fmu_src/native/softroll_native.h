@@ -32,13 +32,13 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-static int hex(char ch)
+static inline int hex(char ch)
 {
     return ch >= '0' && ch <= '9' ? ch - '0' : (ch | 32) >= 'a' && (ch | 32) <= 'f' ? (ch | 32) - 'a' + 10 : -1;
 }
 
 /* file:///a%20b, file:/a%20b, file://localhost/a%20b -> /a b; anything else is taken as a path. */
-static char *uri_to_path(const char *uri)
+static inline char *uri_to_path(const char *uri)
 {
     const char *p = uri;
     char *path = malloc(strlen(uri) + 1), *o = path;
@@ -66,7 +66,7 @@ static char *uri_to_path(const char *uri)
 
 /* A message as a printf format with no arguments, as the FMI logger takes it: each '%' doubled; malloc'd,
  * NULL when out of memory. */
-static char *printf_escaped(const char *message)
+static inline char *printf_escaped(const char *message)
 {
     size_t i, k = 0, n = 0;
     char *text;

@@ -1,19 +1,20 @@
 /*
  * softroll_proxy.c - FMI 2.0 co-simulation binary of a standalone softroll FMU (softroll build --standalone).
  *
- * The model runs in a process of its own, one per instance: fmi2Instantiate starts the interpreter the FMU
- * carries (resources/runtime/bin/python3, isolated: -I) on resources/runtime/softroll_server.py, joined to
- * this library by a Unix socket pair, and every FMI call is forwarded to it. There the call goes to the FMU's
- * ordinary binary (softroll's native loader, resources/runtime/<modelIdentifier>.so), so the model behaves as
- * in an ordinary FMU. The host needs no Python, and its own Python, if it has one, is never touched.
+ * The model runs in a process of its own, one per instance: fmi2Instantiate starts the FMU's model process
+ * (resources/runtime/bin/softroll_server, softroll_server.c), joined to this library by a shared memory channel
+ * and a Unix socket pair (softroll_channel.h), and every FMI call is forwarded to it. There the call goes to
+ * the FMU's ordinary binary (softroll's native loader, resources/runtime/<modelIdentifier>.so), which starts
+ * the interpreter the FMU carries, so the model behaves as in an ordinary FMU. The host needs no Python, and
+ * its own Python, if it has one, is never touched.
  *
  *  - Each reply carries the log records of the call; they go to the host's logger before the call returns.
  *  - If the model process dies, the call and every later one return fmi2Error, logged once with the cause
  *    (its exit status or signal); the host process lives on.
  *  - FMU states are the model process's (opaque handles here); serialised states are bytes, as usual.
  *
- * Wire format: softroll_server.py's docstring. Build: cc -O2 -shared -fPIC -fvisibility=hidden -o <id>.so
- * softroll_proxy.c
+ * Build: cc -O2 -shared -fPIC -fvisibility=hidden -DSOFTROLL_LIBPYTHON_NAME='"libpython3.11.so.1.0"'
+ * -o <modelIdentifier>.so softroll_proxy.c (the runtime's libpython, in resources/runtime/lib)
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -25,6 +26,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
@@ -32,86 +34,35 @@
 #include <unistd.h>
 
 #include "softroll_native.h"
+#include "softroll_channel.h"
 
 #ifndef SOFTROLL_MODEL_IDENTIFIER
 #define SOFTROLL_MODEL_IDENTIFIER "softroll"
+#endif
+#ifndef SOFTROLL_LIBPYTHON_NAME
+#error "SOFTROLL_LIBPYTHON_NAME: the file name of the runtime's libpython"
 #endif
 #define EXPORT __attribute__((visibility("default")))
 
 extern char **environ;
 
-/* The ops, in the order of softroll_server.py's OPS. */
-enum op {
-    OP_INSTANTIATE, OP_FREE, OP_SET_DEBUG_LOGGING, OP_SETUP_EXPERIMENT, OP_ENTER_INITIALIZATION,
-    OP_EXIT_INITIALIZATION, OP_TERMINATE, OP_RESET, OP_GET_REAL, OP_GET_INTEGER, OP_GET_BOOLEAN, OP_GET_STRING,
-    OP_SET_REAL, OP_SET_INTEGER, OP_SET_BOOLEAN, OP_SET_STRING, OP_DO_STEP, OP_CANCEL_STEP, OP_GET_STATUS,
-    OP_GET_REAL_STATUS, OP_GET_INTEGER_STATUS, OP_GET_BOOLEAN_STATUS, OP_GET_STRING_STATUS, OP_GET_FMU_STATE,
-    OP_SET_FMU_STATE, OP_FREE_FMU_STATE, OP_SERIALIZED_SIZE, OP_SERIALIZE, OP_DESERIALIZE,
-    OP_GET_DIRECTIONAL_DERIVATIVE, OP_SET_REAL_INPUT_DERIVATIVES, OP_GET_REAL_OUTPUT_DERIVATIVES
-};
-
-#define SPINS 2000                      /* non-blocking tries before a blocking receive (about 0.5 ms) */
-#define HEADER 8                        /* a request's op and payload length, before its payload in Proxy.out */
-
-typedef struct {                        /* a growable byte buffer */
-    char *data;
-    size_t size, cap, at;               /* at: read position */
-} Buf;
+/* Spin this long for a reply before blocking: most calls are answered within it. */
+#define SPIN_S 1e-3
+#define HEADER 4                        /* a request's op, before its arguments in Proxy.out */
 
 typedef struct {
     fmi2CallbackFunctions cb;
     char *name;
     int sock;                           /* -1 once the model process is gone */
     pid_t pid;
+    Channel *ch;
+    size_t channel_size;                /* bytes mapped */
+    uint32_t seen;                      /* replies received */
     Buf out, in;                        /* request being built, last reply */
     char **strings;                     /* the last fmi2GetString values, kept until the next call */
     size_t nstrings;
     char *status_string;
 } Proxy;
-
-/* ------------------------------------------------------------------ buffers */
-static int put(Buf *b, const void *p, size_t n)
-{
-    if (b->size + n > b->cap) {
-        size_t cap = b->cap ? b->cap : 256;
-        char *data;
-        while (cap < b->size + n)
-            cap *= 2;
-        if (!(data = realloc(b->data, cap)))
-            return -1;
-        b->data = data, b->cap = cap;
-    }
-    memcpy(b->data + b->size, p, n);
-    b->size += n;
-    return 0;
-}
-static int put_u32(Buf *b, uint32_t v) { return put(b, &v, sizeof v); }
-static int put_i32(Buf *b, int32_t v) { return put(b, &v, sizeof v); }
-static int put_u64(Buf *b, uint64_t v) { return put(b, &v, sizeof v); }
-static int put_f64(Buf *b, double v) { return put(b, &v, sizeof v); }
-static int put_text(Buf *b, const char *s, size_t n)
-{
-    return put_u32(b, (uint32_t)n) || put(b, s, n);
-}
-static int put_str(Buf *b, const char *s) { return put_text(b, s ? s : "", s ? strlen(s) : 0); }
-
-static int take(Buf *b, void *p, size_t n)
-{
-    if (b->at + n > b->size)
-        return -1;
-    memcpy(p, b->data + b->at, n);
-    b->at += n;
-    return 0;
-}
-static const char *take_text(Buf *b, uint32_t *n)    /* points into the buffer; not terminated */
-{
-    const char *s;
-    if (take(b, n, sizeof *n) || b->at + *n > b->size)
-        return NULL;
-    s = b->data + b->at;
-    b->at += *n;
-    return s;
-}
 
 /* ------------------------------------------------------------------ logging */
 static void log_text(const Proxy *p, fmi2Status status, const char *category, const char *message)
@@ -134,39 +85,6 @@ static void say(const Proxy *p, fmi2Status status, const char *format, ...)
 }
 
 /* ------------------------------------------------------------------ the model process */
-static int send_all(int fd, const char *p, size_t n)
-{
-    while (n) {
-        ssize_t k = send(fd, p, n, MSG_NOSIGNAL);
-        if (k < 0 && errno == EINTR)
-            continue;
-        if (k <= 0)
-            return -1;
-        p += k, n -= (size_t)k;
-    }
-    return 0;
-}
-
-/* Receive n bytes; at first without blocking, for a few microseconds: the model usually answers within
- * them, and a reply caught so does not wait for this thread to be woken. */
-static int recv_all(int fd, char *p, size_t n)
-{
-    int spins = SPINS;
-    while (n) {
-        ssize_t k = recv(fd, p, n, spins > 0 ? MSG_DONTWAIT : 0);
-        if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && spins > 0) {
-            spins--;
-            continue;
-        }
-        if (k < 0 && errno == EINTR)
-            continue;
-        if (k <= 0)
-            return -1;
-        p += k, n -= (size_t)k;
-    }
-    return 0;
-}
-
 /* The model process is gone: say why, once, and refuse every later call. */
 static void lost(Proxy *p, const char *during)
 {
@@ -190,37 +108,27 @@ static void lost(Proxy *p, const char *during)
  * (fmi2Error where the model process is gone). p->in.at is left at the call's results. */
 static fmi2Status request(Proxy *p, enum op op, const char *during)
 {
-    uint32_t header[2], length, nlogs, i;
+    uint32_t code, nlogs, i;
     int32_t status;
     if (p->sock < 0) {
         p->out.size = HEADER;
         say(p, fmi2Error, "%s: the model process is gone", during);
         return fmi2Error;
     }
-    if (p->out.size < HEADER) {         /* out of memory while building the request */
+    if (p->out.failed) {                /* out of memory while building the request */
+        p->out.size = HEADER, p->out.failed = 0;
+        say(p, fmi2Error, "%s: out of memory", during);
+        return fmi2Error;
+    }
+    code = (uint32_t)op;
+    memcpy(p->out.data, &code, sizeof code);
+    if (channel_send(p->ch, p->sock, PROXY_SIDE, p->out.data, p->out.size)
+        || channel_receive(p->ch, p->sock, PROXY_SIDE, &p->seen, &p->in, SPIN_S)) {
         p->out.size = HEADER;
-        return fmi2Error;
-    }
-    header[0] = (uint32_t)op, header[1] = (uint32_t)(p->out.size - HEADER);
-    memcpy(p->out.data, header, sizeof header);          /* one send: the header and the payload */
-    if (send_all(p->sock, p->out.data, p->out.size) || recv_all(p->sock, (char *)&length, sizeof length)) {
         lost(p, during);
         return fmi2Error;
     }
-    p->in.size = p->in.at = 0;
-    if (length > p->in.cap) {
-        char *data = realloc(p->in.data, length);
-        if (!data) {
-            lost(p, during);
-            return fmi2Error;
-        }
-        p->in.data = data, p->in.cap = length;
-    }
-    if (recv_all(p->sock, p->in.data, length)) {
-        lost(p, during);
-        return fmi2Error;
-    }
-    p->in.size = length;
+    p->out.size = HEADER;
     if (take(&p->in, &status, sizeof status) || take(&p->in, &nlogs, sizeof nlogs))
         return fmi2Error;
     for (i = 0; i < nlogs; i++) {
@@ -238,7 +146,6 @@ static fmi2Status request(Proxy *p, enum op op, const char *during)
         free(c);
         free(m);
     }
-    p->out.size = HEADER;
     return (fmi2Status)status;
 }
 
@@ -265,70 +172,105 @@ static void sanitizer_preload(char *preload, size_t size)
 }
 
 /* The host's environment for the model process, but for what would load another Python or other libraries
- * into it, with the runtime's libraries first; NULL when out of memory. The strings stay the caller's. */
-static char **model_environment(char *library_path, char *preload)
+ * into it (LD_PRELOAD, LD_LIBRARY_PATH, PYTHON*, SOFTROLL_*), with the runtime's: its libraries first, and
+ * the native loader pointed at its libpython and home. NULL when out of memory; the strings stay the caller's. */
+static char **model_environment(char *const runtime_vars[], char *preload)
 {
-    size_t n = 0, k = 0;
+    size_t n = 0, k = 0, i;
     char **envp;
     while (environ[n])
         n++;
-    if (!(envp = calloc(n + 4, sizeof *envp)))
+    if (!(envp = calloc(n + 8, sizeof *envp)))
         return NULL;
-    envp[k++] = library_path;
+    for (i = 0; runtime_vars[i]; i++)
+        envp[k++] = runtime_vars[i];
     if (*preload)
         envp[k++] = preload;
     for (n = 0; environ[n]; n++)
         if (strncmp(environ[n], "LD_PRELOAD=", 11) && strncmp(environ[n], "LD_LIBRARY_PATH=", 16)
-            && strncmp(environ[n], "PYTHON", 6))
+            && strncmp(environ[n], "PYTHON", 6) && strncmp(environ[n], "SOFTROLL_", 9))
             envp[k++] = environ[n];
     if (!getenv("OPENBLAS_NUM_THREADS"))    /* the model's solves are small: BLAS threads only compete */
         envp[k++] = "OPENBLAS_NUM_THREADS=1";
     return envp;
 }
 
+/* The shared channel: a memfd (its descriptor, close-on-exec, in *fd) mapped here, of *size bytes; NULL on
+ * failure. */
+static Channel *open_channel(int *fd, size_t *size)
+{
+    const char *env = getenv("SOFTROLL_CHANNEL_BYTES");
+    size_t capacity = env && atol(env) >= 64 ? (size_t)atol(env) : CHANNEL_BYTES;
+    Channel *ch;
+    *size = sizeof(Channel) + capacity;
+    if ((*fd = memfd_create("softroll-channel", MFD_CLOEXEC)) < 0)
+        return NULL;
+    if (ftruncate(*fd, (off_t)*size) != 0
+        || (ch = mmap(NULL, *size, PROT_READ | PROT_WRITE, MAP_SHARED, *fd, 0)) == MAP_FAILED) {
+        close(*fd);
+        return NULL;
+    }
+    ch->capacity = capacity;
+    return ch;
+}
+
 static int start_model(Proxy *p, const char *resources)
 {
-    char python[4200], script[4200], library[4200], fd_text[16], library_path[4300], preload[4300];
-    char *argv[] = {python, "-I", script, fd_text, library, NULL};
+    char server[4200], library[4200], library_path[4300], libpython[4400], home[4300], preload[4300];
+    char *argv[] = {server, "3", "4", library, NULL};
+    char *runtime_vars[] = {library_path, libpython, home, "PYTHONNOUSERSITE=1", NULL};
     char **envp;
     posix_spawn_file_actions_t actions;
-    int pair[2], child, rc;
-    snprintf(python, sizeof python, "%s/runtime/bin/python3", resources);
-    snprintf(script, sizeof script, "%s/runtime/softroll_server.py", resources);
+    int pair[2], child = -1, channel = -1, rc;
+    snprintf(server, sizeof server, "%s/runtime/bin/softroll_server", resources);
     snprintf(library, sizeof library, "%s/runtime/%s.so", resources, SOFTROLL_MODEL_IDENTIFIER);
     snprintf(library_path, sizeof library_path, "LD_LIBRARY_PATH=%s/runtime/lib", resources);
-    snprintf(fd_text, sizeof fd_text, "%d", 3);
-    if (access(python, X_OK) != 0)      /* most hosts unzip without the file modes: make it executable again */
-        chmod(python, 0755);
-    if (access(python, X_OK) != 0) {
-        say(p, fmi2Error, "fmi2Instantiate: this standalone FMU has no runnable runtime at %s: %s", python,
+    snprintf(libpython, sizeof libpython, "SOFTROLL_LIBPYTHON=%s/runtime/lib/" SOFTROLL_LIBPYTHON_NAME, resources);
+    snprintf(home, sizeof home, "SOFTROLL_PYTHONHOME=%s/runtime", resources);
+    if (access(server, X_OK) != 0)      /* most hosts unzip without the file modes: make it executable again */
+        chmod(server, 0755);
+    if (access(server, X_OK) != 0) {
+        say(p, fmi2Error, "fmi2Instantiate: this standalone FMU has no runnable model process at %s: %s", server,
             strerror(errno));
+        return -1;
+    }
+    if (!(p->ch = open_channel(&channel, &p->channel_size))) {
+        say(p, fmi2Error, "fmi2Instantiate: cannot make the shared memory channel: %s", strerror(errno));
         return -1;
     }
     if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, pair) != 0) {
         say(p, fmi2Error, "fmi2Instantiate: socketpair: %s", strerror(errno));
+        close(channel);
         return -1;
     }
-    /* the child's end as its fd 3: moved above 3 first, as dup2 onto the same number would keep CLOEXEC */
+    /* the child's ends as its fds 3 and 4: moved above them first, as dup2 onto the same number would keep
+     * close-on-exec */
     child = fcntl(pair[1], F_DUPFD_CLOEXEC, 10);
     close(pair[1]);
+    rc = fcntl(channel, F_DUPFD_CLOEXEC, 10);
+    close(channel);
+    channel = rc;
     sanitizer_preload(preload, sizeof preload);
-    if (child < 0 || !(envp = model_environment(library_path, preload))) {
-        say(p, fmi2Error, "fmi2Instantiate: %s", child < 0 ? strerror(errno) : "out of memory");
+    if (child < 0 || channel < 0 || !(envp = model_environment(runtime_vars, preload))) {
+        say(p, fmi2Error, "fmi2Instantiate: %s", child < 0 || channel < 0 ? strerror(errno) : "out of memory");
         if (child >= 0)
             close(child);
+        if (channel >= 0)
+            close(channel);
         close(pair[0]);
         return -1;
     }
     posix_spawn_file_actions_init(&actions);
     posix_spawn_file_actions_adddup2(&actions, child, 3);
-    rc = posix_spawn(&p->pid, python, &actions, NULL, argv, envp);
+    posix_spawn_file_actions_adddup2(&actions, channel, 4);
+    rc = posix_spawn(&p->pid, server, &actions, NULL, argv, envp);
     posix_spawn_file_actions_destroy(&actions);
     free(envp);
     close(child);
+    close(channel);
     if (rc != 0) {
         close(pair[0]);
-        say(p, fmi2Error, "fmi2Instantiate: cannot start %s: %s", python, strerror(rc));
+        say(p, fmi2Error, "fmi2Instantiate: cannot start %s: %s", server, strerror(rc));
         return -1;
     }
     p->sock = pair[0];
@@ -349,6 +291,8 @@ static void free_proxy(Proxy *p)
         free(p->strings[i]);
     free(p->strings);
     free(p->status_string);
+    if (p->ch)
+        munmap(p->ch, p->channel_size);
     free(p->out.data);
     free(p->in.data);
     free(p->name);

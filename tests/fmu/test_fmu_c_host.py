@@ -333,7 +333,8 @@ try:
 except FMICallException as exc:
     assert exc.status == 3
 lib, c = fmu.dll, fmu.component
-assert lib.fmi2GetDirectionalDerivative(c, None, 0, None, 0, None, None) == 3
+assert lib.fmi2GetDirectionalDerivative(c, None, 1, None, 0, None, None) == 3     # NULL arrays
+assert lib.fmi2SetRealInputDerivatives(c, None, 0, None, None) == 3              # not supported
 assert lib.fmi2DoStep(None, ctypes.c_double(0.0), ctypes.c_double(1e-3), 1) == 3
 assert lib.fmi2GetReal(None, None, 0, None) == 3
 fmu.reset()                                    # a new slave object: defaults again

@@ -7,6 +7,8 @@ of its own, so they run on a machine without Python and in any host, whatever it
   exits and outputs equal to the ordinary FMUs' to 1e-12;
 * fmpy under CPython 3.12 and 3.13, in venvs that have only fmpy (and its numpy: no scipy);
 * libcosim from the standalone SSP;
+* FMU states (saved, serialised, restored) and log records cross the model process as in the ordinary FMU,
+  through the shared memory channel and, for messages larger than it, through the socket;
 * a model process that dies is the call's error, not the host's end.
 Slow: the standalone build takes about 30 s."""
 from __future__ import annotations
@@ -59,8 +61,9 @@ def test_standalone_fmus_are_within_their_size_targets(standalone):
         assert size <= limit, f"{model}.fmu is {size:.1f} MB, more than {limit} MB"
         with zipfile.ZipFile(standalone / f"{model}.fmu") as archive:
             names = set(archive.namelist())
-        assert {"resources/runtime/bin/python3", f"resources/runtime/{model}.so",
-                "resources/runtime/softroll_server.py", f"binaries/linux64/{model}.so"} <= names
+        assert {"resources/runtime/bin/softroll_server", f"resources/runtime/{model}.so",
+                f"binaries/linux64/{model}.so"} <= names
+        assert not any(n.startswith("resources/runtime/bin/python") for n in names)     # no interpreter binary
         assert not any(n.startswith("binaries/win64/") for n in names)
 
 
@@ -149,6 +152,91 @@ def test_libcosim_runs_the_standalone_ssp_from_the_equilibrium(standalone):
     ref = {v.name.decode(): v.reference for v in execution.slave_variables(index["softlayer"])}["contact.F_y"]
     assert execution.simulate_until(int(2e-3 * 1e9))
     assert observer.last_real_values(index["softlayer"], [ref])[0] == pytest.approx(49.05, rel=1e-3)
+
+
+#: fmpy: a SoftLayer steps, saves and serialises its state, steps on, restores the deserialised state and steps
+#: the same steps again, then takes a refused step; prints the state's size and digest, the outputs and the log
+STATE_SESSION = r"""
+import hashlib, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+    fmi2CallbackFreeMemoryTYPE, calloc, free
+folder = extract(sys.argv[1])
+md = read_model_description(folder)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+log = []
+callbacks = fmi2CallbackFunctions()
+callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message: log.append(
+    [status, category.decode(), message.decode()]))
+callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="SoftLayer", instanceName="softlayer")
+fmu.instantiate(callbacks=callbacks)
+fmu.setupExperiment(startTime=0.0); fmu.enterInitializationMode(); fmu.exitInitializationMode()
+out = [vr["contact.F_x"], vr["contact.F_y"], vr["contact.tau"]]
+fmu.setReal([vr["contact.v_x"], vr["contact.omega"]], [0.05, -1.0])
+for k in range(3):
+    fmu.doStep(k * 1e-3, 1e-3)
+state = fmu.getFMUstate()
+data = fmu.serializeFMUstate(state)
+runs = []
+for restore in (False, True):
+    if restore:
+        fmu.setFMUstate(fmu.deSerializeFMUstate(data))
+    runs.append([])
+    for k in range(3, 6):
+        fmu.doStep(k * 1e-3, 1e-3)
+        runs[-1].append(fmu.getReal(out))
+try:
+    fmu.doStep(6e-3, -1.0)
+except Exception:
+    pass
+fmu.freeFMUstate(state); fmu.terminate(); fmu.freeInstance()
+print(json.dumps({"size": len(data), "digest": hashlib.sha256(bytes(data)).hexdigest(), "runs": runs, "log": log}))
+"""
+
+
+def _state_session(fmu: Path, tmp_path: Path, **env) -> dict:
+    run = subprocess.run([sys.executable, "-c", STATE_SESSION, str(fmu)], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path, env={**os.environ, **env})
+    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    return json.loads(run.stdout.splitlines()[-1])
+
+
+def test_states_and_logs_cross_the_model_process_as_in_the_ordinary_fmu(standalone, fmu_dir, tmp_path):
+    """The same outputs, state size and log records as the ordinary FMU, through the shared memory channel;
+    and the same state bytes too with a channel of 4096 bytes, smaller than the serialised state (50 kB), which
+    then goes through the socket. (A state holds its build's GUID: the ordinary FMUs here are another build.)"""
+    ordinary = _state_session(fmu_dir / "SoftLayer.fmu", tmp_path)
+    assert ordinary["runs"][0] == ordinary["runs"][1]                  # the restored state steps the same
+    assert any("step size must be finite and > 0" in message for _, _, message in ordinary["log"])
+    small = 4096
+    assert ordinary["size"] > small
+    shared = _state_session(standalone / "SoftLayer.fmu", tmp_path)
+    assert {k: v for k, v in shared.items() if k != "digest"} == {k: v for k, v in ordinary.items() if k != "digest"}
+    assert _state_session(standalone / "SoftLayer.fmu", tmp_path, SOFTROLL_CHANNEL_BYTES=str(small)) == shared
+
+
+def test_the_standalone_controller_serves_its_directional_derivatives(standalone, tmp_path):
+    """fmi2GetDirectionalDerivative crosses the model process: the PD law's -kp and -kd."""
+    script = r"""
+import json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+folder = extract(sys.argv[1])
+md = read_model_description(folder)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="Controller", instanceName="controller")
+fmu.instantiate()
+fmu.setReal([vr["kp"], vr["kd"]], [1234.0, 56.0])
+fmu.setupExperiment(startTime=0.0); fmu.enterInitializationMode(); fmu.exitInitializationMode()
+print(json.dumps(fmu.getDirectionalDerivative([vr["actuator.F"]], [vr["actuator.x"], vr["actuator.v"]], [1.0, 2.0])))
+fmu.terminate(); fmu.freeInstance()
+"""
+    run = subprocess.run([sys.executable, "-c", script, str(standalone / "Controller.fmu")], capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    assert json.loads(run.stdout.splitlines()[-1]) == [-1234.0 - 2 * 56.0]
 
 
 def test_a_model_process_that_dies_is_an_error_of_the_call_not_the_hosts_end(standalone, tmp_path):

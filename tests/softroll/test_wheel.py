@@ -54,8 +54,8 @@ def test_build_makes_an_sdist_and_an_abi3_wheel_that_claims_only_softroll(dist):
         assert f"softroll/{part}/__init__.py" in names, part
     assert {"softroll/softlayer/_kernel.abi3.so", "softroll/softlayer/_kernel.c",
             "softroll/fmu_src/native/softroll_fmi2.c", "softroll/fmu_src/native/softroll_proxy.c",
-            "softroll/fmu_src/native/softroll_native.h",
-            "softroll/fmu_src/native/softroll_server.py", "softroll/schema.py"} <= set(names)
+            "softroll/fmu_src/native/softroll_native.h", "softroll/fmu_src/native/softroll_server.c",
+            "softroll/fmu_src/native/softroll_channel.h", "softroll/schema.py"} <= set(names)
     with tarfile.open(sdist) as archive:
         members = {Path(m).relative_to(Path(m).parts[0]).as_posix() for m in archive.getnames() if "/" in m}
     assert {"setup.py", "pyproject.toml", "README.md", "softlayer/_kernel.c", "fmu_src/native/softroll_fmi2.c",
