@@ -5,10 +5,15 @@
 (b) the master's Jacobi against libcosim's fixed-step algorithm on the same three FMUs at the same step
     (target: master <= 1.5 x libcosim);
 (c) macro steps needed for equal x error: the energy algorithm against fixed-step Jacobi (target <= 1/3) and
-    against libcosim's ECCO with the system read from the written OspSystemStructure.xml (target: fewer).
+    against libcosim's ECCO with the system read from the written OspSystemStructure.xml (target: fewer);
+(d) large macro steps (issue 22): the interface-Jacobian master at ``LARGE_STEPS`` with Case 2's settings
+    (``softroll.run_cosim.algorithm_for``: its Jacobian every ``JACOBIAN_INTERVAL`` steps), at the first of
+    them with a Jacobian every step too, and Gauss-Seidel there, beside the default (Gauss-Seidel, 1.25 ms)
+    in the same run (targets: x <= 0.5 %, sinkage <= 2 %, L_z <= 2 %, contact wrench <= 2 %, and at least 2x
+    faster than the default); it prints which are met.
 
-Usage: ``python benchmarks/bench_cosim.py [--stop-time 2.0] [--skip-ecco] [--json FILE]``. The machine is
-shared: quote the ratios of one run, not the absolute times.
+Usage: ``python benchmarks/bench_cosim.py [--stop-time 2.0] [--skip-ecco] [--only-large] [--json FILE]``. The
+machine is shared: quote the ratios of one run, not the absolute times.
 """
 from __future__ import annotations
 
@@ -32,6 +37,8 @@ from softroll.scenarios import COSIM_STEP, DEFAULT_ALGORITHM, RollConfig  # noqa
 JACOBI_STEPS = (1e-3, 5e-4, 2.5e-4)          # [s], for the Jacobi error line x_rel(h)
 ENERGY_STEPS = (4e-3, 2e-3, 1e-3, 5e-4)     # [s], nominal steps of the energy algorithm (default tolerances)
 ECCO_TOLERANCE = 1e-5
+LARGE_STEPS = (5e-3, 6e-3, 8e-3)              # [s], (d)
+LARGE_TARGETS = {"x_rel": 0.005, "sinkage_rel": 0.02, "Lz_rel": 0.02, "contact_wrench_rel": 0.02}
 
 
 def timed(fn, *args, **kwargs):
@@ -68,11 +75,17 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-time", type=float, default=2.0, help="simulated time [s] (default 2)")
     parser.add_argument("--skip-ecco", action="store_true", help="skip libcosim's ECCO (minutes)")
+    parser.add_argument("--only-large", action="store_true", help="only (d), the large macro steps")
     parser.add_argument("--json", help="write the numbers as JSON to this file")
     args = parser.parse_args(argv)
     config = RollConfig(stop_time=args.stop_time)
     ensure_fmus()
     out: dict = {"stop_time_s": config.stop_time}
+    if args.only_large:
+        out["large_steps"] = large_steps(config, run_reference(config))
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
+        return 0
 
     # (a) the default co-simulation and the reference
     reference, ref_total = timed(run_reference, config)
@@ -148,9 +161,47 @@ def main(argv=None) -> int:
               + (f"; at the same tolerance energy takes {same_tol[1]} steps" if same_tol else ""))
         out["energy_vs_ecco"] = {"ecco_steps": ecco.steps, "ecco_x_rel": x, "energy_steps": n_energy,
                                  "ecco_wall_s": ecco_total, "ecco_errors": ecco_err}
+    out["large_steps"] = large_steps(config, reference)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
     return 0
+
+
+def large_steps(config: RollConfig, reference) -> dict:
+    """(d): the runs at LARGE_STEPS against the reference and the default co-simulation, one run each."""
+    from dataclasses import replace
+
+    from softroll.cosim import DivergenceError
+    from softroll.run_cosim import algorithm_for
+
+    print(f"(d) large macro steps, beside the default ({DEFAULT_ALGORITHM}, {COSIM_STEP[DEFAULT_ALGORITHM] * 1e3:g} ms)")
+    default = run_cosim(config)
+    first = algorithm_for("interface-jacobian", LARGE_STEPS[0])
+    runs = [("default", None)]
+    runs += [(f"interface-jacobian {h * 1e3:g} ms", algorithm_for("interface-jacobian", h)) for h in LARGE_STEPS]
+    runs += [(f"interface-jacobian {LARGE_STEPS[0] * 1e3:g} ms, Jacobian every step",
+              replace(first, jacobian_interval=1)),
+             (f"gauss-seidel {LARGE_STEPS[0] * 1e3:g} ms", algorithm_for("gauss-seidel", LARGE_STEPS[0]))]
+    figures = {}
+    for label, algorithm in runs:
+        try:
+            run = default if algorithm is None else run_cosim(config, algorithm=algorithm)
+        except DivergenceError as exc:
+            print(f"    {label:50s} diverged: {str(exc)[:110]}")
+            figures[label] = {"diverged": str(exc)}
+            continue
+        err = compare(run, reference)
+        speed = default.wall_s / run.wall_s
+        met = {k: err[k] <= v for k, v in LARGE_TARGETS.items()}
+        met["speed"] = speed >= 2.0
+        verdict = "" if algorithm is None else (
+            "; targets: " + ", ".join(f"{k.replace('_rel', '')} {'met' if ok else 'NOT met'}" for k, ok in met.items()))
+        print(f"    {label:50s} wall {run.wall_s:6.2f} s ({speed:4.2f} x the default's speed, "
+              f"{config.stop_time / run.wall_s:4.2f} x real time), {run.steps} steps; x {err['x_rel'] * 100:.3f} %, "
+              f"sinkage {err['sinkage_rel'] * 100:.3f} %, Lz {err['Lz_rel'] * 100:.3f} %, wrench "
+              f"{err['contact_wrench_rel'] * 100:.3f} %" + verdict)
+        figures[label] = {"wall_s": run.wall_s, "steps": run.steps, "errors": err, "met": met}
+    return figures
 
 
 if __name__ == "__main__":

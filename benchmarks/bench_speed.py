@@ -3,6 +3,9 @@
 Measures, in one run and interleaved (so that the machine's load falls alike on both):
   reference   ``run_reference(RollConfig())``: the monolithic reference, 2 s of Case 2 at its 1.25 ms step;
   cosim       ``run_cosim(RollConfig())``: the default co-simulation (Gauss-Seidel, 1.25 ms) of the three FMUs;
+  large step  ``run_cosim(RollConfig(), "interface-jacobian")``: the interface-Jacobian master at its Case 2 step
+              (``COSIM_STEP``), today's code only (issue 22: at least 2x the default's speed in the same run,
+              and 5x real time);
 each with today's code and with the code at ``--baseline`` (default: the commit before the compiled kernel,
 checked out into a temporary git worktree and run in a child process from there, with FMUs of its own), one run
 per process, as a user's first run. The wall times are those the runs report: the reference's stepping (its
@@ -38,7 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the code before the compiled kernel and the step fast path (issue 12, part 4)
 BASELINE = "140a0b8"
 TARGETS_S = {"reference": 0.5, "cosim": 1.0}          # wall [s] for the 2 s of Case 2
-ENGINES = ("reference", "cosim", "instantiate")
+ENGINES = ("reference", "cosim", "large step", "instantiate")
+TODAY_ONLY = ("large step",)                           # engines the baseline code does not have
 MAX_EXTRA_INSTANTIATION_S = 1.0                        # the kernel may add at most this to an FMU's start
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -75,7 +79,7 @@ else:
     from softroll.build import ensure_fmus
     from softroll.run_cosim import run_cosim
     ensure_fmus()
-    result = run_cosim(RollConfig())
+    result = run_cosim(RollConfig(), *(("interface-jacobian",) if engine == "large step" else ()))
 print(json.dumps({"wall_s": result.wall_s, "setup_s": result.cosim.setup_s if result.cosim else 0.0}))
 """
 
@@ -151,17 +155,17 @@ def main(argv=None) -> int:
             except (OSError, subprocess.CalledProcessError) as exc:
                 print(f"no baseline ({getattr(exc, 'stderr', '') or exc}); measuring today's code alone")
         try:
-            for code, (root, fmus) in codes.items():        # warm-up: builds each code's FMUs once
-                for engine in ENGINES:
-                    _run(engine, root, fmus)
-            walls = {(code, engine): [] for code in codes for engine in ENGINES}
+            runs = [(code, engine) for engine in ENGINES for code in codes
+                    if not (code == "baseline" and engine in TODAY_ONLY)]
+            for code, engine in runs:                       # warm-up: builds each code's FMUs once
+                _run(engine, *codes[code])
+            walls = {key: [] for key in runs}
             setups = {key: [] for key in walls}
             for repeat in range(args.repeats):
-                for engine in ENGINES:
-                    for code, (root, fmus) in codes.items():
-                        figures = _run(engine, root, fmus)
-                        walls[code, engine].append(figures["wall_s"])
-                        setups[code, engine].append(figures["setup_s"])
+                for code, engine in runs:
+                    figures = _run(engine, *codes[code])
+                    walls[code, engine].append(figures["wall_s"])
+                    setups[code, engine].append(figures["setup_s"])
                 print(f"  repeat {repeat + 1}/{args.repeats} done (load {os.getloadavg()[0]:.2f})", flush=True)
         finally:
             if "baseline" in codes:
@@ -194,6 +198,15 @@ def main(argv=None) -> int:
         if engine == "cosim":
             row["setup_s"] = setups["today", engine]
         out[engine] = row
+    large, default = median["today", "large step"], median["today", "cosim"]
+    speed = default / large
+    met = speed >= 2.0 and simulated / large >= 5.0
+    ok &= met
+    out["large step"] = {"today_s": walls["today", "large step"], "speed_vs_default": speed,
+                         "real_time_factor": simulated / large}
+    print(f"{'co-sim. (interf.-Jacobian)':<26}{large:9.3f} ({min(walls['today', 'large step']):.3f})" + " " * 28
+          + f"{simulated / large:10.2f}x   >= 2x the default's speed ({speed:.2f}x) and >= 5x real time: "
+          f"{'met' if met else 'NOT met'}")
     today = median["today", "instantiate"]
     line = f"{'SoftLayer FMU start':<26}{today:9.3f} ({min(walls['today', 'instantiate']):.3f})"
     out["instantiate"] = {"today_s": walls["today", "instantiate"]}

@@ -41,6 +41,11 @@ __all__ = ["BOND_CREATED_FLOOR", "BOND_CREATED_FRACTION", "CREATED_ENERGY_FRACTI
            "energy_tolerance", "fmu_series", "run_cosim"]
 
 Progress = Optional[Callable[[float, float], None]]
+#: interface-jacobian: steps between two interface Jacobians (Case 2's, as accurate as one every step), and the
+#: signal held at its trapezoidal mean: the controller's measured position, a value over the step (the layer's
+#: pose is the start of the motion it extrapolates with the twist, so it keeps the step-start value)
+JACOBIAN_INTERVAL = 10
+MEAN_SIGNALS = ("controller.actuator.x",)
 ENERGY_VARIABLES = ("disc.kinetic_energy", "softlayer.elastic_energy", "softlayer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
 
@@ -157,7 +162,8 @@ def _algorithm(name: str, step: float, tolerance: float | None) -> AlgorithmConf
     if config_type is IterativeConfig:
         return IterativeConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance)
     if config_type is InterfaceJacobianConfig:
-        return InterfaceJacobianConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance)
+        return InterfaceJacobianConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance,
+                                       jacobian_interval=JACOBIAN_INTERVAL, mean_signals=MEAN_SIGNALS)
     if tolerance is not None:
         raise ValueError(f"tolerance applies to 'energy', 'iterative' and 'interface-jacobian' only, got "
                          f"{tolerance} for {name!r}")
@@ -176,11 +182,12 @@ def _surface_variables(n_top: int) -> tuple[str, ...]:
     return tuple(f"softlayer.surface.{q}[{i}]" for q in ("uy", "Fn", "Ft") for i in range(1, n_top + 1))
 
 
-def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORITHM, step: float | None = None,
-              tolerance: float | None = None, fmu_dir: Path | None = None, progress: Progress = None,
-              watch: bool = True) -> RollResult:
+def run_cosim(config: RollConfig = RollConfig(), algorithm: str | AlgorithmConfig = DEFAULT_ALGORITHM,
+              step: float | None = None, tolerance: float | None = None, fmu_dir: Path | None = None,
+              progress: Progress = None, watch: bool = True) -> RollResult:
     """Co-simulate Case 2 with the master's ``algorithm`` at macro step ``step`` [s] (default
-    ``COSIM_STEP[algorithm]``; ``tolerance`` as in :func:`algorithm_for`).
+    ``COSIM_STEP[algorithm]``; ``tolerance`` as in :func:`algorithm_for`), or with the master config
+    ``algorithm`` as it is (``step`` and ``tolerance`` then None).
 
     With ``watch`` (the default) the run is watched by :class:`CaseWatch` and by the master's energy watch on
     the power bonds (BOND_CREATED_FRACTION): a run that diverges raises ``cosim.DivergenceError`` (a
@@ -201,7 +208,13 @@ def run_cosim(config: RollConfig = RollConfig(), algorithm: str = DEFAULT_ALGORI
     Jacobi-coupled vertical contact mode loses its damping). Gauss-Seidel (layer, disc, controller) feeds
     the controller x_k+1 and has neither error.
     """
-    algo = algorithm_for(algorithm, step, tolerance, config)       # the step counts too, before any work
+    if isinstance(algorithm, str):
+        algo = algorithm_for(algorithm, step, tolerance, config)   # the step counts too, before any work
+    elif step is not None or tolerance is not None:
+        raise ValueError("step and tolerance are the config's own when algorithm is a master config")
+    else:
+        algo = algorithm
+        config.check_cosim_steps(algo.step_size, getattr(algo, "max_step_size", None))
     fmu_dir = ensure_fmus(fmu_dir, nx=config.layer.nx)
     system = case2_system(fmu_dir, config)
     surface = _surface_variables(_n_top(system))

@@ -38,7 +38,7 @@ DISC_RADIUS = 0.05
 #: contact forces of Fig. 7 within 5 % of the reference (the PD controller's one-step lag)
 DEFAULT_ALGORITHM = "gauss-seidel"
 COSIM_STEP: Mapping[str, float] = {"jacobi": 5e-4, "gauss-seidel": 1.25e-3, "energy": 1e-3, "iterative": 1.25e-3,
-                                   "interface-jacobian": 5e-3}
+                                   "interface-jacobian": 6e-3}
 #: Gauss-Seidel order of the FMU instances: contact force, then the disc, then the PD controller
 SWEEP_ORDER = ("softlayer", "disc", "controller")
 #: energy algorithm: abs [J] and rel energy-residual tolerance at its default nominal step (scaled by h^2)

@@ -50,6 +50,8 @@ class InterfaceJacobianConfig:
     abs_tolerance : float — convergence tolerance on |G(u) - u|, in the inputs' own units
     rel_tolerance : float — relative convergence tolerance [-]
     max_iterations : int — Newton steps per macro step; a step not converged by then is accepted and counted
+    mean_signals : tuple[str, ...] — inputs outside the power bonds held at their source's trapezoidal mean,
+        as :class:`IterativeConfig`
     """
 
     step_size: float
@@ -59,6 +61,7 @@ class InterfaceJacobianConfig:
     abs_tolerance: float = 1e-9
     rel_tolerance: float = 1e-7
     max_iterations: int = 20
+    mean_signals: tuple[str, ...] = ()
     name: ClassVar[str] = "interface-jacobian"
 
     def __post_init__(self):

@@ -11,7 +11,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..system import VariableRef
 from .base import FixedStepAlgorithm, check_positive
+from .coupling import Coupling
 
 __all__ = ["Iterative", "IterativeConfig"]
 
@@ -31,6 +33,11 @@ class IterativeConfig:
     abs_tolerance : float — convergence tolerance on |G(u) - u|, in the inputs' own units
     rel_tolerance : float — relative convergence tolerance [-]
     max_iterations : int — iterations per step; a step not converged by then is accepted and counted
+    mean_signals : tuple[str, ...] — inputs outside the power bonds (``"instance.variable"``) held, like the
+        bonds' inputs, at the trapezoidal mean of their source over the step (``trapezoidal`` only); the
+        others keep their source's step-start value. For a signal an FMU reads as the value over the step (a
+        controller's measured position), not as the start of a motion it extrapolates itself (a pose with its
+        twist)
     """
 
     step_size: float
@@ -40,6 +47,7 @@ class IterativeConfig:
     abs_tolerance: float = 1e-12
     rel_tolerance: float = 1e-10
     max_iterations: int = 50
+    mean_signals: tuple[str, ...] = ()
     name: ClassVar[str] = "iterative"
 
     def __post_init__(self):
@@ -55,6 +63,17 @@ class IterativeConfig:
                              f"{self.abs_tolerance}, {self.rel_tolerance}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+
+
+def mean_signal_indices(coupling: Coupling, names: tuple[str, ...]) -> list[int]:
+    """The u-indices of the connected inputs ``names`` (``"instance.variable"``); ValueError naming those that
+    are not connected inputs."""
+    indices = {name: coupling.u_index.get(VariableRef(*name.partition(".")[::2])) for name in names}
+    unknown = [name for name, index in indices.items() if index is None]
+    if unknown:
+        raise ValueError(f"mean_signals must name connected inputs as instance.variable; not connected inputs: "
+                         f"{', '.join(unknown)}")
+    return list(indices.values())
 
 
 class Iterative(FixedStepAlgorithm):
@@ -82,6 +101,7 @@ class Iterative(FixedStepAlgorithm):
         self.on_bond = np.zeros(len(self.c.u), bool)
         self.on_bond[self.c.e_in] = True
         self.on_bond[self.c.f_in] = True
+        self.on_bond[mean_signal_indices(self.c, self.config.mean_signals)] = True
 
     def _evaluate(self, u: np.ndarray, t_ns: int, h_ns: int) -> np.ndarray:
         c, trapezoidal = self.c, self.config.coupling == "trapezoidal"

@@ -95,3 +95,9 @@ def test_bad_settings_are_refused_with_their_range(field, value, message):
     settings = {"step_size": 1e-3, field: value}
     with pytest.raises(ValueError, match=message):
         InterfaceJacobianConfig(**settings)
+
+
+def test_mean_signals_must_name_connected_inputs(fmus):
+    system = two_body(fmus, STIFF)
+    with pytest.raises(ValueError, match="not connected inputs: mass1.nothing, spring"):
+        simulate(system, InterfaceJacobianConfig(4e-3, mean_signals=("mass1.nothing", "spring")), OUT)

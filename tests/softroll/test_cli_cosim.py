@@ -51,7 +51,7 @@ def test_roll_cosim_writes_what_the_reference_writes_plus_the_comparison(tmp_pat
 
 @pytest.mark.parametrize("argv, message", [
     (["--step=-1e-3"], "step must be > 0 s"),
-    (["--algorithm", "jacobi", "--tolerance", "1e-5"], "tolerance applies to 'energy' and 'iterative' only"),
+    (["--algorithm", "jacobi", "--tolerance", "1e-5"], "tolerance applies to 'energy', 'iterative' and 'interface-jacobian' only"),
     (["--algorithm", "energy", "--tolerance=-1"], "abs_tolerance [J] and rel_tolerance must be >= 0"),
 ])
 def test_roll_cosim_bad_input_exits_2_with_the_parameter_named(argv, message, tmp_path, capsys, softroll_env):
