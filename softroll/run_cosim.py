@@ -46,6 +46,9 @@ Progress = Optional[Callable[[float, float], None]]
 #: pose is the start of the motion it extrapolates with the twist, so it keeps the step-start value)
 JACOBIAN_INTERVAL = 10
 MEAN_SIGNALS = ("controller.actuator.x",)
+#: interface-jacobian: relative and absolute convergence tolerances (in the inputs' units: N, m/s, m, rad/s) of
+#: its Newton steps; tighter ones (1e-8) change no error against the reference beyond 0.01 % and cost 20 % more
+INTERFACE_TOLERANCES = (1e-4, 1e-6)
 ENERGY_VARIABLES = ("disc.kinetic_energy", "softlayer.elastic_energy", "softlayer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
 
@@ -137,8 +140,8 @@ def algorithm_for(name: str, step: float | None = None, tolerance: float | None 
     For ``energy``, ``step`` is the nominal step: the first step, and the largest is ENERGY_MAX_STEPS times
     it; the steps are quantized and no shorter than 1e-5 s. ``tolerance`` is its absolute [J] and relative
     energy-residual tolerance (default :func:`energy_tolerance` of ``step``). For ``iterative`` and
-    ``interface-jacobian``, ``tolerance`` is the relative convergence tolerance (default ITERATIVE_TOLERANCE); the
-    fixed-step non-iterative
+    ``interface-jacobian``, ``tolerance`` is the relative convergence tolerance (default ITERATIVE_TOLERANCE, and
+    INTERFACE_TOLERANCES' first); the fixed-step non-iterative
     algorithms take none. Gauss-Seidel (and the energy algorithm's sweep) steps the layer, then the disc,
     then the controller.
     """
@@ -162,8 +165,10 @@ def _algorithm(name: str, step: float, tolerance: float | None) -> AlgorithmConf
     if config_type is IterativeConfig:
         return IterativeConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance)
     if config_type is InterfaceJacobianConfig:
-        return InterfaceJacobianConfig(step, rel_tolerance=ITERATIVE_TOLERANCE if tolerance is None else tolerance,
-                                       jacobian_interval=JACOBIAN_INTERVAL, mean_signals=MEAN_SIGNALS)
+        rel, absolute = INTERFACE_TOLERANCES
+        return InterfaceJacobianConfig(step, rel_tolerance=rel if tolerance is None else tolerance,
+                                       abs_tolerance=absolute, jacobian_interval=JACOBIAN_INTERVAL,
+                                       mean_signals=MEAN_SIGNALS)
     if tolerance is not None:
         raise ValueError(f"tolerance applies to 'energy', 'iterative' and 'interface-jacobian' only, got "
                          f"{tolerance} for {name!r}")
