@@ -24,10 +24,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Algorithm, check_positive
-from .coupling import NS_PER_S, to_ns
+from .base import Algorithm, StepLog, check_positive
+from .coupling import NS_PER_S, Coupling, to_ns
 
-__all__ = ["EnergyConfig", "EnergyConserving"]
+__all__ = ["EnergyConfig", "EnergyConserving", "EnergyStepControl"]
 
 
 @dataclass(frozen=True)
@@ -89,36 +89,17 @@ class EnergyConfig:
             raise ValueError(f"quantize must be an integer >= 0 (levels per octave, 0: off), got {self.quantize}")
 
 
-class EnergyConserving(Algorithm):
-    """Jacobi (or Gauss-Seidel) steps with the step size chosen from the power-bond energy residual.
+class EnergyStepControl:
+    """The energy-residual step control of :class:`EnergyConserving` (also the interface-Jacobian master's,
+    ``InterfaceJacobianConfig(energy=...)``): the step to take, the error of a step taken, and whether to
+    keep it, on the bonds of ``coupling``; rejections and accepted steps' statistics go to ``log``."""
 
-    After each step the error eps (module docstring) is computed. Accepted steps update the step size as
-    libcosim's ECCO: ``h <- clamp(h * clamp(safety eps^-(i+p) eps_prev^p, min_rate, max_rate), h_min, h_max)``,
-    unchanged while eps or eps_prev is 0. Unlike ECCO, a step with eps > 1 (and h > h_min) is rejected: all
-    FMU states and outputs are restored to t_k and the step is redone with ``h * clamp(safety / eps,
-    min_change_rate, safety)``. So is a step with eps <= 1 whose bonds create energy E_c beyond their
-    tolerance E_tol (``reject_created``), with eps replaced by E_c / E_tol. A step at min_step_size is
-    accepted whatever its error. A step cut short to land on an output time does not update the controller.
-    Differences from ECCO: one normalised residual per bond combined as RMS (ECCO sums the powers of all
-    bonds), and |P| instead of signed P in the energy level.
-    """
-
-    config_type = EnergyConfig
-
-    def start(self, start_ns: int) -> None:
-        super().start(start_ns)
-        cfg = self.config
-        self.h = to_ns(cfg.step_size)
-        self.h_min, self.h_max = max(1, to_ns(cfg.min_step_size)), to_ns(cfg.max_step_size)
+    def __init__(self, config: EnergyConfig, coupling: Coupling, log: StepLog):
+        self.config, self.c, self.log = config, coupling, log
+        self.h = to_ns(config.step_size)
+        self.h_min, self.h_max = max(1, to_ns(config.min_step_size)), to_ns(config.max_step_size)
         self.prev = 0.0
         self.base_ns = self.h
-        names = self.c.names
-        self.sweep = cfg.order is not None
-        if self.sweep and sorted(cfg.order) != sorted(names):
-            raise ValueError(f"order must list every instance exactly once ({', '.join(names)}), got {cfg.order}")
-        self.order = [names.index(n) for n in cfg.order] if self.sweep else list(range(len(names)))
-        if cfg.reject:
-            self.c.require_states(cfg.name)
 
     def error(self, p_effort: np.ndarray, p_flow: np.ndarray, h_ns: int) -> float:
         """Normalised energy-residual error of a step of ``h_ns`` with bond powers ``p_effort, p_flow``."""
@@ -152,7 +133,8 @@ class EnergyConserving(Algorithm):
         k = math.floor(n * math.log2(h_ns / self.base_ns) + 1e-9)
         return max(self.h_min, int(round(self.base_ns * 2.0 ** (k / n))))
 
-    def _next_step(self, h_ns: int, eps: float) -> int:
+    def next_step(self, h_ns: int, eps: float) -> int:
+        """The controller's step after an accepted step of ``h_ns`` with error ``eps`` (PI control)."""
         cfg = self.config
         if self.prev == 0.0 or eps == 0.0:
             self.prev = eps
@@ -162,10 +144,64 @@ class EnergyConserving(Algorithm):
         gain = min(max(gain, cfg.min_change_rate), cfg.max_change_rate)
         return min(max(int(gain * h_ns), self.h_min), self.h_max)
 
+    def judge(self, t_ns: int, h_ns: int, u: np.ndarray, y0: np.ndarray, y1: np.ndarray) -> float | None:
+        """The error of a step from ``t_ns`` over ``h_ns`` (held inputs ``u``, outputs ``y0 -> y1``), or None
+        where it is to be redone (``reject``): the rejection logged and the next try's step set."""
+        cfg = self.config
+        p_effort, p_flow = self.c.bond_powers(u, y1)
+        eps = self.error(p_effort, p_flow, h_ns)
+        if cfg.reject:
+            created, allowed = self.created(h_ns, u, y0, y1) if cfg.reject_created else (0.0, 0.0)
+            # NaN counts as over: a step whose bonds' accounts are not finite is no step to keep
+            over = cfg.reject_created and not created <= allowed
+            if (eps > 1.0 or over) and h_ns > self.h_min:
+                worst = eps if eps > 1.0 else created / max(allowed, 1e-300)
+                worst = worst if math.isfinite(worst) else 1.0 / cfg.min_change_rate
+                self.log.reject(t_ns, h_ns, eps, created, "residual" if eps > 1.0 else "created")
+                factor = min(max(cfg.safety_factor / worst, cfg.min_change_rate), cfg.safety_factor)
+                self.h = max(self.h_min, int(h_ns * factor))
+                return None
+        return eps
+
+    def accepted(self, h_ns: int, planned: int, eps: float) -> None:
+        """After an accepted step of ``h_ns`` (``planned`` by the controller; shorter: cut at an output time,
+        which does not update the controller)."""
+        if h_ns == planned:
+            self.h = self.next_step(self.h, eps)
+
+
+class EnergyConserving(Algorithm):
+    """Jacobi (or Gauss-Seidel) steps with the step size chosen from the power-bond energy residual.
+
+    After each step the error eps (module docstring) is computed. Accepted steps update the step size as
+    libcosim's ECCO: ``h <- clamp(h * clamp(safety eps^-(i+p) eps_prev^p, min_rate, max_rate), h_min, h_max)``,
+    unchanged while eps or eps_prev is 0. Unlike ECCO, a step with eps > 1 (and h > h_min) is rejected: all
+    FMU states and outputs are restored to t_k and the step is redone with ``h * clamp(safety / eps,
+    min_change_rate, safety)``. So is a step with eps <= 1 whose bonds create energy E_c beyond their
+    tolerance E_tol (``reject_created``), with eps replaced by E_c / E_tol. A step at min_step_size is
+    accepted whatever its error. A step cut short to land on an output time does not update the controller.
+    Differences from ECCO: one normalised residual per bond combined as RMS (ECCO sums the powers of all
+    bonds), and |P| instead of signed P in the energy level.
+    """
+
+    config_type = EnergyConfig
+
+    def start(self, start_ns: int) -> None:
+        super().start(start_ns)
+        cfg = self.config
+        self.control = EnergyStepControl(cfg, self.c, self.log)
+        names = self.c.names
+        self.sweep = cfg.order is not None
+        if self.sweep and sorted(cfg.order) != sorted(names):
+            raise ValueError(f"order must list every instance exactly once ({', '.join(names)}), got {cfg.order}")
+        self.order = [names.index(n) for n in cfg.order] if self.sweep else list(range(len(names)))
+        if cfg.reject:
+            self.c.require_states(cfg.name)
+
     def step(self, t_ns: int, limit_ns: int) -> int:
-        c, cfg = self.c, self.config
+        c, cfg, control = self.c, self.config, self.control
         while True:
-            planned = self.quantized(self.h)
+            planned = control.quantized(control.h)
             h_ns = min(planned, limit_ns)
             y0 = c.y.copy()
             if cfg.reject:
@@ -179,24 +215,14 @@ class EnergyConserving(Algorithm):
                 c.do_step(i, t_ns, h_ns)
                 c.get_outputs(i)
             u = c.u.copy() if self.sweep else u
-            p_effort, p_flow = c.bond_powers(u, c.y)
-            eps = self.error(p_effort, p_flow, h_ns)
+            eps = control.judge(t_ns, h_ns, u, y0, c.y)
             if cfg.reject:
-                created, allowed = self.created(h_ns, u, y0, c.y) if cfg.reject_created else (0.0, 0.0)
-                # NaN counts as over: a step whose bonds' accounts are not finite is no step to keep
-                over = cfg.reject_created and not created <= allowed
-                if (eps > 1.0 or over) and h_ns > self.h_min:
+                if eps is None:
                     c.restore(states, t_ns)
-                    c.free(states)
                     c.y[:] = y0
-                    worst = eps if eps > 1.0 else created / max(allowed, 1e-300)
-                    worst = worst if math.isfinite(worst) else 1.0 / cfg.min_change_rate
-                    self.log.reject(t_ns, h_ns, eps, created, "residual" if eps > 1.0 else "created")
-                    factor = min(max(cfg.safety_factor / worst, cfg.min_change_rate), cfg.safety_factor)
-                    self.h = max(self.h_min, int(h_ns * factor))
-                    continue
                 c.free(states)
+                if eps is None:
+                    continue
             self.log.accept(t_ns, h_ns, u, y0, c.y)
-            if h_ns == planned:
-                self.h = self._next_step(self.h, eps)
+            control.accepted(h_ns, planned, eps)
             return h_ns

@@ -1,6 +1,6 @@
 """Interface-Jacobian coupling, after Sadjina et al.'s *Interface Jacobian-based Co-Simulation* (IJCSA): each
 macro step solves the coupling linearised about a predictor, with the interface Jacobian of every FMU over
-the step.
+the step, at a fixed macro step or under the energy algorithm's error control.
 
 The coupling is the fixed point u = G(u) of :class:`Iterative` (the inputs u held over the step; G gives, from
 the outputs at the step's start and end, what the inputs should have been: their trapezoidal mean on power
@@ -23,14 +23,15 @@ stability: no explicit coupling limit on the macro step.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from typing import ClassVar
+from dataclasses import dataclass, replace
+from typing import ClassVar, Optional
 
 import numpy as np
 
 from .base import check_positive
 from .coupling import NS_PER_S
-from .iterative import Iterative
+from .energy import EnergyConfig, EnergyStepControl
+from .iterative import Iterative, check_coupling_settings
 
 __all__ = ["InterfaceJacobian", "InterfaceJacobianConfig"]
 
@@ -52,6 +53,11 @@ class InterfaceJacobianConfig:
     max_iterations : int — Newton steps per macro step; a step not converged by then is accepted and counted
     mean_signals : tuple[str, ...] — inputs outside the power bonds held at their source's trapezoidal mean,
         as :class:`IterativeConfig`
+    energy : EnergyConfig | None — None: fixed steps of ``step_size``; else each step's length is chosen, and a
+        step redone, by the energy algorithm's error control on the bonds' energy residual of the solved step
+        (:class:`EnergyStepControl`: its bounds, tolerances, PI gains, rejection and ``quantize``, with
+        ``step_size`` as the first step). A Jacobian is computed for every new step length, so ``quantize``
+        (a few step lengths) lets ``jacobian_interval`` reuse it
     """
 
     step_size: float
@@ -62,21 +68,20 @@ class InterfaceJacobianConfig:
     rel_tolerance: float = 1e-7
     max_iterations: int = 20
     mean_signals: tuple[str, ...] = ()
+    energy: Optional[EnergyConfig] = None
     name: ClassVar[str] = "interface-jacobian"
 
     def __post_init__(self):
         check_positive("step_size", self.step_size)
-        if self.coupling not in ("trapezoidal", "end"):
-            raise ValueError(f"coupling must be 'trapezoidal' or 'end', got {self.coupling!r}")
+        check_coupling_settings(self)
         if not (isinstance(self.jacobian_interval, int) and self.jacobian_interval >= 1):
             raise ValueError(f"jacobian_interval must be an integer >= 1, got {self.jacobian_interval!r}")
         if not 0 < self.perturbation <= 1e-2:
             raise ValueError(f"perturbation must be in (0, 0.01], got {self.perturbation}")
-        if self.abs_tolerance < 0 or self.rel_tolerance < 0:
-            raise ValueError(f"abs_tolerance and rel_tolerance must be >= 0, got "
-                             f"{self.abs_tolerance}, {self.rel_tolerance}")
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.energy is not None:
+            if not isinstance(self.energy, EnergyConfig):
+                raise ValueError(f"energy must be an EnergyConfig or None, got {type(self.energy).__name__}")
+            object.__setattr__(self, "energy", replace(self.energy, step_size=self.step_size))  # bounds checked
 
 
 class InterfaceJacobian(Iterative):
@@ -86,6 +91,7 @@ class InterfaceJacobian(Iterative):
 
     def start(self, start_ns: int) -> None:
         super().start(start_ns)
+        self.control = None if self.config.energy is None else EnergyStepControl(self.config.energy, self.c, self.log)
         self.steps = 0
         self.inverse = None                     # (I - J)^-1, reused for jacobian_interval steps of one length
         self.jacobian_step = 0                  # that length [ns]
@@ -119,43 +125,62 @@ class InterfaceJacobian(Iterative):
                 self.y_start[outputs], self.y_end[outputs] = base_start[outputs], base_end[outputs]
         return jacobian
 
-    def step(self, t_ns: int, limit_ns: int) -> int:
+    def _solve(self, states: list, t_ns: int, h_ns: int) -> tuple[np.ndarray, int]:
+        """The step from ``t_ns`` over ``h_ns``, from the saved ``states``: the inputs u that solve the coupling,
+        and the Newton steps taken; the instances are left stepped with u (their outputs in ``y_start``,
+        ``y_end``)."""
         c, cfg = self.c, self.config
-        h_ns = self.grid_step(t_ns, limit_ns)
-        states, y0 = c.save(), c.y.copy()
         u = self.u_prev.copy()
         # a new Jacobian this step: every jacobian_interval steps, and for a step of another length (one cut short
-        # at an output time), whose Jacobian differs
+        # at an output time, or another the energy control chose), whose Jacobian differs
         due = self.inverse is None or self.steps % cfg.jacobian_interval == 0 or h_ns != self.jacobian_step
         iteration = 0
-        try:
+        g = self._evaluate(u, t_ns, h_ns)
+        while True:
+            r = g - u
+            if np.all(np.abs(r) <= cfg.abs_tolerance + cfg.rel_tolerance * np.abs(g)):
+                return u, iteration
+            if iteration == cfg.max_iterations:
+                if not self.log.unconverged:
+                    _log.warning("interface not converged in %d Newton steps at t = %.9g s (|r| = %.3g); "
+                                 "accepting the step", iteration, t_ns * 1e-9, np.max(np.abs(r)))
+                self.log.unconverged += 1
+                return u, iteration
+            if due:
+                self.inverse = _inverse(np.eye(len(u)) - self._jacobian(states, u, g, t_ns, h_ns))
+                self.jacobian_step, due = h_ns, False
+            iteration += 1
+            u = u + self.inverse @ r
+            c.restore(states, t_ns)
             g = self._evaluate(u, t_ns, h_ns)
-            while True:
-                r = g - u
-                if np.all(np.abs(r) <= cfg.abs_tolerance + cfg.rel_tolerance * np.abs(g)):
-                    break
-                if iteration == cfg.max_iterations:
-                    if not self.log.unconverged:
-                        _log.warning("interface not converged in %d Newton steps at t = %.9g s (|r| = %.3g); "
-                                     "accepting the step", iteration, t_ns * 1e-9, np.max(np.abs(r)))
-                    self.log.unconverged += 1
-                    break
-                if due:
-                    self.inverse = _inverse(np.eye(len(u)) - self._jacobian(states, u, g, t_ns, h_ns))
-                    self.jacobian_step, due = h_ns, False
-                iteration += 1
-                u = u + self.inverse @ r
-                c.restore(states, t_ns)
-                g = self._evaluate(u, t_ns, h_ns)
-        finally:
-            c.free(states)
-        self.steps += 1
-        c.y[:] = self.y_end
-        c.u[:] = u
-        self.u_prev = u
-        y_start = self.y_start if cfg.coupling == "trapezoidal" else y0
-        self.log.accept(t_ns, h_ns, u, y_start, c.y, iterations=iteration + 1)
-        return h_ns
+
+    def step(self, t_ns: int, limit_ns: int) -> int:
+        c, cfg, control = self.c, self.config, self.control
+        trapezoidal = cfg.coupling == "trapezoidal"
+        while True:
+            if control is None:
+                planned = h_ns = self.grid_step(t_ns, limit_ns)
+            else:
+                planned = control.quantized(control.h)
+                h_ns = min(planned, limit_ns)
+            states, y0 = c.save(), c.y.copy()
+            try:
+                u, iteration = self._solve(states, t_ns, h_ns)
+                y_start = self.y_start if trapezoidal else y0
+                eps = None if control is None else control.judge(t_ns, h_ns, u, y_start, self.y_end)
+                if control is not None and eps is None:      # rejected: redone with the step it set
+                    c.restore(states, t_ns)
+                    continue
+            finally:
+                c.free(states)
+            self.steps += 1
+            c.y[:] = self.y_end
+            c.u[:] = u
+            self.u_prev = u
+            self.log.accept(t_ns, h_ns, u, y_start, c.y, iterations=iteration + 1)
+            if control is not None:
+                control.accepted(h_ns, planned, eps)
+            return h_ns
 
 
 def _inverse(matrix: np.ndarray) -> np.ndarray:

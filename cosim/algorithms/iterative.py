@@ -54,15 +54,21 @@ class IterativeConfig:
         check_positive("step_size", self.step_size)
         if self.method not in ("iqn-ils", "relaxation"):
             raise ValueError(f"method must be 'iqn-ils' or 'relaxation', got {self.method!r}")
-        if self.coupling not in ("trapezoidal", "end"):
-            raise ValueError(f"coupling must be 'trapezoidal' or 'end', got {self.coupling!r}")
         if not 0 < self.relaxation <= 1:
             raise ValueError(f"relaxation must be in (0, 1], got {self.relaxation}")
-        if self.abs_tolerance < 0 or self.rel_tolerance < 0:
-            raise ValueError(f"abs_tolerance and rel_tolerance must be >= 0, got "
-                             f"{self.abs_tolerance}, {self.rel_tolerance}")
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        check_coupling_settings(self)
+
+
+def check_coupling_settings(config) -> None:
+    """ValueError naming the setting and its range, for the settings an iterative master's config shares:
+    ``coupling``, ``abs_tolerance``, ``rel_tolerance`` and ``max_iterations``."""
+    if config.coupling not in ("trapezoidal", "end"):
+        raise ValueError(f"coupling must be 'trapezoidal' or 'end', got {config.coupling!r}")
+    if config.abs_tolerance < 0 or config.rel_tolerance < 0:
+        raise ValueError(f"abs_tolerance and rel_tolerance must be >= 0, got "
+                         f"{config.abs_tolerance}, {config.rel_tolerance}")
+    if config.max_iterations < 1:
+        raise ValueError(f"max_iterations must be >= 1, got {config.max_iterations}")
 
 
 def mean_signal_indices(coupling: Coupling, names: tuple[str, ...]) -> list[int]:

@@ -105,10 +105,11 @@ typedef struct {
     _Alignas(64) char data[];               /* capacity bytes; a larger message goes through the socket */
 } Channel;
 
-static int send_all(int fd, const char *p, size_t n)
+/* Send (sending) or receive all n bytes at p; 0, or -1 where the peer is gone. */
+static int transfer_all(int fd, char *p, size_t n, int sending)
 {
     while (n) {
-        ssize_t k = send(fd, p, n, MSG_NOSIGNAL);
+        ssize_t k = sending ? send(fd, p, n, MSG_NOSIGNAL) : recv(fd, p, n, 0);
         if (k < 0 && errno == EINTR)
             continue;
         if (k <= 0)
@@ -117,19 +118,8 @@ static int send_all(int fd, const char *p, size_t n)
     }
     return 0;
 }
-
-static int recv_all(int fd, char *p, size_t n)
-{
-    while (n) {
-        ssize_t k = recv(fd, p, n, 0);
-        if (k < 0 && errno == EINTR)
-            continue;
-        if (k <= 0)
-            return -1;
-        p += k, n -= (size_t)k;
-    }
-    return 0;
-}
+static int send_all(int fd, const char *p, size_t n) { return transfer_all(fd, (char *)p, n, 1); }
+static int recv_all(int fd, char *p, size_t n) { return transfer_all(fd, p, n, 0); }
 
 static double seconds_now(void)
 {

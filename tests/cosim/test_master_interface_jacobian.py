@@ -101,3 +101,30 @@ def test_mean_signals_must_name_connected_inputs(fmus):
     system = two_body(fmus, STIFF)
     with pytest.raises(ValueError, match="not connected inputs: mass1.nothing, spring"):
         simulate(system, InterfaceJacobianConfig(4e-3, mean_signals=("mass1.nothing", "spring")), OUT)
+
+
+def test_under_the_energy_error_control_the_tolerance_sets_the_step_and_the_order_holds(fmus):
+    """energy=EnergyConfig(...): the step from the bonds' energy residual of each solved step. A quarter of the
+    tolerance halves the mean step (the residual grows as h^2) and quarters the error (second order); the
+    first step, 20 ms, is too long and is redone."""
+    from softroll.cosim import EnergyConfig
+
+    system = two_body(fmus, STIFF)
+    runs = [simulate(system, InterfaceJacobianConfig(0.02, energy=EnergyConfig(
+        min_step_size=1e-5, max_step_size=0.05, abs_tolerance=tol, rel_tolerance=0.0)), OUT)
+        for tol in (1e-3, 2.5e-4, 6.25e-5)]
+    errors = np.array([max_error(r, ("mass1.x", "mass2.x")) for r in runs])
+    means = np.array([np.mean(r.step_sizes) for r in runs])
+    np.testing.assert_allclose(means[:-1] / means[1:], 2.0, rtol=0.1)
+    order = np.polyfit(np.log(means), np.log(errors), 1)[0]
+    assert order >= 1.9, (order, errors, means)
+    assert all(r.rejected and r.rejected[0].time == 0.0 and r.rejected[0].step_size == 0.02 for r in runs)
+    assert all(r.unconverged == 0 for r in runs)
+
+
+def test_the_energy_control_starts_from_step_size_within_its_bounds():
+    from softroll.cosim import EnergyConfig
+
+    assert InterfaceJacobianConfig(0.02, energy=EnergyConfig(max_step_size=0.05)).energy.step_size == 0.02
+    with pytest.raises(ValueError, match=r"step_size must be in \[min_step_size, max_step_size\]"):
+        InterfaceJacobianConfig(0.2, energy=EnergyConfig(max_step_size=0.05))
