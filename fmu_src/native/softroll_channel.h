@@ -5,8 +5,9 @@
  *
  * The channel is a shared memory page set (a memfd both processes map) plus a Unix socket pair:
  *  - One message is in flight at a time (a request, then its reply). The sender writes it into the shared
- *    area and counts it in posted[side]; the receiver, which spins for a while on that count, takes it
- *    there. A round trip so costs about a microsecond where a socket's costs about ten, which is most of
+ *    area and counts it in posted[side]; the receiver, which spins for a while on that count (yielding the
+ *    CPU every few microseconds, so that on a busy machine a spinning side never holds up the one it waits
+ *    for), takes it there. A round trip so costs about a microsecond where a socket's costs about ten, which is most of
  *    what the standalone FMU adds to a small model's step (benchmarks/bench_standalone.py).
  *  - A receiver that has spun long enough says so in sleeping[side] and blocks on the socket; the sender that
  *    finds it asleep sends it one byte. Whichever of the two clears the flag (an atomic exchange) decides
@@ -23,6 +24,7 @@
 #define SOFTROLL_CHANNEL_H
 
 #include <errno.h>
+#include <sched.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -150,9 +152,14 @@ static int channel_receive(Channel *ch, int sock, int side, uint32_t *seen, Buf 
     if (atomic_load_explicit(&ch->posted[peer], memory_order_acquire) == *seen) {
         double until = seconds_now() + spin_s;
         unsigned spins = 0;
-        while (atomic_load_explicit(&ch->posted[peer], memory_order_acquire) == *seen
-               && (++spins % 64 || seconds_now() < until))
+        while (atomic_load_explicit(&ch->posted[peer], memory_order_acquire) == *seen) {
+            if (++spins % 64 == 0) {            /* every few microseconds: the time, and the CPU to any other */
+                if (seconds_now() >= until)     /* thread that wants it (a spin must not starve the peer) */
+                    break;
+                sched_yield();
+            }
             __builtin_ia32_pause();
+        }
         if (atomic_load(&ch->posted[peer]) == *seen) {
             atomic_store(&ch->sleeping[side], 1);
             if (atomic_load(&ch->posted[peer]) == *seen || !atomic_exchange(&ch->sleeping[side], 0)) {

@@ -32,8 +32,9 @@
 #include "softroll_native.h"
 #include "softroll_channel.h"
 
-/* Spin this long for the host's next call before blocking: most follow within microseconds. */
-#define SPIN_S 200e-6
+/* Spin this long for the host's next call before blocking: within one communication step a host calls again
+ * within microseconds; between steps it may be busy with other FMUs for long (the model process then sleeps). */
+#define SPIN_S 20e-6
 
 /* The ordinary binary's FMI functions: field, name, return type, parameters. */
 #define FMI2_FUNCTIONS(X)                                                                                           \
