@@ -74,7 +74,8 @@ class InterfaceJacobianConfig:
     def __post_init__(self):
         check_positive("step_size", self.step_size)
         check_coupling_settings(self)
-        if not (isinstance(self.jacobian_interval, int) and self.jacobian_interval >= 1):
+        if isinstance(self.jacobian_interval, bool) or not isinstance(self.jacobian_interval, int) \
+                or self.jacobian_interval < 1:
             raise ValueError(f"jacobian_interval must be an integer >= 1, got {self.jacobian_interval!r}")
         if not 0 < self.perturbation <= 1e-2:
             raise ValueError(f"perturbation must be in (0, 0.01], got {self.perturbation}")

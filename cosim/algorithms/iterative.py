@@ -6,6 +6,7 @@ interaction", Comput. Struct. 87).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -61,14 +62,20 @@ class IterativeConfig:
 
 def check_coupling_settings(config) -> None:
     """ValueError naming the setting and its range, for the settings an iterative master's config shares:
-    ``coupling``, ``abs_tolerance``, ``rel_tolerance`` and ``max_iterations``."""
+    ``coupling``, ``abs_tolerance``, ``rel_tolerance``, ``max_iterations`` and ``mean_signals``."""
     if config.coupling not in ("trapezoidal", "end"):
         raise ValueError(f"coupling must be 'trapezoidal' or 'end', got {config.coupling!r}")
-    if config.abs_tolerance < 0 or config.rel_tolerance < 0:
-        raise ValueError(f"abs_tolerance and rel_tolerance must be >= 0, got "
-                         f"{config.abs_tolerance}, {config.rel_tolerance}")
-    if config.max_iterations < 1:
-        raise ValueError(f"max_iterations must be >= 1, got {config.max_iterations}")
+    tolerances = (config.abs_tolerance, config.rel_tolerance)
+    if not all(isinstance(t, (int, float)) and math.isfinite(t) and t >= 0 for t in tolerances):
+        raise ValueError(f"abs_tolerance and rel_tolerance must be finite and >= 0, got "
+                         f"{config.abs_tolerance!r}, {config.rel_tolerance!r}")
+    if isinstance(config.max_iterations, bool) or not isinstance(config.max_iterations, int) \
+            or config.max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {config.max_iterations!r}")
+    names = config.mean_signals
+    if not isinstance(names, (tuple, list)) or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"mean_signals must be a tuple of input names (instance.variable), got "
+                         f"{config.mean_signals!r}")
 
 
 def mean_signal_indices(coupling: Coupling, names: tuple[str, ...]) -> list[int]:

@@ -13,7 +13,7 @@
  *    finds it asleep sends it one byte. Whichever of the two clears the flag (an atomic exchange) decides
  *    whether that byte comes, so no wake-up is lost and no stray byte is left.
  *  - A message larger than the shared area (1 MiB; SOFTROLL_CHANNEL_BYTES in the host's environment sets
- *    another size, at least 64 bytes) goes through the socket after its count.
+ *    another size, from 64 bytes to 2 GiB) goes through the socket after its count.
  *  - The peer's death ends a blocking receive (end of file): the proxy reports it, the model process exits.
  *
  * Messages (native byte order, both ends on one machine): a request is u32 op, then its arguments; a reply is

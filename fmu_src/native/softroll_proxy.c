@@ -196,12 +196,24 @@ static char **model_environment(char *const runtime_vars[], char *preload)
 }
 
 /* The shared channel: a memfd (its descriptor, close-on-exec, in *fd) mapped here, of *size bytes; NULL on
- * failure. */
-static Channel *open_channel(int *fd, size_t *size)
+ * failure. Its area is SOFTROLL_CHANNEL_BYTES where that is a whole number from 64 to 2^31, else (with a
+ * warning where it is set) CHANNEL_BYTES. */
+static Channel *open_channel(const Proxy *p, int *fd, size_t *size)
 {
     const char *env = getenv("SOFTROLL_CHANNEL_BYTES");
-    size_t capacity = env && atol(env) >= 64 ? (size_t)atol(env) : CHANNEL_BYTES;
+    size_t capacity = CHANNEL_BYTES;
     Channel *ch;
+    if (env) {
+        char *end;
+        unsigned long long n;
+        errno = 0;
+        n = strtoull(env, &end, 10);
+        if (errno || end == env || *end || env[0] == '-' || n < 64 || n > (1ull << 31))
+            say(p, fmi2Warning, "fmi2Instantiate: SOFTROLL_CHANNEL_BYTES=%.64s is not a whole number of bytes "
+                "from 64 to 2147483648; the channel's area is %zu bytes", env, (size_t)CHANNEL_BYTES);
+        else
+            capacity = (size_t)n;
+    }
     *size = sizeof(Channel) + capacity;
     if ((*fd = memfd_create("softroll-channel", MFD_CLOEXEC)) < 0)
         return NULL;
@@ -234,7 +246,7 @@ static int start_model(Proxy *p, const char *resources)
             strerror(errno));
         return -1;
     }
-    if (!(p->ch = open_channel(&channel, &p->channel_size))) {
+    if (!(p->ch = open_channel(p, &channel, &p->channel_size))) {
         say(p, fmi2Error, "fmi2Instantiate: cannot make the shared memory channel: %s", strerror(errno));
         return -1;
     }

@@ -89,7 +89,12 @@ def test_an_fmu_without_state_handling_is_refused_by_name(fmus, tmp_path):
     ("coupling", "mid", "coupling must be 'trapezoidal' or 'end'"),
     ("jacobian_interval", 0, "jacobian_interval must be an integer >= 1"),
     ("perturbation", 0.5, r"perturbation must be in \(0, 0.01\]"),
-    ("max_iterations", 0, "max_iterations must be >= 1"),
+    ("max_iterations", 0, "max_iterations must be an integer >= 1"),
+    ("max_iterations", 2.5, "max_iterations must be an integer >= 1, got 2.5"),
+    ("jacobian_interval", True, "jacobian_interval must be an integer >= 1, got True"),
+    ("rel_tolerance", float("nan"), "abs_tolerance and rel_tolerance must be finite and >= 0"),
+    ("abs_tolerance", float("inf"), "abs_tolerance and rel_tolerance must be finite and >= 0"),
+    ("mean_signals", "controller.actuator.x", "mean_signals must be a tuple of input names"),
 ])
 def test_bad_settings_are_refused_with_their_range(field, value, message):
     settings = {"step_size": 1e-3, field: value}

@@ -215,6 +215,10 @@ def test_states_and_logs_cross_the_model_process_as_in_the_ordinary_fmu(standalo
     shared = _state_session(standalone / "SoftLayer.fmu", tmp_path)
     assert {k: v for k, v in shared.items() if k != "digest"} == {k: v for k, v in ordinary.items() if k != "digest"}
     assert _state_session(standalone / "SoftLayer.fmu", tmp_path, SOFTROLL_CHANNEL_BYTES=str(small)) == shared
+    typo = _state_session(standalone / "SoftLayer.fmu", tmp_path, SOFTROLL_CHANNEL_BYTES="4k")   # not a number
+    assert typo["log"][0][2] == ("fmi2Instantiate: SOFTROLL_CHANNEL_BYTES=4k is not a whole number of bytes "
+                                 "from 64 to 2147483648; the channel's area is 1048576 bytes")
+    assert {**typo, "log": typo["log"][1:]} == shared
 
 
 def test_the_standalone_controller_serves_its_directional_derivatives(standalone, tmp_path):
