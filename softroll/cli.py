@@ -33,7 +33,7 @@ from softroll.disc import DiscParameters
 from .schema import ParameterValueError, Spec, parse_value, spec_of, specs
 
 from .scenarios import (CONVERGENCE_STEPS, CONVERGENCE_STOP_TIME, COSIM_STEP, DEFAULT_ALGORITHM, DISC_RADIUS, ENERGY_MAX_STEPS, ENERGY_TOLERANCE,
-                        ITERATIVE_TOLERANCE, RollConfig, SettleConfig)
+                        INTERFACE_TOLERANCES, ITERATIVE_TOLERANCE, RollConfig, SettleConfig)
 
 __all__ = ["build_parser", "main"]
 
@@ -788,7 +788,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"algorithm: {steps}; energy's is its nominal step, its steps reach {ENERGY_MAX_STEPS} times it)")
     p.add_argument("--tolerance", type=_finite_float, default=None,
                    help=f"energy: absolute [J] and relative energy-residual tolerance (default {_ENERGY_TOL}); "
-                        f"iterative: relative convergence tolerance (default {ITERATIVE_TOLERANCE:g})")
+                        f"iterative: relative convergence tolerance (default {ITERATIVE_TOLERANCE:g}); "
+                        f"interface-jacobian: that of its Newton steps (default {INTERFACE_TOLERANCES[0]:g})")
     for option, name, unit, text in (("--mass", "mass", "kg", "disc mass"), ("--x0", "x0", "m", "start position"),
                                      ("--travel", "travel", "m", "travel X_T"),
                                      ("--move-time", "duration", "s", "trajectory duration T"),

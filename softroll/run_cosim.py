@@ -33,7 +33,8 @@ from .build import ensure_fmus
 from .fmus import case2_system
 from .results import BondEnergy, CosimStats, EnergyAccount, RollResult, Snapshot, by_time
 from .run_reference import sinkage
-from .scenarios import (COSIM_STEP, DEFAULT_ALGORITHM, ENERGY_MAX_STEPS, ENERGY_TOLERANCE, ITERATIVE_TOLERANCE,
+from .scenarios import (COSIM_STEP, DEFAULT_ALGORITHM, ENERGY_MAX_STEPS, ENERGY_TOLERANCE, INTERFACE_TOLERANCES,
+                        ITERATIVE_TOLERANCE, JACOBIAN_INTERVAL, MEAN_SIGNALS,
                         SWEEP_ORDER, RollConfig)
 from .series import RECORDED, fmu_variables
 
@@ -41,14 +42,6 @@ __all__ = ["BOND_CREATED_FLOOR", "BOND_CREATED_FRACTION", "CREATED_ENERGY_FRACTI
            "energy_tolerance", "fmu_series", "run_cosim"]
 
 Progress = Optional[Callable[[float, float], None]]
-#: interface-jacobian: steps between two interface Jacobians (Case 2's, as accurate as one every step), and the
-#: signal held at its trapezoidal mean: the controller's measured position, a value over the step (the layer's
-#: pose is the start of the motion it extrapolates with the twist, so it keeps the step-start value)
-JACOBIAN_INTERVAL = 10
-MEAN_SIGNALS = ("controller.actuator.x",)
-#: interface-jacobian: relative and absolute convergence tolerances (in the inputs' units: N, m/s, m, rad/s) of
-#: its Newton steps; tighter ones (1e-8) change no error against the reference beyond 0.01 % and cost 20 % more
-INTERFACE_TOLERANCES = (1e-4, 1e-6)
 ENERGY_VARIABLES = ("disc.kinetic_energy", "softlayer.elastic_energy", "softlayer.dissipated_energy")
 POSE_VARIABLES = ("disc.contact.x", "disc.contact.y", "disc.contact.theta")
 

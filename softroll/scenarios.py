@@ -25,7 +25,7 @@ from softroll.softlayer.parameters import check_range
 from .schema import markdown_table, parameter, validate
 
 __all__ = ["CONVERGENCE_STEPS", "CONVERGENCE_STOP_TIME", "COSIM_STEP", "DEFAULT_ALGORITHM", "DISC_RADIUS", "ENERGY_MAX_STEPS", "ENERGY_TOLERANCE",
-           "FMU_STEP", "ITERATIVE_TOLERANCE", "MAX_STEPS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config",
+           "FMU_STEP", "INTERFACE_TOLERANCES", "ITERATIVE_TOLERANCE", "JACOBIAN_INTERVAL", "MAX_STEPS", "MEAN_SIGNALS", "SWEEP_ORDER", "RollConfig", "SettleConfig", "Table1Config",
            "check_step_count"]
 
 #: most time steps a run may take, on every engine: the reference's steps, the co-simulation's macro steps and
@@ -45,6 +45,14 @@ SWEEP_ORDER = ("softlayer", "disc", "controller")
 ENERGY_TOLERANCE = 1e-5
 #: iterative algorithm: relative convergence tolerance of its fixed-point iterations
 ITERATIVE_TOLERANCE = 1e-8
+#: interface-jacobian: relative and absolute convergence tolerances (in the inputs' units: N, m/s, m, rad/s) of
+#: its Newton steps; tighter ones (1e-8) change no error against the reference beyond 0.01 % and cost 20 % more
+INTERFACE_TOLERANCES = (1e-4, 1e-6)
+#: interface-jacobian: steps between two interface Jacobians (as accurate here as one every step), and the
+#: signal held at its trapezoidal mean: the controller's measured position, a value over the step (the layer's
+#: pose is the start of the motion it extrapolates with the twist, so it keeps the step-start value)
+JACOBIAN_INTERVAL = 10
+MEAN_SIGNALS = ("controller.actuator.x",)
 #: energy algorithm: its largest macro step in nominal steps. The energy residual is blind where the bonds
 #: carry little power (the start of the move, the rest), yet x still drifts there at the rate of the step
 ENERGY_MAX_STEPS = 2
