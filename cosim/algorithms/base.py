@@ -13,9 +13,12 @@ __all__ = ["Algorithm", "FixedStepAlgorithm", "RejectedStep", "StepLog", "check_
 
 
 def check_positive(name: str, value: float, unit: str = "s") -> None:
-    """ValueError unless ``value`` > 0 (message names the parameter, its range and unit)."""
+    """ValueError unless ``value`` is finite and > 0 (message names the parameter, its range and unit)."""
+    unit = f" {unit}" if unit else ""
     if not value > 0:
-        raise ValueError(f"{name} must be > 0{' ' + unit if unit else ''}, got {value}")
+        raise ValueError(f"{name} must be > 0{unit}, got {value}")
+    if value == float("inf"):
+        raise ValueError(f"{name} must be finite and > 0{unit}, got {value}")
 
 
 @dataclass(frozen=True)

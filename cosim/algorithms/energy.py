@@ -72,6 +72,7 @@ class EnergyConfig:
         if self.order is not None:
             object.__setattr__(self, "order", tuple(self.order))
         check_positive("min_step_size", self.min_step_size)
+        check_positive("max_step_size", self.max_step_size)
         if not self.min_step_size <= self.step_size <= self.max_step_size:
             raise ValueError(f"step_size must be in [min_step_size, max_step_size] = "
                              f"[{self.min_step_size}, {self.max_step_size}] s, got {self.step_size}")

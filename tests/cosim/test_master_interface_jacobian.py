@@ -86,6 +86,7 @@ def test_an_fmu_without_state_handling_is_refused_by_name(fmus, tmp_path):
 
 @pytest.mark.parametrize("field, value, message", [
     ("step_size", 0.0, "step_size must be > 0 s"),
+    ("step_size", float("inf"), "step_size must be finite and > 0 s, got inf"),
     ("coupling", "mid", "coupling must be 'trapezoidal' or 'end'"),
     ("jacobian_interval", 0, "jacobian_interval must be an integer >= 1"),
     ("perturbation", 0.5, r"perturbation must be in \(0, 0.01\]"),
@@ -133,3 +134,5 @@ def test_the_energy_control_starts_from_step_size_within_its_bounds():
     assert InterfaceJacobianConfig(0.02, energy=EnergyConfig(max_step_size=0.05)).energy.step_size == 0.02
     with pytest.raises(ValueError, match=r"step_size must be in \[min_step_size, max_step_size\]"):
         InterfaceJacobianConfig(0.2, energy=EnergyConfig(max_step_size=0.05))
+    with pytest.raises(ValueError, match="max_step_size must be finite and > 0 s, got inf"):
+        EnergyConfig(max_step_size=float("inf"))
