@@ -479,13 +479,26 @@ static fmi2Status serve_call(Server *s, enum op op, Buf *in)
     }
 }
 
-/* Serve the request in `in`; its reply, with the call's log records, in s->reply. */
+/* The reply of a call that returned status, in s->reply: the status, the call's log records, and its results
+ * where it succeeded; the records and results are then cleared. */
+static void build_reply(Server *s, fmi2Status status)
+{
+    s->reply.size = s->reply.failed = 0;
+    put_i32(&s->reply, status);
+    put_u32(&s->reply, s->logs.failed ? 0 : s->nlogs);
+    if (!s->logs.failed)
+        put(&s->reply, s->logs.data, s->logs.size);
+    if (status <= fmi2Warning)
+        put(&s->reply, s->results.data, s->results.size);
+    s->logs.size = s->logs.failed = 0, s->nlogs = 0;
+    s->results.size = s->results.failed = 0;
+}
+
+/* Serve the request in `in` (its op in *op, N_OPS where it has none); its reply in s->reply. */
 static fmi2Status answer(Server *s, Buf *in, uint32_t *op)
 {
     fmi2Status status;
     *op = N_OPS;
-    s->results.size = 0;
-    s->results.failed = 0;
     if (take(in, op, sizeof *op)) {
         note(s, fmi2Error, "the model process got a request without its op");
         status = fmi2Error;
@@ -496,14 +509,7 @@ static fmi2Status answer(Server *s, Buf *in, uint32_t *op)
             status = fmi2Error;
         }
     }
-    s->reply.size = s->reply.failed = 0;
-    put_i32(&s->reply, status);
-    put_u32(&s->reply, s->logs.failed ? 0 : s->nlogs);
-    if (!s->logs.failed)
-        put(&s->reply, s->logs.data, s->logs.size);
-    if (status <= fmi2Warning)
-        put(&s->reply, s->results.data, s->results.size);
-    s->logs.size = s->logs.failed = 0, s->nlogs = 0;
+    build_reply(s, status);
     return status;
 }
 
@@ -536,11 +542,7 @@ static int serve(int sock, int channel_fd, const char *library)
     while (channel_receive(ch, sock, MODEL_SIDE, &seen, &in, SPIN_S) == 0) {
         if (err) {                      /* every call is refused with the cause */
             note(&s, fmi2Error, err);
-            s.reply.size = 0;
-            put_i32(&s.reply, fmi2Error);
-            put_u32(&s.reply, s.nlogs);
-            put(&s.reply, s.logs.data, s.logs.size);
-            s.logs.size = 0, s.nlogs = 0;
+            build_reply(&s, fmi2Error);
             op = N_OPS;
         } else {
             answer(&s, &in, &op);
